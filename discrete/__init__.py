@@ -1,0 +1,1 @@
+"""Movable cellular automata (MCA) engine in Numba; never imports DOLFINx."""

@@ -1,0 +1,1 @@
+"""Coupling layer, verification registry and command line of the hybrid FE + MCA framework."""

@@ -1,0 +1,118 @@
+"""Command line: ``python -m hybrid verify ...`` and ``python -m hybrid bench ...``.
+
+A verification case is a function ``case(quick: bool, out: Path | None) -> dict`` returning
+``{"case", "passed", "params", "metrics", "tolerances"}``; packages list theirs in a
+``CASES`` dict of their ``verification`` module. Cases are imported lazily so that the MCA
+cases run without DOLFINx installed.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+from typing import Callable
+
+CASE_MODULES = ("continuum.verification", "discrete.verification", "hybrid.verification")
+BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench"}
+
+
+def _rank() -> int:
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return 0
+    return MPI.COMM_WORLD.rank
+
+
+def available_cases() -> dict[str, Callable]:
+    """Map case name -> case function over every package whose verification module imports."""
+    cases: dict[str, Callable] = {}
+    for name in CASE_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name and (err.name == name or name.startswith(err.name + ".")):
+                continue
+            raise
+        cases.update(module.CASES)
+    return cases
+
+
+def _summary(report: dict) -> str:
+    verdict = "PASS" if report["passed"] else "FAIL"
+    parts = []
+    for key, value in report["metrics"].items():
+        if isinstance(value, float):
+            parts.append(f"{key}={value:.4g}")
+        elif isinstance(value, (int, bool)):
+            parts.append(f"{key}={value}")
+    return f"{verdict} {report['case']}: " + ", ".join(parts[:8])
+
+
+def _write_json(data: dict, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2, default=float) + "\n")
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    cases = available_cases()
+    if args.list:
+        for name in sorted(cases):
+            doc = (cases[name].__doc__ or "").strip().splitlines()
+            print(f"{name:20s} {doc[0] if doc else ''}")
+        return 0
+    if args.case is None:
+        print("verify: give a CASE or --list", file=sys.stderr)
+        return 2
+    if args.case not in cases:
+        print(f"verify: unknown case {args.case!r}; known cases: {', '.join(sorted(cases))}",
+              file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else None
+    report = cases[args.case](quick=args.quick, out=out)
+    if _rank() == 0:
+        print(_summary(report))
+        if args.json:
+            _write_json(report, Path(args.json))
+        if out is not None:
+            _write_json(report, out / "report.json")
+    return 0 if report["passed"] else 1
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    which = args.only or list(BENCH_MODULES)
+    results: dict = {}
+    for key in which:
+        try:
+            module = importlib.import_module(BENCH_MODULES[key])
+        except ModuleNotFoundError as err:
+            results[key] = {"skipped": f"module not available: {err.name}"}
+            continue
+        results.update(module.run(quick=args.quick))
+    if _rank() == 0:
+        print(json.dumps(results, indent=2, default=float))
+        if args.json:
+            _write_json(results, Path(args.json))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m hybrid",
+                                     description="Hybrid FE + MCA framework: verification and benchmarks")
+    sub = parser.add_subparsers(dest="command", required=True)
+    verify = sub.add_parser("verify", help="run a verification case, write a JSON report")
+    verify.add_argument("case", nargs="?")
+    verify.add_argument("--list", action="store_true", help="list the cases")
+    verify.add_argument("--quick", action="store_true", help="small, fast variant")
+    verify.add_argument("--json", help="write the JSON report to this path")
+    verify.add_argument("--out", help="directory for report.json, seismograms and pictures")
+    verify.set_defaults(func=cmd_verify)
+    bench = sub.add_parser("bench", help="performance figures as JSON")
+    bench.add_argument("--json", help="write the figures to this path")
+    bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES))
+    bench.add_argument("--quick", action="store_true", help="smaller problems (smoke run)")
+    bench.set_defaults(func=cmd_bench)
+    args = parser.parse_args(argv)
+    return args.func(args)

@@ -1,0 +1,1 @@
+"""gmsh geometry builders returning DOLFINx meshes with named physical groups."""
