@@ -1,0 +1,129 @@
+"""Every DOLFINx call whose spelling differs between DOLFINx 0.5 (Debian 12) and 0.9+.
+
+The rest of the project imports these helpers instead of calling version-specific API.
+"""
+from __future__ import annotations
+
+import numpy as np
+import dolfinx
+import dolfinx.fem
+import dolfinx.la
+import ufl
+
+DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:2])
+LEGACY = DOLFINX_VERSION < (0, 7)
+
+
+def vector_space(mesh, degree: int = 1):
+    """Vector Lagrange space of the mesh's geometric dimension."""
+    gdim = mesh.geometry.dim
+    if LEGACY:
+        return dolfinx.fem.VectorFunctionSpace(mesh, ("CG", degree))
+    return dolfinx.fem.functionspace(mesh, ("Lagrange", degree, (gdim,)))
+
+
+def scalar_space(mesh, family: str = "DG", degree: int = 0):
+    if LEGACY:
+        return dolfinx.fem.FunctionSpace(mesh, (family, degree))
+    return dolfinx.fem.functionspace(mesh, (family, degree))
+
+
+def tensor_space(mesh, family: str = "DG", degree: int = 0):
+    """Cellwise tensor space (gdim x gdim) for stresses."""
+    gdim = mesh.geometry.dim
+    if LEGACY:
+        return dolfinx.fem.TensorFunctionSpace(mesh, (family, degree))
+    return dolfinx.fem.functionspace(mesh, (family, degree, (gdim, gdim)))
+
+
+def cell_dofs(V) -> np.ndarray:
+    """Cell -> block-dof (node) table as a (num_cells, dofs_per_cell) int32 array."""
+    dl = V.dofmap.list
+    if hasattr(dl, "array"):
+        arr = dl.array
+        return np.asarray(arr, dtype=np.int32).reshape(-1, V.dofmap.dof_layout.num_dofs)
+    return np.asarray(dl, dtype=np.int32)
+
+
+def connectivity(topology, d0: int, d1: int) -> np.ndarray:
+    """Connectivity d0 -> d1 as a 2D array (fixed number of entities per row)."""
+    topology.create_connectivity(d0, d1)
+    c = topology.connectivity(d0, d1)
+    n = c.num_nodes
+    return np.asarray(c.array, dtype=np.int32).reshape(n, -1)
+
+
+def scatter_add(x) -> None:
+    """Accumulate ghost contributions on owners, then refresh ghosts (la.Vector)."""
+    if LEGACY:
+        x.scatter_reverse(dolfinx.la.ScatterMode.add)
+    else:
+        x.scatter_reverse(dolfinx.la.InsertMode.add)
+    x.scatter_forward()
+
+
+def scatter_forward(x) -> None:
+    x.scatter_forward()
+
+
+def function_array(f) -> np.ndarray:
+    """Local (owned + ghost) values of a Function, writable view."""
+    return f.x.array
+
+
+def assemble_vector_petsc(form):
+    """Assemble a linear form into a new ghosted PETSc vector, ghosts accumulated."""
+    from petsc4py import PETSc
+    import dolfinx.fem.petsc
+    b = dolfinx.fem.petsc.assemble_vector(form)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+    return b
+
+
+def assemble_vector_into(b, form) -> None:
+    """Re-assemble a linear form into an existing PETSc vector (zeroed first)."""
+    from petsc4py import PETSc
+    import dolfinx.fem.petsc
+    with b.localForm() as loc:
+        loc.set(0.0)
+    dolfinx.fem.petsc.assemble_vector(b, form)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+
+
+def assemble_into(f, form) -> None:
+    """Assemble a linear form into Function ``f`` (owned + ghost entries), ghosts accumulated."""
+    b = dolfinx.fem.assemble_vector(form)
+    f.x.array[:] = b if isinstance(b, np.ndarray) else b.array
+    scatter_add(f.x)
+
+
+def compile_form(expr):
+    return dolfinx.fem.form(expr)
+
+
+def model_to_mesh(model, comm, rank: int, gdim: int):
+    """gmsh model -> (mesh, cell_tags, facet_tags)."""
+    from dolfinx.io import gmshio
+    out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    if isinstance(out, tuple) and not hasattr(out, "mesh"):
+        return out[0], out[1], out[2]
+    return out.mesh, out.cell_tags, out.facet_tags
+
+
+def xdmf_file(comm, path: str, mode: str = "w"):
+    from dolfinx.io import XDMFFile
+    return XDMFFile(comm, str(path), mode)
+
+
+def interpolate_expression(f, expr) -> None:
+    """Interpolate a UFL expression into a Function."""
+    V = f.function_space
+    if LEGACY:
+        e = dolfinx.fem.Expression(expr, V.element.interpolation_points)
+    else:
+        e = dolfinx.fem.Expression(expr, V.element.interpolation_points())
+    f.interpolate(e)
+
+
+__all__ = [name for name in dir() if not name.startswith("_")] + ["ufl"]

@@ -1,0 +1,241 @@
+"""Numba kernels of the explicit P1 plane-strain solver over flat arrays (DESIGN.md 3).
+
+Nodal vectors are interleaved ``[x0, y0, x1, y1, ...]`` exactly as DOLFINx stores a
+blocked P1 function, so a Function's ``x.array`` is used without copying. Cell stress is
+``stress[c] = (s_xx, s_yy, s_zz, s_xy)`` (total Cauchy stress, plane strain).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+jit = numba.njit(cache=True, fastmath=False, nogil=True)
+
+
+@jit
+def p1_geometry(cell_nodes, node_xy):
+    """Area and shape-function gradients of straight triangles: grad[c, a] = dN_a/dx."""
+    nc = cell_nodes.shape[0]
+    area = np.empty(nc)
+    grad = np.empty((nc, 3, 2))
+    height = np.empty(nc)
+    for c in range(nc):
+        i0, i1, i2 = cell_nodes[c, 0], cell_nodes[c, 1], cell_nodes[c, 2]
+        x0, y0 = node_xy[i0, 0], node_xy[i0, 1]
+        x1, y1 = node_xy[i1, 0], node_xy[i1, 1]
+        x2, y2 = node_xy[i2, 0], node_xy[i2, 1]
+        det = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        grad[c, 0, 0] = (y1 - y2) / det
+        grad[c, 0, 1] = (x2 - x1) / det
+        grad[c, 1, 0] = (y2 - y0) / det
+        grad[c, 1, 1] = (x0 - x2) / det
+        grad[c, 2, 0] = (y0 - y1) / det
+        grad[c, 2, 1] = (x1 - x0) / det
+        area[c] = 0.5 * abs(det)
+        e0 = math.hypot(x1 - x2, y1 - y2)
+        e1 = math.hypot(x2 - x0, y2 - y0)
+        e2 = math.hypot(x0 - x1, y0 - y1)
+        height[c] = abs(det) / max(e0, max(e1, e2))
+    return area, grad, height
+
+
+@jit
+def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
+    """Linear elastic fast path: stress = C : eps(u); force = -f_int = -sum_c A_c sigma_c grad N_a.
+
+    This is the residual of ``inner(sigma, grad(w)) dx`` for P1 (constant sigma per cell),
+    i.e. the Wilkins nodal force sum of seed eq. 1.26. Returns False if a value is non-finite.
+    """
+    force[:] = 0.0
+    ok = True
+    for c in range(cell_nodes.shape[0]):
+        exx = 0.0
+        eyy = 0.0
+        exy2 = 0.0
+        for a in range(3):
+            n = cell_nodes[c, a]
+            ux = u[2 * n]
+            uy = u[2 * n + 1]
+            gx = grad[c, a, 0]
+            gy = grad[c, a, 1]
+            exx += ux * gx
+            eyy += uy * gy
+            exy2 += ux * gy + uy * gx
+        tr = exx + eyy
+        sxx = lam * tr + 2.0 * mu * exx
+        syy = lam * tr + 2.0 * mu * eyy
+        sxy = mu * exy2
+        stress[c, 0] = sxx
+        stress[c, 1] = syy
+        stress[c, 2] = lam * tr
+        stress[c, 3] = sxy
+        if not math.isfinite(sxx + syy + sxy):
+            ok = False
+        A = area[c]
+        for a in range(3):
+            n = cell_nodes[c, a]
+            gx = grad[c, a, 0]
+            gy = grad[c, a, 1]
+            force[2 * n] -= A * (sxx * gx + sxy * gy)
+            force[2 * n + 1] -= A * (sxy * gx + syy * gy)
+    return ok
+
+
+@jit
+def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, hardening,
+                   c_quad, c_lin, stress, eps_p, plastic_work, viscous_work, force, assemble):
+    """Wilkins hypoelastic-plastic stress update per cell and nodal forces (DESIGN.md 3).
+
+    L = grad v; D = sym L, W = skew L; p -= K tr(D) dt;
+    s += 2G (D - tr(D)/3 I) dt + (W s - s W) dt (Jaumann); von Mises radial return with
+    linear hardening: d_eps_p = (s_eq - Y)/(3G + H), s *= (Y + H d_eps_p)/s_eq;
+    q = rho (c_quad^2 A tr(D)^2 + c_lin c_p sqrt(A) |tr(D)|) in compression;
+    force = -sum_c A_c (sigma_c - q I) grad N_a when ``assemble``.
+    """
+    if assemble:
+        force[:] = 0.0
+    K = lam + 2.0 * mu / 3.0
+    ok = True
+    for c in range(cell_nodes.shape[0]):
+        lxx = 0.0
+        lxy = 0.0
+        lyx = 0.0
+        lyy = 0.0
+        for a in range(3):
+            n = cell_nodes[c, a]
+            vx = v[2 * n]
+            vy = v[2 * n + 1]
+            gx = grad[c, a, 0]
+            gy = grad[c, a, 1]
+            lxx += vx * gx
+            lxy += vx * gy
+            lyx += vy * gx
+            lyy += vy * gy
+        trd = lxx + lyy
+        dxy = 0.5 * (lxy + lyx)
+        wxy = 0.5 * (lxy - lyx)
+        sxx = stress[c, 0]
+        syy = stress[c, 1]
+        szz = stress[c, 2]
+        sxy = stress[c, 3]
+        p = -(sxx + syy + szz) / 3.0
+        dxx = sxx + p
+        dyy = syy + p
+        dzz = szz + p
+        p -= K * trd * dt
+        rxx = 2.0 * wxy * sxy
+        rxy = wxy * (dyy - dxx)
+        dxx += (2.0 * mu * (lxx - trd / 3.0) + rxx) * dt
+        dyy += (2.0 * mu * (lyy - trd / 3.0) - rxx) * dt
+        dzz += (2.0 * mu * (-trd / 3.0)) * dt
+        sxy += (2.0 * mu * dxy + rxy) * dt
+        seq = math.sqrt(1.5 * (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy))
+        Y = yield0 + hardening * eps_p[c]
+        if seq > Y:
+            deps = (seq - Y) / (3.0 * mu + hardening)
+            ynew = Y + hardening * deps
+            scale = ynew / seq
+            dxx *= scale
+            dyy *= scale
+            dzz *= scale
+            sxy *= scale
+            eps_p[c] += deps
+            plastic_work[c] += ynew * deps * area[c]
+        sxx = dxx - p
+        syy = dyy - p
+        stress[c, 0] = sxx
+        stress[c, 1] = syy
+        stress[c, 2] = dzz - p
+        stress[c, 3] = sxy
+        if not math.isfinite(sxx + syy + sxy):
+            ok = False
+        q = 0.0
+        if trd < 0.0 and (c_quad > 0.0 or c_lin > 0.0):
+            A = area[c]
+            q = rho * (c_quad * c_quad * A * trd * trd - c_lin * c_p * math.sqrt(A) * trd)
+            viscous_work[c] += -q * trd * dt * A
+        if assemble:
+            A = area[c]
+            fxx = sxx - q
+            fyy = syy - q
+            for a in range(3):
+                n = cell_nodes[c, a]
+                gx = grad[c, a, 0]
+                gy = grad[c, a, 1]
+                force[2 * n] -= A * (fxx * gx + sxy * gy)
+                force[2 * n + 1] -= A * (sxy * gx + fyy * gy)
+    return ok
+
+
+@jit
+def strain_energy(stress, area, lam, mu, n_owned):
+    """Elastic energy sum_c A_c (p^2 / 2K + s:s / 4G) over the first n_owned cells."""
+    K = lam + 2.0 * mu / 3.0
+    e = 0.0
+    for c in range(n_owned):
+        sxx = stress[c, 0]
+        syy = stress[c, 1]
+        szz = stress[c, 2]
+        sxy = stress[c, 3]
+        p = -(sxx + syy + szz) / 3.0
+        dxx = sxx + p
+        dyy = syy + p
+        dzz = szz + p
+        e += area[c] * (p * p / (2.0 * K) + (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy) / (4.0 * mu))
+    return e
+
+
+@jit
+def kick(v, force, inv_mass, dt):
+    """v^{n+1/2} = v^{n-1/2} + dt M^{-1} f^n (lumped mass, per dof)."""
+    for i in range(v.shape[0]):
+        v[i] += dt * inv_mass[i] * force[i]
+
+
+@jit
+def drift(u, v, dt):
+    """u^{n+1} = u^n + dt v^{n+1/2}."""
+    for i in range(u.shape[0]):
+        u[i] += dt * v[i]
+
+
+@jit
+def dashpot_kick(v, v_old, force, mass, damping, nodes, n_owned, dt):
+    """Lysmer-Kuhlemeyer dashpots, central in time (DESIGN.md 3):
+    (M/dt + C/2) v^{n+1/2} = (M/dt - C/2) v^{n-1/2} + f^n for each 2x2 nodal C.
+    Returns the energy absorbed in the step by the first n_owned nodes, dt * vbar . C vbar."""
+    absorbed = 0.0
+    for k in range(nodes.shape[0]):
+        n = nodes[k]
+        m = mass[2 * n] / dt
+        cxx = 0.5 * damping[k, 0, 0]
+        cxy = 0.5 * damping[k, 0, 1]
+        cyy = 0.5 * damping[k, 1, 1]
+        vx = v_old[k, 0]
+        vy = v_old[k, 1]
+        bx = (m - cxx) * vx - cxy * vy + force[2 * n]
+        by = -cxy * vx + (m - cyy) * vy + force[2 * n + 1]
+        a11 = m + cxx
+        a22 = m + cyy
+        det = a11 * a22 - cxy * cxy
+        nx = (a22 * bx - cxy * by) / det
+        ny = (a11 * by - cxy * bx) / det
+        v[2 * n] = nx
+        v[2 * n + 1] = ny
+        if k >= n_owned:
+            continue
+        mx = 0.5 * (nx + vx)
+        my = 0.5 * (ny + vy)
+        absorbed += dt * (damping[k, 0, 0] * mx * mx + 2.0 * damping[k, 0, 1] * mx * my + damping[k, 1, 1] * my * my)
+    return absorbed
+
+
+@jit
+def kinetic_energy(v_old, v_new, mass, n_owned_dofs):
+    """Leapfrog kinetic energy at step n: 1/2 sum m v^{n-1/2} v^{n+1/2} (owned dofs)."""
+    e = 0.0
+    for i in range(n_owned_dofs):
+        e += 0.5 * mass[i] * v_old[i] * v_new[i]
+    return e

@@ -1,0 +1,443 @@
+"""Explicit dynamic plane-strain solid on DOLFINx: the Wilkins scheme in FE nodal-force form.
+
+Vector P1 on triangles, lumped (row-sum) mass, central-difference leapfrog (DESIGN.md 3):
+``v^{n+1/2} = v^{n-1/2} + dt M^{-1} (f_ext - f_int)``, ``u^{n+1} = u^n + dt v^{n+1/2}``,
+with ``f_int`` the residual of ``inner(sigma, grad(w)) dx`` for a cellwise stress, evaluated
+by :mod:`continuum.kernels` over the owned cells and ghost-accumulated through DOLFINx.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from mpi4py import MPI
+
+from continuum import compat, kernels
+from continuum.loads import Absorbing, PointSource, PrescribedVelocity, Traction
+from continuum.materials import ArtificialViscosity, LinearElastic, WilkinsPlastic
+from continuum.mesh import TaggedMesh
+from continuum.receivers import locate
+
+
+class NonFiniteStateError(RuntimeError):
+    """The state became non-finite; the solver was rolled back to ``last_good_step``."""
+
+    def __init__(self, step: int, t: float, last_good_step: int, last_good_t: float):
+        self.step, self.t, self.last_good_step, self.last_good_t = step, t, last_good_step, last_good_t
+        super().__init__(f"non-finite state at step {step} (t = {t:.6g} s); state restored to the last "
+                         f"finite step {last_good_step} (t = {last_good_t:.6g} s)")
+
+
+class UnstableTimeStepError(ValueError):
+    pass
+
+
+@dataclass
+class EnergyLedger:
+    """Energy history [J per unit thickness]; ``total`` = kinetic + strain + dissipated - external work."""
+
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+    columns: tuple[str, ...] = ("t", "kinetic", "strain", "plastic", "viscous", "absorbed", "external_work", "total")
+
+    def array(self) -> np.ndarray:
+        return np.array(self.rows, dtype=float).reshape(-1, len(self.columns))
+
+    def column(self, name: str) -> np.ndarray:
+        return self.array()[:, self.columns.index(name)]
+
+    def relative_drift(self) -> float:
+        """max |total - total_0| / max(total energy scale) over the history."""
+        a = self.array()
+        scale = np.max(np.abs(a[:, 1:3]).sum(axis=1))
+        scale = max(scale, np.max(np.abs(a[:, 6])))
+        return float(np.max(np.abs(a[:, -1] - a[0, -1])) / scale) if scale > 0 else 0.0
+
+    def save_csv(self, path) -> None:
+        np.savetxt(path, self.array(), delimiter=",", header=",".join(self.columns), comments="")
+
+
+def _owned_facet_nodes(tm: TaggedMesh, facets: np.ndarray, vertex_node: np.ndarray,
+                       cell_nodes_all: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Owned facets of a group -> (node pairs (nf, 2), outward unit normals (nf, 2))."""
+    mesh = tm.mesh
+    tdim = mesh.topology.dim
+    n_owned = mesh.topology.index_map(tdim - 1).size_local
+    facets = facets[facets < n_owned]
+    f2v = compat.connectivity(mesh.topology, tdim - 1, 0)
+    f2c = mesh.topology.connectivity(tdim - 1, tdim)
+    pairs = vertex_node[f2v[facets]]
+    third = np.empty(len(facets), dtype=np.int32)
+    for k, f in enumerate(facets):
+        cell = f2c.links(f)[0]
+        nodes = cell_nodes_all[cell]
+        third[k] = nodes[~np.isin(nodes, pairs[k])][0]
+    return pairs, third
+
+
+class ExplicitSolid:
+    """Explicit dynamic solid on a tagged P1 triangle mesh.
+
+    Parameters: ``bcs`` (PrescribedVelocity / Fixed, Traction, Absorbing), ``sources``
+    (PointSource), ``viscosity`` (ArtificialViscosity, Wilkins material only), ``dt`` (refused
+    above the stable step ``cfl * min_cells(h) / c_p``, h the smallest triangle height).
+    A :class:`LinearElastic` material uses the stiffness fast path ``sigma = C eps(u)``; a
+    :class:`WilkinsPlastic` one the incremental Wilkins update (Jaumann rate, radial return).
+    """
+
+    def __init__(self, tm: TaggedMesh, material: LinearElastic, *, bcs: Sequence = (),
+                 sources: Sequence[PointSource] = (), viscosity: ArtificialViscosity | None = None,
+                 dt: float | None = None, cfl: float = 0.9, check_every: int = 50):
+        if tm.mesh.topology.dim != 2 or tm.mesh.topology.cell_name() != "triangle":
+            raise ValueError(f"ExplicitSolid needs a 2D triangle mesh, got {tm.mesh.topology.cell_name()}")
+        if not 0 < cfl <= 1:
+            raise ValueError(f"cfl must lie in (0, 1], got {cfl}")
+        if viscosity is not None and not isinstance(material, WilkinsPlastic):
+            raise ValueError("artificial viscosity needs the incremental Wilkins material (WilkinsPlastic)")
+        self.tm, self.material, self.viscosity = tm, material, viscosity
+        self.comm: MPI.Comm = tm.mesh.comm
+        mesh = tm.mesh
+        self.V = compat.vector_space(mesh, 1)
+        self.u = compat.dolfinx.fem.Function(self.V, name="displacement")
+        self.v = compat.dolfinx.fem.Function(self.V, name="velocity")
+        self._f = compat.dolfinx.fem.Function(self.V, name="force")
+        self.force = self._f.x.array
+        imap = self.V.dofmap.index_map
+        self.n_owned_nodes = imap.size_local
+        self.n_nodes = imap.size_local + imap.num_ghosts
+        self.n_owned_cells = mesh.topology.index_map(2).size_local
+        cell_nodes_all = compat.cell_dofs(self.V)
+        self.cell_nodes = np.ascontiguousarray(cell_nodes_all[: self.n_owned_cells])
+        self.node_xy = np.ascontiguousarray(self.V.tabulate_dof_coordinates()[:, :2])
+        self.area, self.grad, height = kernels.p1_geometry(self.cell_nodes, self.node_xy)
+        h_min = self.comm.allreduce(float(height.min()) if len(height) else math.inf, MPI.MIN)
+        self.h_min = h_min
+        self.dt_stable = cfl * h_min / material.c_p
+        if dt is None:
+            dt = self.dt_stable
+        elif not dt <= self.dt_stable:
+            raise UnstableTimeStepError(f"time step dt = {dt:.6g} s exceeds the stable step "
+                                        f"{self.dt_stable:.6g} s (cfl {cfl} x h_min {h_min:.6g} m / c_p {material.c_p:.6g} m/s)")
+        self.dt = float(dt)
+        self.mass = self._lumped_mass()
+        self.inv_mass = 1.0 / self.mass
+        self.stress = np.zeros((self.n_owned_cells, 4))
+        self.eps_p = np.zeros(self.n_owned_cells)
+        self.plastic_work = np.zeros(self.n_owned_cells)
+        self.viscous_work = np.zeros(self.n_owned_cells)
+        self.t, self.step_count = 0.0, 0
+        self.ledger = EnergyLedger()
+        self._absorbed = self._external_work = 0.0
+        self._vertex_node = self._vertex_to_node(cell_nodes_all)
+        self._cell_nodes_all = cell_nodes_all
+        self._setup_bcs(bcs)
+        self._setup_sources(sources)
+        self._receivers = None
+        self._record: list = []
+        self._ok_local, self._bad_step = True, -1
+        self.check_every = check_every
+        self._checkpoint()
+
+    # set-up -----------------------------------------------------------------------------
+    def _lumped_mass(self) -> np.ndarray:
+        """Row-sum mass m_a = int rho phi_a dx, assembled by DOLFINx, ghosts accumulated."""
+        ufl = compat.ufl
+        w = ufl.TestFunction(self.V)
+        one = compat.dolfinx.fem.Constant(self.tm.mesh, np.ones(2))
+        form = compat.compile_form(self.material.rho * ufl.inner(one, w) * ufl.dx)
+        m = compat.dolfinx.fem.Function(self.V)
+        compat.assemble_into(m, form)
+        return m.x.array.copy()
+
+    def _vertex_to_node(self, cell_nodes_all: np.ndarray) -> np.ndarray:
+        c2v = compat.connectivity(self.tm.mesh.topology, 2, 0)
+        n_vertices = self.tm.mesh.topology.index_map(0).size_local + self.tm.mesh.topology.index_map(0).num_ghosts
+        vertex_node = np.full(n_vertices, -1, dtype=np.int32)
+        vertex_node[c2v.ravel()] = cell_nodes_all[: len(c2v)].ravel()
+        return vertex_node
+
+    def _group_facets(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Owned facets of a group: node pairs, facet lengths, outward normals."""
+        self.tm.mesh.topology.create_connectivity(1, 2)
+        pairs, third = _owned_facet_nodes(self.tm, self.tm.facets(name), self._vertex_node, self._cell_nodes_all)
+        a, b = self.node_xy[pairs[:, 0]], self.node_xy[pairs[:, 1]]
+        tangent = b - a
+        length = np.linalg.norm(tangent, axis=1)
+        normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1) / np.maximum(length, 1e-300)[:, None]
+        flip = np.einsum("ij,ij->i", normal, self.node_xy[third] - a) > 0
+        normal[flip] *= -1
+        return pairs, length, normal
+
+    def _nodal_sum(self, pairs: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Half of each facet value to each of its two nodes, ghost-accumulated: (n_nodes,)."""
+        f = compat.dolfinx.fem.Function(self.V)
+        acc = np.zeros(self.n_nodes)
+        for k in (0, 1):
+            np.add.at(acc, pairs[:, k], 0.5 * values)
+        f.x.array[0::2] = acc
+        compat.scatter_add(f.x)
+        return f.x.array[0::2].copy()
+
+    def _ordered(self, nodes: np.ndarray) -> tuple[np.ndarray, int]:
+        """Nodes sorted owned first; returns (nodes, number owned)."""
+        nodes = np.unique(nodes).astype(np.int32)
+        owned = nodes[nodes < self.n_owned_nodes]
+        return np.concatenate([owned, nodes[nodes >= self.n_owned_nodes]]).astype(np.int32), len(owned)
+
+    def _setup_bcs(self, bcs: Sequence) -> None:
+        mat = self.material
+        self.prescribed: list[tuple[PrescribedVelocity, np.ndarray, int]] = []
+        self.tractions: list[tuple[Traction, np.ndarray, np.ndarray, int]] = []
+        damping = np.zeros((self.n_nodes, 2, 2))
+        absorbing = False
+        for bc in bcs:
+            pairs, length, normal = self._group_facets(bc.group)
+            if isinstance(bc, PrescribedVelocity):
+                mark = self._nodal_sum(pairs, np.ones(len(length)))
+                nodes, n_own = self._ordered(np.flatnonzero(mark > 0))
+                self._require_nonempty(bc.group, nodes)
+                self.prescribed.append((bc, nodes, n_own))
+            elif isinstance(bc, Traction):
+                weight = self._nodal_sum(pairs, length)
+                nodes, n_own = self._ordered(np.flatnonzero(weight > 0))
+                self._require_nonempty(bc.group, nodes)
+                self.tractions.append((bc, nodes, weight[nodes], n_own))
+            elif isinstance(bc, Absorbing):
+                absorbing = True
+                t = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
+                c = (mat.rho * mat.c_p * np.einsum("fi,fj->fij", normal, normal)
+                     + mat.rho * mat.c_s * np.einsum("fi,fj->fij", t, t)) * length[:, None, None]
+                for i, j in ((0, 0), (0, 1), (1, 1)):
+                    damping[:, i, j] += self._nodal_sum(pairs, c[:, i, j])
+            else:
+                raise TypeError(f"unknown boundary condition {bc!r}")
+        damping[:, 1, 0] = damping[:, 0, 1]
+        if absorbing:
+            nodes, n_own = self._ordered(np.flatnonzero(np.abs(damping).sum(axis=(1, 2)) > 0))
+        else:
+            nodes, n_own = np.zeros(0, np.int32), 0
+        self.damped_nodes, self.n_owned_damped = nodes, n_own
+        self.damping = np.ascontiguousarray(damping[nodes])
+
+    def _require_nonempty(self, group: str, nodes: np.ndarray) -> None:
+        if self.comm.allreduce(len(nodes), MPI.SUM) == 0:
+            raise ValueError(f"facet group {group!r} has no facets on the mesh")
+
+    def _setup_sources(self, sources: Sequence[PointSource]) -> None:
+        self.sources: list[tuple[PointSource, int, np.ndarray, bool]] = []
+        for src in sources:
+            p = np.asarray(src.point, dtype=float)[:2]
+            d = np.linalg.norm(self.node_xy - p, axis=1) if self.n_nodes else np.array([np.inf])
+            k = int(np.argmin(d))
+            dmin = self.comm.allreduce(float(d[k]), MPI.MIN)
+            if dmin > 1e-6 * self.h_min:
+                raise ValueError(f"point source at {tuple(p)} is not on a mesh node (nearest node at "
+                                 f"{dmin:.3g} m); put a gmsh point there")
+            node = k if d[k] <= 1e-6 * self.h_min else -1
+            self.sources.append((src, node, src.unit_direction(), 0 <= node < self.n_owned_nodes))
+
+    # receivers ---------------------------------------------------------------------------
+    def add_receivers(self, points) -> None:
+        """Record displacement u^n and velocity (v^{n-1/2} + v^{n+1/2})/2 at these points every step."""
+        self._receivers = locate(np.asarray(points, dtype=float), self.cell_nodes, self.node_xy, self.comm)
+        self._record = []
+
+    def seismogram(self) -> dict[str, np.ndarray]:
+        """{'t', 'points', 'u' (nr, nt, 2), 'v' (nr, nt, 2)} on every rank."""
+        rec = self._receivers
+        if rec is None:
+            raise RuntimeError("no receivers: call add_receivers(points) before run()")
+        nt, nr = len(self._record), len(rec.points)
+        t = np.array([r[0] for r in self._record])
+        local = np.zeros((2, nr, nt, 2))
+        if nt and len(rec.index):
+            local[0][rec.index] = np.stack([r[1] for r in self._record], axis=1)
+            local[1][rec.index] = np.stack([r[2] for r in self._record], axis=1)
+        total = np.zeros_like(local)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        return {"t": t, "points": rec.points.copy(), "u": total[0], "v": total[1]}
+
+    def save_seismogram(self, path) -> None:
+        data = self.seismogram()
+        if self.comm.rank == 0:
+            np.savez(path, **data)
+
+    # state --------------------------------------------------------------------------------
+    @property
+    def is_elastic(self) -> bool:
+        return not isinstance(self.material, WilkinsPlastic)
+
+    def set_initial_displacement(self, values: np.ndarray) -> None:
+        """u^0 from an (n_nodes, 2) array of nodal values (e.g. a function of ``node_xy``)."""
+        self.u.x.array[:] = np.asarray(values, dtype=float).reshape(-1)
+        mat = self.material
+        kernels.elastic_forces(self.u.x.array, self.cell_nodes, self.grad, self.area, mat.lam, mat.mu,
+                               self.stress, self.force)
+        compat.scatter_add(self._f.x)
+        self._checkpoint()
+
+    def _internal_forces(self) -> bool:
+        mat = self.material
+        if self.is_elastic:
+            ok = kernels.elastic_forces(self.u.x.array, self.cell_nodes, self.grad, self.area, mat.lam, mat.mu,
+                                        self.stress, self.force)
+        else:
+            visc = self.viscosity or ArtificialViscosity(0.0, 0.0)
+            ok = kernels.wilkins_update(self.v.x.array, self.dt, self.cell_nodes, self.grad, self.area,
+                                        mat.lam, mat.mu, mat.rho, mat.c_p, mat.yield_stress, mat.hardening,
+                                        visc.c_quad, visc.c_lin, self.stress, self.eps_p, self.plastic_work,
+                                        self.viscous_work, self.force, True)
+        compat.scatter_add(self._f.x)
+        return ok
+
+    def _external(self, t: float) -> list[tuple[np.ndarray, np.ndarray, int]]:
+        """External nodal forces at t as (dofs, values, n_owned) blocks, added to ``force``."""
+        blocks = []
+        for src, node, direction, _owned in self.sources:
+            if node >= 0:
+                dofs = np.array([2 * node, 2 * node + 1])
+                blocks.append((dofs, src.amplitude * src.wavelet(t) * direction, 2 if node < self.n_owned_nodes else 0))
+        for bc, nodes, weight, n_own in self.tractions:
+            tx, ty = bc.value(t)
+            dofs = np.stack([2 * nodes, 2 * nodes + 1], axis=1).ravel()
+            blocks.append((dofs, np.stack([weight * tx, weight * ty], axis=1).ravel(), 2 * n_own))
+        return blocks
+
+    def _checkpoint(self) -> None:
+        self._good = (self.t, self.step_count, self.u.x.array.copy(), self.v.x.array.copy(), self.force.copy(),
+                      self.stress.copy(), self.eps_p.copy(), self.plastic_work.copy(), self.viscous_work.copy(),
+                      self._absorbed, self._external_work, len(self.ledger.rows), len(self._record))
+
+    def _restore(self) -> None:
+        (self.t, self.step_count, u, v, f, s, e, w, q, self._absorbed, self._external_work,
+         n_ledger, n_rec) = self._good
+        self.u.x.array[:], self.v.x.array[:], self.force[:] = u, v, f
+        self.stress[:], self.eps_p[:], self.plastic_work[:], self.viscous_work[:] = s, e, w, q
+        del self.ledger.rows[n_ledger:]
+        del self._record[n_rec:]
+
+    # time stepping -----------------------------------------------------------------------
+    def step(self, record_energy: bool = False) -> None:
+        """One leapfrog step t_n -> t_{n+1} (DESIGN.md 3); energy ledger row at t_n if asked."""
+        dt, t = self.dt, self.t
+        v = self.v.x.array
+        f = self.force
+        ext = self._external(t)
+        for dofs, vals, _ in ext:
+            f[dofs] += vals
+        v_old = v.copy() if (record_energy or self._receivers is not None) else None
+        damped_old = v.reshape(-1, 2)[self.damped_nodes].copy()
+        pres_old = [v.reshape(-1, 2)[nodes].copy() for _, nodes, _ in self.prescribed]
+        ext_old = [v[dofs] for dofs, _, _ in ext]
+        kernels.kick(v, f, self.inv_mass, dt)
+        if len(self.damped_nodes):
+            self._absorbed += kernels.dashpot_kick(v, damped_old, f, self.mass, self.damping, self.damped_nodes,
+                                                   self.n_owned_damped, dt)
+        work = 0.0
+        for (bc, nodes, n_own), old in zip(self.prescribed, pres_old):
+            vn = v.reshape(-1, 2)
+            for c in bc.components:
+                target = bc.at(t + 0.5 * dt)
+                dofs = 2 * nodes[:n_own] + c
+                reaction = self.mass[dofs] * (target - old[:n_own, c]) / dt - f[dofs]
+                work += float(np.sum(reaction * (target + old[:n_own, c]))) * 0.5 * dt
+                vn[nodes, c] = target
+        for (dofs, vals, n_own), old in zip(ext, ext_old):
+            work += 0.5 * dt * float(np.sum(vals[:n_own] * (v[dofs[:n_own]] + old[:n_own])))
+        self._external_work += work
+        if self._receivers is not None:
+            rec = self._receivers
+            self._record.append((t, rec.sample(self.u.x.array), 0.5 * (rec.sample(v) + rec.sample(v_old))))
+        if record_energy:
+            self._ledger_row(t, v_old, v)
+        kernels.drift(self.u.x.array, v, dt)
+        ok = self._internal_forces()
+        self.t = t + dt
+        self.step_count += 1
+        if not ok and self._ok_local:
+            self._ok_local, self._bad_step = False, self.step_count
+        if self.step_count % self.check_every == 0:
+            self.check_finite()
+
+    def check_finite(self) -> None:
+        """Collective: raise NonFiniteStateError (after rolling back) if any rank went non-finite."""
+        bad = self.comm.allreduce(self._bad_step if not self._ok_local else 2**62, MPI.MIN)
+        if bad < 2**62:
+            t_bad = bad * self.dt
+            self._restore()
+            self._ok_local, self._bad_step = True, -1
+            raise NonFiniteStateError(bad, t_bad, self.step_count, self.t)
+        self._checkpoint()
+
+    def _ledger_row(self, t: float, v_old: np.ndarray, v_new: np.ndarray) -> None:
+        mat, comm = self.material, self.comm
+        n_dofs = 2 * self.n_owned_nodes
+        local = np.array([
+            kernels.kinetic_energy(v_old, v_new, self.mass, n_dofs),
+            kernels.strain_energy(self.stress, self.area, mat.lam, mat.mu, self.n_owned_cells),
+            float(self.plastic_work.sum()), float(self.viscous_work.sum()), self._absorbed, self._external_work])
+        glob = np.zeros_like(local)
+        comm.Allreduce(local, glob, op=MPI.SUM)
+        total = glob[0] + glob[1] + glob[2] + glob[3] + glob[4] - glob[5]
+        self.ledger.rows.append((t, *glob, total))
+
+    def run(self, t_end: float, *, energy_every: int = 10, callback=None, callback_every: int = 0,
+            progress: bool = False) -> None:
+        """Advance to ``t_end``; energy row every ``energy_every`` steps; ``callback(self)`` hook."""
+        n_steps = int(math.ceil((t_end - self.t) / self.dt - 1e-9))
+        bar = _Progress(n_steps, enabled=progress and self.comm.rank == 0)
+        for k in range(n_steps):
+            self.step(record_energy=energy_every > 0 and self.step_count % energy_every == 0)
+            if callback is not None and callback_every and self.step_count % callback_every == 0:
+                callback(self)
+            bar.update(k + 1)
+        self.check_finite()
+        bar.close()
+
+    # diagnostics ---------------------------------------------------------------------------
+    def max_frequency(self, iterations: int = 200, seed: int = 0) -> float:
+        """Largest omega of M^{-1} K by power iteration (elastic), for the true stability limit 2/omega."""
+        mat = self.material
+        rng = np.random.default_rng(seed + self.comm.rank)
+        x = compat.dolfinx.fem.Function(self.V)
+        x.x.array[:] = rng.standard_normal(x.x.array.size)
+        compat.scatter_forward(x.x)
+        out = np.zeros_like(self.force)
+        stress = np.zeros_like(self.stress)
+        lam_max = 0.0
+        g = compat.dolfinx.fem.Function(self.V)
+        for _ in range(iterations):
+            kernels.elastic_forces(x.x.array, self.cell_nodes, self.grad, self.area, mat.lam, mat.mu, stress, g.x.array)
+            compat.scatter_add(g.x)
+            y = -g.x.array * self.inv_mass
+            n = 2 * self.n_owned_nodes
+            num = self.comm.allreduce(float(np.dot(x.x.array[:n], (y * self.mass)[:n])), MPI.SUM)
+            den = self.comm.allreduce(float(np.dot(x.x.array[:n], (x.x.array * self.mass)[:n])), MPI.SUM)
+            lam_max = num / den
+            norm = math.sqrt(self.comm.allreduce(float(np.dot(y[:n], y[:n])), MPI.SUM))
+            x.x.array[:] = y / norm
+        return math.sqrt(lam_max)
+
+
+class _Progress:
+    """Minimal text progress bar on stderr (rank 0)."""
+
+    def __init__(self, total: int, enabled: bool):
+        import sys
+        self.total, self.enabled, self.stream, self.last = max(total, 1), enabled, sys.stderr, -1
+
+    def update(self, k: int) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * k / self.total)
+        if pct != self.last:
+            self.last = pct
+            bar = "#" * (pct // 4)
+            self.stream.write(f"\r[{bar:<25s}] {pct:3d}% step {k}/{self.total}")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()

@@ -1,0 +1,120 @@
+"""gmsh builders for the verification geometries; each returns a :class:`TaggedMesh`.
+
+Physical groups: the surface is ``domain``; the sides are ``bottom``, ``right``, ``top``,
+``left``. Geometry is built on rank 0 and distributed by DOLFINx.
+"""
+from __future__ import annotations
+
+import gmsh
+from mpi4py import MPI
+
+from continuum.mesh import TaggedMesh, from_gmsh_model
+
+_GMSH_READY = False
+
+
+def _start(name: str) -> None:
+    global _GMSH_READY
+    if not _GMSH_READY:
+        gmsh.initialize()
+        _GMSH_READY = True
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.clear()
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 1)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 1)
+    gmsh.option.setNumber("Mesh.Algorithm", 6)
+    gmsh.model.add(name)
+
+
+def _finish(comm: MPI.Comm) -> TaggedMesh:
+    if comm.rank == 0:
+        gmsh.model.mesh.generate(2)
+    tm = from_gmsh_model(gmsh.model, comm, 0, gdim=2)
+    gmsh.clear()
+    return tm
+
+
+def _box(x0: float, y0: float, x1: float, y1: float, h: float, top_points: list[float]) -> dict[str, list[int]]:
+    """Rectangle by the built-in kernel; the top side is split at ``top_points`` (x values)."""
+    geo = gmsh.model.geo
+    p_bl, p_br = geo.addPoint(x0, y0, 0, h), geo.addPoint(x1, y0, 0, h)
+    tops = [geo.addPoint(x1, y1, 0, h)]
+    for x in sorted(top_points, reverse=True):
+        if not x0 < x < x1:
+            raise ValueError(f"top point x={x} is not inside the top side ({x0}, {x1})")
+        tops.append(geo.addPoint(x, y1, 0, h))
+    tops.append(geo.addPoint(x0, y1, 0, h))
+    bottom = [geo.addLine(p_bl, p_br)]
+    right = [geo.addLine(p_br, tops[0])]
+    top = [geo.addLine(a, b) for a, b in zip(tops[:-1], tops[1:])]
+    left = [geo.addLine(tops[-1], p_bl)]
+    loop = geo.addCurveLoop(bottom + right + top + left)
+    surface = geo.addPlaneSurface([loop])
+    geo.synchronize()
+    sides = {"bottom": bottom, "right": right, "top": top, "left": left}
+    for name, curves in sides.items():
+        _physical(1, curves, name)
+    _physical(2, [surface], "domain")
+    return sides
+
+
+def rectangle(lx: float, ly: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
+              origin: tuple[float, float] = (0.0, 0.0)) -> TaggedMesh:
+    """Rectangle [x0, x0+lx] x [y0, y0+ly], triangles of size ``h``, four sides tagged."""
+    _check_sizes(lx=lx, ly=ly, h=h)
+    _start("rectangle")
+    if comm.rank == 0:
+        _box(origin[0], origin[1], origin[0] + lx, origin[1] + ly, h, [])
+    return _finish(comm)
+
+
+def strip(length: float, width: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD) -> TaggedMesh:
+    """Long strip [0, length] x [0, width] for plane-wave tests (``left`` is the source side)."""
+    if length < 4 * width:
+        raise ValueError(f"strip length {length} should be at least 4x its width {width}")
+    return rectangle(length, width, h, comm)
+
+
+def half_space(width: float, depth: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
+               source_x: float = 0.0, refine_radius: float = 0.0, refine_factor: float = 1.0) -> TaggedMesh:
+    """Block [-width/2, width/2] x [-depth, 0] with a mesh node at the surface source (source_x, 0).
+
+    Within ``refine_radius`` of the source the element size is ``h / refine_factor``
+    (a gmsh Distance + Threshold field), growing back to ``h`` over another radius.
+    """
+    _check_sizes(width=width, depth=depth, h=h)
+    if refine_factor < 1.0:
+        raise ValueError(f"refine_factor must be >= 1, got {refine_factor}")
+    _start("half_space")
+    if comm.rank == 0:
+        geo_h = h / refine_factor if refine_radius > 0 else h
+        _box(-width / 2, -depth, width / 2, 0.0, h, [source_x])
+        if refine_radius > 0 and refine_factor > 1:
+            src = [tag for dim, tag in gmsh.model.getEntities(0)
+                   if abs(gmsh.model.getValue(0, tag, [])[0] - source_x) < 1e-12 * width
+                   and abs(gmsh.model.getValue(0, tag, [])[1]) < 1e-12 * width]
+            f_dist = gmsh.model.mesh.field.add("Distance")
+            gmsh.model.mesh.field.setNumbers(f_dist, "PointsList", src)
+            f_thr = gmsh.model.mesh.field.add("Threshold")
+            gmsh.model.mesh.field.setNumber(f_thr, "InField", f_dist)
+            gmsh.model.mesh.field.setNumber(f_thr, "SizeMin", geo_h)
+            gmsh.model.mesh.field.setNumber(f_thr, "SizeMax", h)
+            gmsh.model.mesh.field.setNumber(f_thr, "DistMin", refine_radius)
+            gmsh.model.mesh.field.setNumber(f_thr, "DistMax", 2 * refine_radius)
+            gmsh.model.mesh.field.setAsBackgroundMesh(f_thr)
+            gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+            gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    return _finish(comm)
+
+
+def _physical(dim: int, entities: list[int], name: str) -> int:
+    """Named physical group (gmsh 4.8 has no ``name=`` keyword)."""
+    tag = gmsh.model.addPhysicalGroup(dim, entities)
+    gmsh.model.setPhysicalName(dim, tag, name)
+    return tag
+
+
+def _check_sizes(**sizes: float) -> None:
+    for name, value in sizes.items():
+        if not value > 0:
+            raise ValueError(f"{name} must be > 0, got {value}")
