@@ -1,0 +1,1 @@
+"""Explicit dynamic finite-element continuum on DOLFINx (never imports discrete/)."""
