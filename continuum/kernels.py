@@ -205,8 +205,10 @@ def drift(u, v, dt):
 def dashpot_kick(v, v_old, force, mass, damping, nodes, n_owned, dt):
     """Lysmer-Kuhlemeyer dashpots, central in time (DESIGN.md 3):
     (M/dt + C/2) v^{n+1/2} = (M/dt - C/2) v^{n-1/2} + f^n for each 2x2 nodal C.
-    Returns the energy absorbed in the step by the first n_owned nodes, dt * vbar . C vbar."""
-    absorbed = 0.0
+    Returns the energy absorbed by the first n_owned nodes, dt vbar . C vbar, split into the
+    halves dt/2 vbar . C v^{n-1/2} and dt/2 vbar . C v^{n+1/2} (the energy ledger at t_n takes the first)."""
+    absorbed_old = 0.0
+    absorbed_new = 0.0
     for k in range(nodes.shape[0]):
         n = nodes[k]
         m = mass[2 * n] / dt
@@ -228,8 +230,11 @@ def dashpot_kick(v, v_old, force, mass, damping, nodes, n_owned, dt):
             continue
         mx = 0.5 * (nx + vx)
         my = 0.5 * (ny + vy)
-        absorbed += dt * (damping[k, 0, 0] * mx * mx + 2.0 * damping[k, 0, 1] * mx * my + damping[k, 1, 1] * my * my)
-    return absorbed
+        fx = damping[k, 0, 0] * mx + damping[k, 0, 1] * my
+        fy = damping[k, 0, 1] * mx + damping[k, 1, 1] * my
+        absorbed_old += 0.5 * dt * (fx * vx + fy * vy)
+        absorbed_new += 0.5 * dt * (fx * nx + fy * ny)
+    return absorbed_old, absorbed_new
 
 
 @jit

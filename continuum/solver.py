@@ -331,26 +331,32 @@ class ExplicitSolid:
         pres_old = [v.reshape(-1, 2)[nodes].copy() for _, nodes, _ in self.prescribed]
         ext_old = [v[dofs] for dofs, _, _ in ext]
         kernels.kick(v, f, self.inv_mass, dt)
+        absorbed_old = absorbed_new = 0.0
         if len(self.damped_nodes):
-            self._absorbed += kernels.dashpot_kick(v, damped_old, f, self.mass, self.damping, self.damped_nodes,
-                                                   self.n_owned_damped, dt)
-        work = 0.0
+            absorbed_old, absorbed_new = kernels.dashpot_kick(v, damped_old, f, self.mass, self.damping,
+                                                              self.damped_nodes, self.n_owned_damped, dt)
+        work_old = work_new = 0.0
         for (bc, nodes, n_own), old in zip(self.prescribed, pres_old):
             vn = v.reshape(-1, 2)
+            target = bc.at(t + 0.5 * dt)
             for c in bc.components:
-                target = bc.at(t + 0.5 * dt)
                 dofs = 2 * nodes[:n_own] + c
                 reaction = self.mass[dofs] * (target - old[:n_own, c]) / dt - f[dofs]
-                work += float(np.sum(reaction * (target + old[:n_own, c]))) * 0.5 * dt
+                work_old += 0.5 * dt * float(np.sum(reaction * old[:n_own, c]))
+                work_new += 0.5 * dt * float(np.sum(reaction * target))
                 vn[nodes, c] = target
         for (dofs, vals, n_own), old in zip(ext, ext_old):
-            work += 0.5 * dt * float(np.sum(vals[:n_own] * (v[dofs[:n_own]] + old[:n_own])))
-        self._external_work += work
+            work_old += 0.5 * dt * float(np.sum(vals[:n_own] * old[:n_own]))
+            work_new += 0.5 * dt * float(np.sum(vals[:n_own] * v[dofs[:n_own]]))
+        self._external_work += work_old
+        self._absorbed += absorbed_old
         if self._receivers is not None:
             rec = self._receivers
             self._record.append((t, rec.sample(self.u.x.array), 0.5 * (rec.sample(v) + rec.sample(v_old))))
         if record_energy:
             self._ledger_row(t, v_old, v)
+        self._external_work += work_new
+        self._absorbed += absorbed_new
         kernels.drift(self.u.x.array, v, dt)
         ok = self._internal_forces()
         self.t = t + dt

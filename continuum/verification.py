@@ -189,8 +189,194 @@ def fe_plastic(quick: bool = False, out: Path | None = None) -> dict:
     return _report("fe-plastic", params, metrics, tol, all(metrics[k] <= v for k, v in tol.items()))
 
 
+LAMB_FULL = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0, 500.0, 600.0], "per_wavelength": [20, 40]}
+LAMB_QUICK = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0], "per_wavelength": [14, 28]}
+
+
+def lamb_domain(f0: float, offsets: list[float], mat: LinearElastic = ROCK) -> dict:
+    """Window and block size such that no boundary reflection reaches a receiver in the window."""
+    from continuum.analytic import rayleigh_speed
+
+    c_r = rayleigh_speed(mat.c_p, mat.c_s)
+    delay = 1.2 / f0
+    t_end = max(offsets) / c_r + delay + 1.5 / f0
+    reach = mat.c_p * t_end
+    half_width = 1.05 * (reach + max(offsets)) / 2.0
+    depth = 1.05 * math.sqrt(max((reach / 2.0) ** 2 - (max(offsets) / 2.0) ** 2, 0.0))
+    return {"t_end": t_end, "half_width": half_width, "depth": depth, "c_r": c_r, "delay": delay}
+
+
+def lamb_run(h: float, f0: float, offsets: list[float], snapshot: float | None = None,
+             mat: LinearElastic = ROCK, amplitude: float = 1e6) -> tuple[dict, dict, dict]:
+    """FE Lamb problem: vertical Ricker line load at (0, 0) pushing into the half-space y < 0,
+    absorbing sides and bottom; returns (seismogram, params, snapshot cells/values or {})."""
+    from meshes.builders import half_space
+
+    dom = lamb_domain(f0, offsets, mat)
+    tm = half_space(2 * dom["half_width"], dom["depth"], h)
+    wavelet = Ricker(f0)
+    source = PointSource((0.0, 0.0), (0.0, -1.0), amplitude, wavelet)
+    solver = ExplicitSolid(tm, mat, bcs=[Absorbing("left"), Absorbing("right"), Absorbing("bottom")],
+                           sources=[source])
+    points = [(a, 0.0) for a in offsets]
+    solver.add_receivers(points)
+    snap: dict = {}
+    if snapshot is not None:
+        from continuum.output import gather_cells
+        solver.run(snapshot, energy_every=50)
+        g = gather_cells(solver, solver.v.x.array[1::2])
+        if g is not None:
+            snap = {"t": solver.t, "cells": g[0], "v_y": g[1]}
+    solver.run(dom["t_end"], energy_every=50)
+    seis = solver.seismogram()
+    params = {"material": mat.as_dict(), "source": source.as_dict(), "receivers": points,
+              "domain": {"half_width": dom["half_width"], "depth": dom["depth"]}, "t_end": dom["t_end"],
+              "boundaries": {"left": "absorbing", "right": "absorbing", "bottom": "absorbing", "top": "free"},
+              **_mesh_params(solver, h), "energy_drift": solver.ledger.relative_drift()}
+    return seis, params, snap
+
+
+def lamb_picks(t: np.ndarray, offsets: np.ndarray, ux: np.ndarray, uz: np.ndarray, f0: float,
+               mat: LinearElastic, c_r: float) -> dict:
+    """P speed from 10%-onsets of u_x in the P window; Rayleigh speed from cross-correlation
+    delays of u_z in the Rayleigh windows (|t - delay - a/c_R| < 1.5/f0) against the nearest receiver."""
+    delay = 1.2 / f0
+    dt = t[1] - t[0]
+    p_times, r_delays = [], []
+    windows = [np.abs(t - delay - a / c_r) < 1.5 / f0 for a in offsets]
+    for r, a in enumerate(offsets):
+        p_window = t < a / mat.c_s + delay - 0.8 / f0
+        ref = np.max(np.abs(ux[r][p_window]))
+        p_times.append(analysis.onset_time(t, ux[r], 0.1, ref))
+        r_delays.append(analysis.cross_correlation_delay(np.where(windows[0], uz[0], 0.0),
+                                                         np.where(windows[r], uz[r], 0.0), dt))
+    return {"c_p": analysis.fit_speed(offsets, np.array(p_times)),
+            "c_r": analysis.fit_speed(offsets, np.array(r_delays))}
+
+
+def fe_lamb(quick: bool = False, out: Path | None = None) -> dict:
+    """Lamb's problem: P and Rayleigh speeds within 2%, surface waveforms vs the analytic solution
+    converging at second order (misfit ratio >= 3 from h to h/2, <= 6% on the finer mesh)."""
+    from continuum.analytic import lamb_surface_displacement, rayleigh_speed
+
+    cfg = LAMB_QUICK if quick else LAMB_FULL
+    mat, f0 = ROCK, cfg["f0"]
+    offsets = np.array(cfg["offsets"])
+    lam_s = mat.c_s / f0
+    amplitude = 1e6
+    runs, analytic = [], None
+    c_r = rayleigh_speed(mat.c_p, mat.c_s)
+    for k, n in enumerate(cfg["per_wavelength"]):
+        last = k == len(cfg["per_wavelength"]) - 1
+        snap_t = 0.6 * lamb_domain(f0, list(offsets))["t_end"] if (last and out is not None) else None
+        seis, params, snap = lamb_run(lam_s / n, f0, list(offsets), snapshot=snap_t, amplitude=amplitude)
+        if analytic is None or len(analytic[0][0]) != len(seis["t"]):
+            ux_a, uz_a = lamb_surface_displacement(offsets, seis["t"], rho=mat.rho, c_p=mat.c_p, c_s=mat.c_s,
+                                                   amplitude=amplitude, f0=f0, t0=1.2 / f0)
+            analytic = (ux_a, -uz_a)
+        ux_a, uy_a = analytic
+        mis_x = [analysis.relative_l2(seis["u"][r, :, 0], ux_a[r]) for r in range(len(offsets))]
+        mis_y = [analysis.relative_l2(seis["u"][r, :, 1], uy_a[r]) for r in range(len(offsets))]
+        picks = lamb_picks(seis["t"], offsets, seis["u"][:, :, 0], -seis["u"][:, :, 1], f0, mat, c_r)
+        runs.append({"per_wavelength": n, "params": params, "misfit_ux": mis_x, "misfit_uy": mis_y,
+                     "picks": picks, "seis": seis, "snap": snap})
+    fine, coarse = runs[-1], runs[0]
+    ux_a, uy_a = analytic
+    picks_an = lamb_picks(fine["seis"]["t"], offsets, ux_a, -uy_a, f0, mat, c_r)
+    ratio_x = [c / f for c, f in zip(coarse["misfit_ux"], fine["misfit_ux"])]
+    ratio_y = [c / f for c, f in zip(coarse["misfit_uy"], fine["misfit_uy"])]
+    metrics = {
+        "c_p_measured": fine["picks"]["c_p"], "c_p_analytic": mat.c_p,
+        "c_p_rel_error": abs(fine["picks"]["c_p"] - mat.c_p) / mat.c_p,
+        "c_r_measured": fine["picks"]["c_r"], "c_r_analytic": c_r,
+        "c_r_rel_error": abs(fine["picks"]["c_r"] - c_r) / c_r,
+        "c_r_over_c_s": c_r / mat.c_s,
+        "pick_on_analytic_c_p_rel_error": abs(picks_an["c_p"] - mat.c_p) / mat.c_p,
+        "pick_on_analytic_c_r_rel_error": abs(picks_an["c_r"] - c_r) / c_r,
+        "misfit_fine_max": max(fine["misfit_ux"] + fine["misfit_uy"]),
+        "misfit_coarse_max": max(coarse["misfit_ux"] + coarse["misfit_uy"]),
+        "convergence_ratio_min": min(ratio_x + ratio_y),
+        "misfit_ux": {str(r["per_wavelength"]): r["misfit_ux"] for r in runs},
+        "misfit_uy": {str(r["per_wavelength"]): r["misfit_uy"] for r in runs},
+        "ratio_ux": ratio_x, "ratio_uy": ratio_y,
+        "energy_drift_fine": fine["params"]["energy_drift"],
+    }
+    tol = {"c_p_rel_error": 0.02, "c_r_rel_error": 0.02, "misfit_fine_max": 0.06 if not quick else 0.10,
+           "convergence_ratio_min": 3.0}
+    passed = (metrics["c_p_rel_error"] <= tol["c_p_rel_error"] and metrics["c_r_rel_error"] <= tol["c_r_rel_error"]
+              and metrics["misfit_fine_max"] <= tol["misfit_fine_max"]
+              and metrics["convergence_ratio_min"] >= tol["convergence_ratio_min"])
+    params = {"offsets": list(offsets), "per_s_wavelength": cfg["per_wavelength"], "f0": f0,
+              "runs": [r["params"] for r in runs]}
+    if out is not None and MPI.COMM_WORLD.rank == 0:
+        _lamb_outputs(out, fine, analytic, offsets)
+    return _report("fe-lamb", params, metrics, tol, passed)
+
+
+def _lamb_outputs(out: Path, run: dict, analytic: tuple, offsets: np.ndarray) -> None:
+    from continuum.output import plot_field, plot_seismograms
+
+    out.mkdir(parents=True, exist_ok=True)
+    seis = run["seis"]
+    np.savez(out / "seismograms.npz", **seis)
+    ref = np.stack(analytic, axis=-1)
+    plot_seismograms(seis["t"], offsets, {"FE": seis["u"], "analytic": ref}, out / "seismograms.png",
+                     f"Lamb's problem, surface displacement ({run['per_wavelength']} elements per S wavelength)")
+    snap = run["snap"]
+    if snap:
+        vmax = np.max(np.abs(snap["v_y"]))
+        plot_field(snap["cells"], snap["v_y"], out / "wavefield.png",
+                   f"vertical velocity at t = {snap['t']:.3f} s (P, S, head and Rayleigh waves)", "v_y [m/s]",
+                   clip=0.25 * vmax)
+
+
+def mpirun(n: int, code: str, timeout: float = 1200.0) -> subprocess.CompletedProcess:
+    """Run ``python -c code`` under ``mpirun -n n`` in a clean environment (no parent MPI singleton)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    cmd = ["mpirun", "-n", str(n), sys.executable, "-c", code]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def lamb_seismogram_to_file(path: str, per_wavelength: int) -> None:
+    """Quick Lamb run written to ``path`` (.npz) by rank 0; used by the 1-vs-2-rank check."""
+    cfg = LAMB_QUICK
+    seis, _, _ = lamb_run(ROCK.c_s / cfg["f0"] / per_wavelength, cfg["f0"], cfg["offsets"])
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, **seis)
+
+
+def fe_mpi(quick: bool = False, out: Path | None = None) -> dict:
+    """The fe-lamb quick run on 1 and 2 MPI ranks gives the same seismograms (relative difference < 1e-10)."""
+    n = LAMB_QUICK["per_wavelength"][0]
+    results, logs = {}, {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for ranks in (1, 2):
+            path = os.path.join(tmp, f"seis_{ranks}.npz")
+            proc = mpirun(ranks, f"from continuum.verification import lamb_seismogram_to_file as f; f({path!r}, {n})")
+            logs[ranks] = proc.returncode
+            if proc.returncode != 0:
+                raise RuntimeError(f"mpirun -n {ranks} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+            with np.load(path) as d:
+                results[ranks] = {k: d[k] for k in d.files}
+    u1, u2 = results[1]["u"], results[2]["u"]
+    v1, v2 = results[1]["v"], results[2]["v"]
+    diff_u = float(np.max(np.abs(u1 - u2)) / np.max(np.abs(u1)))
+    diff_v = float(np.max(np.abs(v1 - v2)) / np.max(np.abs(v1)))
+    metrics = {"rel_diff_u": diff_u, "rel_diff_v": diff_v, "samples": int(u1.shape[1]),
+               "same_times": bool(np.array_equal(results[1]["t"], results[2]["t"]))}
+    tol = {"rel_diff_u": 1e-10, "rel_diff_v": 1e-10}
+    params = {"run": "fe-lamb quick", "per_s_wavelength": n, "offsets": LAMB_QUICK["offsets"], "ranks": [1, 2]}
+    passed = diff_u < tol["rel_diff_u"] and diff_v < tol["rel_diff_v"] and metrics["same_times"]
+    return _report("fe-mpi", params, metrics, tol, passed)
+
+
 CASES = {
     "fe-wave-speed": fe_wave_speed,
     "fe-energy": fe_energy,
     "fe-plastic": fe_plastic,
+    "fe-lamb": fe_lamb,
+    "fe-mpi": fe_mpi,
 }
