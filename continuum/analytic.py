@@ -134,18 +134,33 @@ def lamb_surface_kernel(
     k: ArrayLike, w: ArrayLike, *, rho: float, c_p: float, c_s: float
 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """Surface response per unit load spectrum, (u_x, u_z)(k, w) / P(w) (module docstring);
-    k and w broadcast, w may be complex (Im w <= 0)."""
+    k and w broadcast, w may be complex (Im w <= 0).
+
+    For |k| > 2 |k_s| the cancelling differences are rationalised, with g = c_s^2/c_p^2 and a = 2k^2:
+    R = k_s^2 N / D, N = 2a^3 (g - 1) + 2a^2 k_s^2 (3 - 2g) - 4a k_s^4 + k_s^6,
+    D = (2k^2 - k_s^2)^2 + 4k^2 nu_p nu_s, (2k^2 - k_s^2) - 2 nu_p nu_s
+    = k_s^2 (4g k^2 + (1 - 4g) k_s^2) / ((2k^2 - k_s^2) + 2 nu_p nu_s).
+    """
     _, mu = _lame(rho, c_p, c_s)
     k = np.asarray(k, dtype=float)
     w = np.asarray(w, dtype=complex)
+    g = (c_s / c_p) ** 2
     k2 = k * k
     ks2 = (w / c_s) ** 2
-    nu_p = np.sqrt(k2 - (w / c_p) ** 2)
+    nu_p = np.sqrt(k2 - g * ks2)
     nu_s = np.sqrt(k2 - ks2)
     s = 2.0 * k2 - ks2
     nn = nu_p * nu_s
-    mr = mu * (s * s - 4.0 * k2 * nn)
-    return 1j * k * (s - 2.0 * nn) / mr, -ks2 * nu_p / mr
+    far = k2 > 4.0 * np.abs(ks2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mr = mu * (s * s - 4.0 * k2 * nn)
+        near_x, near_z = 1j * k * (s - 2.0 * nn) / mr, -ks2 * nu_p / mr
+        a = 2.0 * k2
+        md = mu * (2.0 * a**3 * (g - 1.0) + 2.0 * a * a * ks2 * (3.0 - 2.0 * g) - 4.0 * a * ks2**2 + ks2**3)
+        d = s * s + 4.0 * k2 * nn
+        far_x = 1j * k * (4.0 * g * k2 + (1.0 - 4.0 * g) * ks2) * d / (md * (s + 2.0 * nn))
+        far_z = -nu_p * d / md
+    return np.where(far, far_x, near_x), np.where(far, far_z, near_z)
 
 
 def flamant_surface_displacement(

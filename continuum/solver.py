@@ -79,7 +79,8 @@ def _owned_facet_nodes(tm: TaggedMesh, facets: np.ndarray, vertex_node: np.ndarr
 class ExplicitSolid:
     """Explicit dynamic solid on a tagged P1 triangle mesh.
 
-    Parameters: ``bcs`` (PrescribedVelocity / Fixed, Traction, Absorbing), ``sources``
+    Parameters: ``bcs`` (PrescribedVelocity / Fixed, Traction, Absorbing; where prescribed
+    velocities overlap the last one wins, and a dashpot acts only on unconstrained components), ``sources``
     (PointSource), ``viscosity`` (ArtificialViscosity, Wilkins material only), ``dt`` (refused
     above the stable step ``cfl * min_cells(h) / c_p``, h the smallest triangle height).
     A :class:`LinearElastic` material uses the stiffness fast path ``sigma = C eps(u)``; a
@@ -188,6 +189,8 @@ class ExplicitSolid:
     def _setup_bcs(self, bcs: Sequence) -> None:
         mat = self.material
         self.prescribed: list[tuple[PrescribedVelocity, np.ndarray, int]] = []
+        claimed = np.zeros(2 * self.n_nodes, dtype=bool)
+        pending = []
         self.tractions: list[tuple[Traction, np.ndarray, np.ndarray, int]] = []
         damping = np.zeros((self.n_nodes, 2, 2))
         absorbing = False
@@ -197,7 +200,7 @@ class ExplicitSolid:
                 mark = self._nodal_sum(pairs, np.ones(len(length)))
                 nodes, n_own = self._ordered(np.flatnonzero(mark > 0))
                 self._require_nonempty(bc.group, nodes)
-                self.prescribed.append((bc, nodes, n_own))
+                pending.append((bc, nodes, n_own))
             elif isinstance(bc, Traction):
                 weight = self._nodal_sum(pairs, length)
                 nodes, n_own = self._ordered(np.flatnonzero(weight > 0))
@@ -212,7 +215,19 @@ class ExplicitSolid:
                     damping[:, i, j] += self._nodal_sum(pairs, c[:, i, j])
             else:
                 raise TypeError(f"unknown boundary condition {bc!r}")
+        for bc, nodes, n_own in reversed(pending):
+            dofs = np.concatenate([2 * nodes[:n_own, None] + np.array(bc.components)[None, :],
+                                   2 * nodes[n_own:, None] + np.array(bc.components)[None, :]]).ravel()
+            owned = np.repeat(np.arange(len(nodes)) < n_own, len(bc.components))
+            free = ~claimed[dofs]
+            claimed[dofs] = True
+            dofs, owned = dofs[free], owned[free]
+            self.prescribed.insert(0, (bc, np.concatenate([dofs[owned], dofs[~owned]]).astype(np.int64), int(owned.sum())))
         damping[:, 1, 0] = damping[:, 0, 1]
+        constrained = claimed.reshape(-1, 2)
+        for c in (0, 1):
+            damping[constrained[:, c], c, :] = 0.0
+            damping[constrained[:, c], :, c] = 0.0
         if absorbing:
             nodes, n_own = self._ordered(np.flatnonzero(np.abs(damping).sum(axis=(1, 2)) > 0))
         else:
@@ -328,7 +343,7 @@ class ExplicitSolid:
             f[dofs] += vals
         v_old = v.copy() if (record_energy or self._receivers is not None) else None
         damped_old = v.reshape(-1, 2)[self.damped_nodes].copy()
-        pres_old = [v.reshape(-1, 2)[nodes].copy() for _, nodes, _ in self.prescribed]
+        pres_old = [v[dofs] for _, dofs, _ in self.prescribed]
         ext_old = [v[dofs] for dofs, _, _ in ext]
         kernels.kick(v, f, self.inv_mass, dt)
         absorbed_old = absorbed_new = 0.0
@@ -336,15 +351,12 @@ class ExplicitSolid:
             absorbed_old, absorbed_new = kernels.dashpot_kick(v, damped_old, f, self.mass, self.damping,
                                                               self.damped_nodes, self.n_owned_damped, dt)
         work_old = work_new = 0.0
-        for (bc, nodes, n_own), old in zip(self.prescribed, pres_old):
-            vn = v.reshape(-1, 2)
+        for (bc, dofs, n_own), old in zip(self.prescribed, pres_old):
             target = bc.at(t + 0.5 * dt)
-            for c in bc.components:
-                dofs = 2 * nodes[:n_own] + c
-                reaction = self.mass[dofs] * (target - old[:n_own, c]) / dt - f[dofs]
-                work_old += 0.5 * dt * float(np.sum(reaction * old[:n_own, c]))
-                work_new += 0.5 * dt * float(np.sum(reaction * target))
-                vn[nodes, c] = target
+            reaction = self.mass[dofs[:n_own]] * (target - old[:n_own]) / dt - f[dofs[:n_own]]
+            work_old += 0.5 * dt * float(np.sum(reaction * old[:n_own]))
+            work_new += 0.5 * dt * float(np.sum(reaction * target))
+            v[dofs] = target
         for (dofs, vals, n_own), old in zip(ext, ext_old):
             work_old += 0.5 * dt * float(np.sum(vals[:n_own] * old[:n_own]))
             work_new += 0.5 * dt * float(np.sum(vals[:n_own] * v[dofs[:n_own]]))
