@@ -23,7 +23,7 @@ Only numpy and scipy are used.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 _WAVELETS = ("ricker", "smooth_step")
-_SUPPORT = 2.0
+_HALF_WIDTH = 2.0
 
 
 def _check_speeds(c_p: float, c_s: float) -> None:
@@ -134,7 +134,7 @@ def lamb_surface_kernel(
     k: ArrayLike, w: ArrayLike, *, rho: float, c_p: float, c_s: float
 ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
     """Surface response per unit load spectrum, (u_x, u_z)(k, w) / P(w) (module docstring);
-    k and w broadcast, w may be complex (Im w <= 0).
+    k and w broadcast; w complex with Im w < 0, or real w >= 0 (limit from below).
 
     For |k| > 2 |k_s| the cancelling differences are rationalised, with g = c_s^2/c_p^2 and a = 2k^2:
     R = k_s^2 N / D, N = 2a^3 (g - 1) + 2a^2 k_s^2 (3 - 2g) - 4a k_s^4 + k_s^6,
@@ -184,7 +184,9 @@ def _asymptote_sums(x: NDArray[np.float64], length: float) -> tuple[NDArray[np.f
     return odd, -np.log(np.abs(2.0 * np.sin(math.pi * x / length))) / math.pi
 
 
-def _prepare(x: ArrayLike, t: ArrayLike, f0: float, wavelet: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _prepare(
+    x: ArrayLike, t: ArrayLike, f0: float, wavelet: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     x = np.atleast_1d(np.asarray(x, dtype=float))
     t = np.atleast_1d(np.asarray(t, dtype=float))
     if x.ndim != 1 or t.ndim != 1:
@@ -215,7 +217,7 @@ def lamb_surface_displacement(
     k_max_factor: float = 20.0,
     f_max_factor: float = 5.0,
     period_factor: float = 4.0,
-    alias_damping: float = 1e-5,
+    alias_damping: float = 1e-7,
     length: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Surface displacement (u_x, u_z), each of shape (len(x), len(t)), by the discrete
@@ -229,8 +231,9 @@ def lamb_surface_displacement(
         U_x = (1/L) sum_n (K_x + i A_x/k_n) e^{-i k_n x} - A_x (1/2 - x/L),
 
     A_z = (lambda + 2 mu) / (2 mu (lambda + mu)), A_x = 1 / (2 (lambda + mu)); the n = 0 terms
-    are used without asymptote.  Defaults: T_p = period_factor * max(t_max, t0 + 2/f0),
-    eps = -log(alias_damping) / T_p, L = 1.1 (x_max + c_p (T_p / period_factor + max(0, 2/f0 - t0))),
+    are used without asymptote.  Defaults: t_end = max(t_max, t0 + 2/f0),
+    T_p = period_factor * (t_end - min(0, t_min)), eps = -log(alias_damping) / T_p,
+    L = 1.1 (x_max + c_p (t_end + max(0, 2/f0 - t0))),
     frequencies up to f_max_factor * f0, k up to k_max_factor * 2 pi f_max / c_s.
     ``velocity=True`` returns the time derivative (factor i w).
     """
@@ -238,12 +241,12 @@ def lamb_surface_displacement(
     a_x, a_z = _flamant_constants(rho, c_p, c_s)
     if not (0.0 < alias_damping < 1.0 and period_factor >= 1.0 and k_max_factor > 0 and f_max_factor > 0):
         raise ValueError("need 0 < alias_damping < 1, period_factor >= 1, k_max_factor > 0, f_max_factor > 0")
-    t_end = max(float(t.max()), t0 + _SUPPORT / f0)
-    period = period_factor * t_end
+    t_end = max(float(t.max()), t0 + _HALF_WIDTH / f0)
+    period = period_factor * (t_end - min(0.0, float(t.min())))
     eps = -math.log(alias_damping) / period
     x_abs = np.abs(x)
     if length is None:
-        length = 1.1 * (float(x_abs.max()) + c_p * (t_end + max(0.0, _SUPPORT / f0 - t0)))
+        length = 1.1 * (float(x_abs.max()) + c_p * (t_end + max(0.0, _HALF_WIDTH / f0 - t0)))
     if not length > 2.0 * float(x_abs.max()):
         raise ValueError(f"spatial period {length} too short for receivers up to |x| = {x_abs.max()}")
 
@@ -285,7 +288,7 @@ def lamb_surface_displacement(
 
 
 def lamb_surface_velocity(
-    x: ArrayLike, t: ArrayLike, **kwargs
+    x: ArrayLike, t: ArrayLike, **kwargs: Any
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Surface velocity (v_x, v_z): ``lamb_surface_displacement(..., velocity=True)``."""
     kwargs["velocity"] = True
@@ -362,7 +365,7 @@ def lamb_surface_cagniard(
     u_x = np.empty((x.size, t.size))
     u_z = np.empty((x.size, t.size))
     for j, xa in enumerate(np.abs(x)):
-        p_max = max((float(t.max()) - t0 + _SUPPORT / f0) / xa, 1.5 * p_r)
+        p_max = max((float(t.max()) - t0 + _HALF_WIDTH / f0) / xa, 1.5 * p_r)
         n_per = panels_per_period * f0 * xa
 
         def panels(span: float) -> int:
@@ -372,22 +375,21 @@ def lamb_surface_cagniard(
         p1 = sp + 0.5 * (ss - sp) * (1.0 - np.cos(th))
         w1 = wth * 0.5 * (ss - sp) * np.sin(th)
         fx1, fz1 = f_body(p1)
-        s1 = src(t[None, :] - p1[:, None] * xa, f0, t0)
-        ix = (fx1 * w1) @ s1
-        iz = (fz1 * w1) @ s1
-
         uu, wu = _gauss_panels(0.0, 1.0, panels(2.0 * (p_r - ss)))
         p2 = ss + (p_r - ss) * uu * uu
         w2 = wu * 2.0 * (p_r - ss) * uu
         p3, w3 = _gauss_panels(p_r, p_max, panels(p_max - p_r))
         p23 = np.concatenate([p2, p3])
-        w23 = np.concatenate([w2, w3])
-        s_r = src(t - p_r * xa, f0, t0)
-        s23 = src(t[None, :] - p23[:, None] * xa, f0, t0)
         d = p23 - p_r
-        iz += (w23 * h_pole(p23) / d) @ s23 - (w23 / d).sum() * h_r * s_r
-        iz += h_r * s_r * math.log((p_max - p_r) / (p_r - ss))
-
-        u_x[j] = amplitude * (ix / (math.pi * mu) - b_x * s_r / mu) * np.sign(x[j])
-        u_z[j] = amplitude * iz / (math.pi * mu)
+        w23 = np.concatenate([w2, w3]) / d
+        h23 = w23 * h_pole(p23)
+        pv = math.log((p_max - p_r) / (p_r - ss)) - w23.sum()
+        step = max(1, int(4_000_000 // (p1.size + p23.size)))
+        for i in range(0, t.size, step):
+            tc = t[i:i + step]
+            s1 = src(tc[None, :] - p1[:, None] * xa, f0, t0)
+            s_r = src(tc - p_r * xa, f0, t0)
+            iz = (fz1 * w1) @ s1 + h23 @ src(tc[None, :] - p23[:, None] * xa, f0, t0) + pv * h_r * s_r
+            u_x[j, i:i + step] = amplitude * (((fx1 * w1) @ s1) / (math.pi * mu) - b_x * s_r / mu) * np.sign(x[j])
+            u_z[j, i:i + step] = amplitude * iz / (math.pi * mu)
     return u_x, u_z
