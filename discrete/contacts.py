@@ -1,0 +1,132 @@
+"""Neighbour search by a cell list (optionally periodic along x).
+
+``candidate_pairs`` returns every pair ``i < j`` with centre distance below
+``(d_i + d_j)/2 + skin``. Used once to link the packing and then as a Verlet list: a pair
+outside the list cannot come into contact before some automaton has moved ``skin/2``
+since the last build, and the list is rebuilt before that happens.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
+    n = x.shape[0]
+    cid = np.empty(n, np.int64)
+    for i in range(n):
+        xi = x[i, 0]
+        if period_x > 0.0:
+            xi = xi - xmin
+            xi = xi - period_x * np.floor(xi / period_x)
+            cx = int(xi / cell)
+            if cx >= ncx:
+                cx = ncx - 1
+        else:
+            cx = int((xi - xmin) / cell)
+        cy = int((x[i, 1] - ymin) / cell)
+        if cx < 0:
+            cx = 0
+        if cy < 0:
+            cy = 0
+        if cx >= ncx:
+            cx = ncx - 1
+        if cy >= ncy:
+            cy = ncy - 1
+        cid[i] = cy * ncx + cx
+    ncell = ncx * ncy
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        start[cid[i] + 1] += 1
+    for c in range(ncell):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        c = cid[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return cid, start, order
+
+
+@njit(cache=True)
+def _scan(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, count_only):
+    n = x.shape[0]
+    m = 0
+    for i in range(n):
+        c = cid[i]
+        cx = c % ncx
+        cy = c // ncx
+        for oy in range(-1, 2):
+            ny = cy + oy
+            if ny < 0 or ny >= ncy:
+                continue
+            for ox in range(-1, 2):
+                nx = cx + ox
+                if period_x > 0.0:
+                    if ncx < 3 and ox != 0:
+                        continue
+                    nx = nx % ncx
+                elif nx < 0 or nx >= ncx:
+                    continue
+                nc = ny * ncx + nx
+                for s in range(start[nc], start[nc + 1]):
+                    j = order[s]
+                    if j <= i:
+                        continue
+                    dx = x[j, 0] - x[i, 0]
+                    if period_x > 0.0:
+                        dx -= period_x * np.floor(dx / period_x + 0.5)
+                    dy = x[j, 1] - x[i, 1]
+                    cut = 0.5 * (d[i] + d[j]) + skin
+                    if dx * dx + dy * dy < cut * cut:
+                        if not count_only:
+                            pi[m] = i
+                            pj[m] = j
+                        m += 1
+    return m
+
+
+def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float = 0.0):
+    """All pairs (i < j, int32 arrays sorted by i then j) closer than (d_i+d_j)/2 + skin."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    n = len(x)
+    if n == 0:
+        return np.zeros(0, np.int32), np.zeros(0, np.int32)
+    cell = float(d.max()) + float(skin)
+    xmin, ymin = x.min(axis=0) - 1e-12
+    xmax, ymax = x.max(axis=0) + 1e-12
+    if period_x > 0.0:
+        if period_x < 3.0 * cell:
+            raise ValueError(f"period along x {period_x:g} m is shorter than 3 search cells ({3 * cell:g} m)")
+        ncx = int(period_x // cell)
+        cell = period_x / ncx
+    else:
+        ncx = int((xmax - xmin) // cell) + 1
+    ncy = int((ymax - ymin) // cell) + 1
+    xmin, ymin, cell_use = float(xmin), float(ymin), cell
+    cid, start, order = _cell_sort(x, period_x, cell_use, ncx, ncy, xmin, ymin)
+    dummy = np.zeros(1, np.int32)
+    m = _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, dummy, dummy, True)
+    pi = np.empty(m, np.int32)
+    pj = np.empty(m, np.int32)
+    _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, pi, pj, False)
+    key = pi.astype(np.int64) * n + pj
+    idx = np.argsort(key, kind="stable")
+    return pi[idx], pj[idx]
+
+
+@njit(cache=True)
+def max_displacement(x, x_ref, period_x):
+    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x)."""
+    best = 0.0
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x_ref[i, 0]
+        if period_x > 0.0:
+            dx -= period_x * np.floor(dx / period_x + 0.5)
+        dy = x[i, 1] - x_ref[i, 1]
+        r2 = dx * dx + dy * dy
+        if r2 > best:
+            best = r2
+    return np.sqrt(best)

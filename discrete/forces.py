@@ -1,0 +1,391 @@
+"""Numba kernels of the MCA pair interaction (DESIGN.md section 4, seed eqs 1.2-1.16).
+
+Conventions (2D, unit thickness, tension positive): pair k joins automata i = pi[k] and
+j = pj[k]; ``n`` points from i to j, ``t = (-n_y, n_x)``. The overlap is
+``h = r - r0`` (eq. 1.2), the pair normal strain ``h / r0``; ``ut`` is the elastic
+tangential displacement, incremented by the shear slip of the contact point
+``(V_j - V_i).t - (omega_i q_ij + omega_j q_ji)`` times dt (eq. 1.9ff with rotation).
+
+Linked pair (THEORY.md eqs T1-T4):
+    sigma = f_d kn (h - hp) / S + [lam_i V_i c_i theta_i + lam_j V_j c_j theta_j] / S
+    tau   = f_d kt ut / S
+with ``theta_i = sum_k c_ik h_k`` the automaton's areal strain (Love-Weber weights c,
+corrected on automata with missing contacts) and ``lam_i theta_i = D sigma_mean_i``.
+The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; torques
+``q_ij tau S`` and ``q_ji tau S`` (eq. 1.15).
+Unlinked pair: only compression ``kc h`` (h < 0) and Coulomb friction ``|Ft| <= mu |Fn|``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .materials import G, HARD, HD, LAM, RESP, SD, SY
+
+# ledger slots (accumulated by the kernels)
+L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP = range(8)
+N_LEDGER = 8
+
+CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
+SQRT3 = math.sqrt(3.0)
+
+
+@njit(cache=True)
+def pair_kinematics(x, v, omg, period_x, dt, pi, pj, linked, r0, ci, cj, kn, kt, kc, hp, ut,
+                    sig, qi, qj, nx, ny, h, crit, thr, scomp, adh, sint, smean, theta, events,
+                    ledger):
+    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
+
+    Switching uses the pair / automaton stresses of the previous step. Returns the number of
+    pairs that switched (their indices in ``events``). ``theta`` is accumulated over the
+    pairs linked before switching; ``refresh_weights`` fixes the automata involved.
+    """
+    npair = pi.shape[0]
+    theta[:] = 0.0
+    nev = 0
+    for k in range(npair):
+        i = pi[k]
+        j = pj[k]
+        dx = x[j, 0] - x[i, 0]
+        if period_x > 0.0:
+            dx -= period_x * math.floor(dx / period_x + 0.5)
+        dy = x[j, 1] - x[i, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        ex = dx / r
+        ey = dy / r
+        hk = r - r0[k]
+        vt = (-(v[j, 0] - v[i, 0]) * ey + (v[j, 1] - v[i, 1]) * ex
+              - (omg[i] * qi[k] + omg[j] * qj[k]))
+        nx[k] = ex
+        ny[k] = ey
+        h[k] = hk
+        if linked[k] == 1:
+            theta[i] += ci[k] * hk
+            theta[j] += cj[k] * hk
+            c = crit[k]
+            broken = False
+            if c == CRIT_DISTANCE:
+                broken = hk / r0[k] > thr[k]
+            elif c == CRIT_NORMAL:
+                broken = sig[k] > thr[k]
+            elif c == CRIT_INTENSITY:
+                broken = 0.5 * (sint[i] + sint[j]) > thr[k]
+            elif c == CRIT_DP:
+                a = scomp[k] / thr[k]
+                s_int = 0.5 * (sint[i] + sint[j])
+                s_m = 0.5 * (smean[i] + smean[j])
+                broken = (a + 1.0) / SQRT3 * s_int + (a - 1.0) * s_m >= scomp[k]
+            if broken:
+                dh = hk - hp[k]
+                ledger[L_BROKEN] += 0.5 * kn[k] * dh * dh + 0.5 * kt[k] * ut[k] * ut[k]
+                linked[k] = 0
+                hp[k] = 0.0
+                ut[k] = 0.0
+                events[nev] = k
+                nev += 1
+            else:
+                ut[k] += vt * dt
+        else:
+            if hk < 0.0:
+                ut[k] += vt * dt
+                if adh[k] > 0.0 and sig[k] < -adh[k]:
+                    linked[k] = 1
+                    hp[k] = hk * (1.0 - kc[k] / kn[k])
+                    events[nev] = k
+                    nev += 1
+            else:
+                ut[k] = 0.0
+    return nev
+
+
+@njit(cache=True)
+def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, nx, ny, h, A,
+                    area_fabric_tol, corrected, ci, cj, vol, finv, coverage):
+    """Many-body weights of the given automata from their linked pairs (THEORY.md T6-T8).
+
+    Love-Weber weights ``c0 = S q0 / (A r0)`` (q0 = wi r0, the contact point distance) give
+    ``theta = tr(eps)`` when the contacts close the automaton (sum c0 r0 n n = I). Otherwise
+    (free surface, broken bonds, coupling interface) and with ``corrected``: the weights are
+    the least change of c0 with ``sum c r0 n n = I`` and the mean-stress volume ``V`` is the
+    least-squares fit of ``V c = A c0`` on the pairs towards complete neighbours. Also
+    ``finv``: inverse of the contact fabric ``sum S q0 n n`` for the automaton stress.
+    """
+    for a in range(automata.shape[0]):
+        i = automata[a]
+        m00 = 0.0
+        m11 = 0.0
+        m01 = 0.0
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] != 1:
+                continue
+            q0 = wi[k] * r0[k] if pi[k] == i else (1.0 - wi[k]) * r0[k]
+            c0 = S[k] * q0 / A[i]
+            m00 += c0 * nx[k] * nx[k]
+            m11 += c0 * ny[k] * ny[k]
+            m01 += c0 * nx[k] * ny[k]
+        det = m00 * m11 - m01 * m01
+        if det > 1e-12:
+            finv[i, 0] = m11 / det / A[i]
+            finv[i, 1] = -m01 / det / A[i]
+            finv[i, 2] = m00 / det / A[i]
+        else:
+            finv[i, 0] = 0.0
+            finv[i, 1] = 0.0
+            finv[i, 2] = 0.0
+        coverage[i] = 0.5 * (m00 + m11)
+        complete = (abs(m00 - 1.0) < area_fabric_tol and abs(m11 - 1.0) < area_fabric_tol
+                    and abs(m01) < area_fabric_tol)
+        # Gram matrix of the constraint rows (nx^2, ny^2, nx ny) over the linked pairs
+        g = np.zeros((3, 3))
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] != 1:
+                continue
+            b0 = nx[k] * nx[k] * r0[k]
+            b1 = ny[k] * ny[k] * r0[k]
+            b2 = nx[k] * ny[k] * r0[k]
+            g[0, 0] += b0 * b0
+            g[0, 1] += b0 * b1
+            g[0, 2] += b0 * b2
+            g[1, 1] += b1 * b1
+            g[1, 2] += b1 * b2
+            g[2, 2] += b2 * b2
+        g[1, 0] = g[0, 1]
+        g[2, 0] = g[0, 2]
+        g[2, 1] = g[1, 2]
+        use_fit = corrected and not complete and abs(np.linalg.det(g)) > 1e-30 * (g[0, 0] + g[1, 1]) ** 3
+        mu = np.zeros(3)
+        if use_fit:
+            rhs = np.array([1.0 - m00, 1.0 - m11, -m01])
+            mu = np.linalg.solve(g, rhs)
+        scale = 1.0
+        if corrected and not complete and not use_fit and coverage[i] > 0.0:
+            scale = 1.0 / coverage[i]
+        num = 0.0
+        den = 0.0
+        num_all = 0.0
+        den_all = 0.0
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            q0 = wi[k] * r0[k] if pi[k] == i else (1.0 - wi[k]) * r0[k]
+            c0 = S[k] * q0 / (A[i] * r0[k])
+            if linked[k] != 1:
+                c = 0.0
+            elif use_fit:
+                c = c0 + mu[0] * nx[k] * nx[k] * r0[k] + mu[1] * ny[k] * ny[k] * r0[k] \
+                    + mu[2] * nx[k] * ny[k] * r0[k]
+            else:
+                c = c0 * scale
+            if pi[k] == i:
+                ci[k] = c
+                other = pj[k]
+            else:
+                cj[k] = c
+                other = pi[k]
+            if linked[k] == 1:
+                num_all += A[i] * c0 * c
+                den_all += c * c
+                if coverage[other] > 1.0 - area_fabric_tol:
+                    num += A[i] * c0 * c
+                    den += c * c
+        if complete or not corrected:
+            vol[i] = A[i]
+        elif den > 0.0:
+            vol[i] = num / den
+        elif den_all > 0.0:
+            vol[i] = num_all / den_all
+        else:
+            vol[i] = 0.0
+        vol[i] = min(max(vol[i], 0.0), A[i])
+
+
+@njit(cache=True)
+def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
+    """theta_i = sum over linked pairs of c_ik h_k, for the given automata."""
+    for a in range(automata.shape[0]):
+        i = automata[a]
+        th = 0.0
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] == 1:
+                th += ci[k] * h[k] if pi[k] == i else cj[k] * h[k]
+        theta[i] = th
+
+
+@njit(cache=True)
+def mean_stress_energy(lam_eff, vol, dmg, theta):
+    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3)."""
+    e = 0.0
+    for i in range(theta.shape[0]):
+        e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
+    return e
+
+
+@njit(cache=True)
+def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
+                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, theta, lam_eff,
+                vol, gmod, dmg, mret, smean, f, trq, tsum, ledger):
+    """Pair stresses and forces.
+
+    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
+    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
+    mode 2: forces, accumulate ``tsum`` (elastic path).
+    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
+    """
+    npair = pi.shape[0]
+    e_pair = 0.0
+    for k in range(npair):
+        i = pi[k]
+        j = pj[k]
+        ex = nx[k]
+        ey = ny[k]
+        hk = h[k]
+        lk = linked[k]
+        Sk = S[k]
+        fn = 0.0
+        ft = 0.0
+        if lk == 1:
+            fd = 1.0 - 0.5 * (dmg[i] + dmg[j])
+            pm_i = lam_eff[i] * (1.0 - dmg[i]) * theta[i]
+            pm_j = lam_eff[j] * (1.0 - dmg[j]) * theta[j]
+            knk = fd * kn[k]
+            ktk = fd * kt[k]
+            fn = knk * (hk - hp[k]) + pm_i * vol[i] * ci[k] + pm_j * vol[j] * cj[k]
+            ft = ktk * ut[k]
+            if mode == 1:
+                mi = mret[i]
+                mj = mret[j]
+                if mi < 1.0 or mj < 1.0:
+                    s_k = fn / Sk
+                    t_k = ft / Sk
+                    ds = 0.5 * ((1.0 - mi) * (s_k - smean[i]) + (1.0 - mj) * (s_k - smean[j]))
+                    dtau = 0.5 * ((1.0 - mi) + (1.0 - mj)) * t_k
+                    dh0 = hk - hp[k]
+                    u0 = ut[k]
+                    hp[k] += ds * Sk / knk
+                    ut[k] -= dtau * Sk / ktk
+                    dh1 = hk - hp[k]
+                    ledger[L_PLASTIC] += 0.5 * knk * (dh0 * dh0 - dh1 * dh1) \
+                        + 0.5 * ktk * (u0 * u0 - ut[k] * ut[k])
+                    fn -= ds * Sk
+                    ft -= dtau * Sk
+            if mode != 0:
+                dh = hk - hp[k]
+                e_pair += 0.5 * knk * dh * dh + 0.5 * ktk * ut[k] * ut[k]
+                eps_i = (fn / Sk - pm_i) / (2.0 * gmod[i] * fd)
+                q = r0[k] * wi[k] * (1.0 + eps_i)
+                qi[k] = q
+                qj[k] = r0[k] + hk - q
+        elif hk < 0.0:
+            fn = kc[k] * hk
+            ft = kt[k] * ut[k]
+            lim = mu[k] * (-fn)
+            if abs(ft) > lim and mode != 0:
+                u0 = ut[k]
+                ut[k] = lim / kt[k] if ft > 0.0 else -lim / kt[k]
+                ledger[L_FRICTION] += 0.5 * kt[k] * (u0 * u0 - ut[k] * ut[k])
+                ft = kt[k] * ut[k]
+            if mode != 0:
+                e_pair += 0.5 * kc[k] * hk * hk + 0.5 * kt[k] * ut[k] * ut[k]
+                q = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
+                qi[k] = q
+                qj[k] = r0[k] + hk - q
+        else:
+            if mode != 0:
+                sig[k] = 0.0
+                tau[k] = 0.0
+            continue
+        fx = fn * ex - ft * ey
+        fy = fn * ey + ft * ex
+        if mode != 1:
+            a = qi[k]
+            b = qj[k]
+            tsum[i, 0] += a * ex * fx
+            tsum[i, 1] += a * ex * fy
+            tsum[i, 2] += a * ey * fx
+            tsum[i, 3] += a * ey * fy
+            tsum[j, 0] += b * ex * fx
+            tsum[j, 1] += b * ex * fy
+            tsum[j, 2] += b * ey * fx
+            tsum[j, 3] += b * ey * fy
+        if mode == 0:
+            continue
+        sig[k] = fn / Sk
+        tau[k] = ft / Sk
+        dvx = v[j, 0] - v[i, 0]
+        dvy = v[j, 1] - v[i, 1]
+        vn = dvx * ex + dvy * ey
+        vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
+        fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
+        fdt = Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
+        ledger[L_DAMP] += (fdn * vn + fdt * vt) * dt
+        fn += fdn
+        ft += fdt
+        fx = fn * ex - ft * ey
+        fy = fn * ey + ft * ex
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        trq[i] += qi[k] * ft
+        trq[j] += qj[k] * ft
+    if mode != 0:
+        ledger[L_ELASTIC_PAIR] = e_pair
+
+
+@njit(cache=True)
+def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
+                       ledger):
+    """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
+    mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
+    (fig. 1.6 b-d)."""
+    n = tsum.shape[0]
+    for i in range(n):
+        a = finv[i, 0]
+        b = finv[i, 1]
+        c = finv[i, 2]
+        t00 = tsum[i, 0]
+        t01 = tsum[i, 1]
+        t10 = tsum[i, 2]
+        t11 = tsum[i, 3]
+        sxx = a * t00 + b * t10
+        syy = b * t01 + c * t11
+        sxy = 0.5 * ((a * t01 + b * t11) + (b * t00 + c * t10))
+        sm = 0.5 * (sxx + syy)
+        half = 0.5 * (sxx - syy)
+        si = SQRT3 * math.sqrt(half * half + sxy * sxy)
+        mfac = 1.0
+        if do_return:
+            m = mat[i]
+            resp = int(props[m, RESP])
+            gm = props[m, G] * (1.0 - dmg[i])
+            if resp == 2 or resp == 3:
+                sy = props[m, SY] + props[m, HARD] * epsp[i]
+                if si > sy:
+                    dep = (si - sy) / (3.0 * gm + props[m, HARD])
+                    epsp[i] += dep
+                    mfac = (props[m, SY] + props[m, HARD] * epsp[i]) / si
+            if resp == 1 or resp == 3:
+                g0 = props[m, G]
+                e_int = mfac * si / (3.0 * gm)
+                e_d = props[m, SD] / (3.0 * g0)
+                if e_int > e_d:
+                    s_env = props[m, SD] + props[m, HD] * (e_int - e_d)
+                    dnew = 1.0 - s_env / (3.0 * g0 * e_int)
+                    if dnew > 0.99:
+                        dnew = 0.99
+                    if dnew > dmg[i]:
+                        dev2 = mfac * mfac * (half * half + sxy * sxy)
+                        lam = props[m, LAM]
+                        w_el = A[i] * (dev2 / (2.0 * gm) + sm * sm / (2.0 * (lam + g0) * (1.0 - dmg[i])))
+                        ledger[L_DEGRADATION] += w_el * (dnew - dmg[i]) / (1.0 - dmg[i])
+                        dmg[i] = dnew
+        mret[i] = mfac
+        stress[i, 0] = sm + mfac * half
+        stress[i, 1] = sm - mfac * half
+        stress[i, 2] = mfac * sxy
+        sint[i] = mfac * si
+        smean[i] = sm

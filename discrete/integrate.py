@@ -1,0 +1,148 @@
+"""Leapfrog (central difference) integration, walls and the stable step (DESIGN.md sections 3-4).
+
+``v^{n+1/2} = v^{n-1/2} + dt F^n / m``, ``x^{n+1} = x^n + dt v^{n+1/2}``; the same for the
+rotation with the moment of inertia. The kinetic energy at step n is the leapfrog one,
+``m v^{n-1/2} . v^{n+1/2} / 2``, which with the elastic energy at x^n is conserved exactly
+by the scheme for a linear system.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .forces import L_DAMP, L_MASSDAMP, L_WORK
+
+FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
+FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
+
+
+@njit(cache=True)
+def first_nonfinite(f, trq, v, omg, m, J, dt):
+    """Index of the first automaton whose force or next velocity is not finite, else -1."""
+    for i in range(f.shape[0]):
+        a = v[i, 0] + dt * f[i, 0] / m[i]
+        b = v[i, 1] + dt * f[i, 1] / m[i]
+        c = omg[i] + dt * trq[i] / J[i]
+        if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+            return i
+    return -1
+
+
+@njit(cache=True)
+def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
+    """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
+    work of their reaction goes to the external-work slot, as does that of ``fext``.
+    Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal)."""
+    n = x.shape[0]
+    k_t = 0.0
+    k_r = 0.0
+    work = 0.0
+    dmass = 0.0
+    ca = 0.5 * alpha * dt
+    for i in range(n):
+        if flag[i] == 4:
+            continue
+        mi = m[i]
+        for c in range(2):
+            vo = v[i, c]
+            if cons[i, c]:
+                vn = vpres[i, c]
+                reaction = mi * (vn - vo) / dt - f[i, c]
+                work += reaction * 0.5 * (vo + vn) * dt
+            else:
+                force = f[i, c] + fext[i, c]
+                vn = ((1.0 - ca) * vo + dt * force / mi) / (1.0 + ca)
+                vm = 0.5 * (vo + vn)
+                dmass += alpha * mi * vm * vm * dt
+                work += fext[i, c] * vm * dt
+            k_t += 0.5 * mi * vo * vn
+            v[i, c] = vn
+            x[i, c] += dt * vn
+        wo = omg[i]
+        if cons[i, 2]:
+            wn = vpres[i, 2]
+            work += (J[i] * (wn - wo) / dt - trq[i]) * 0.5 * (wo + wn) * dt
+        else:
+            wn = ((1.0 - ca) * wo + dt * trq[i] / J[i]) / (1.0 + ca)
+            wm = 0.5 * (wo + wn)
+            dmass += alpha * J[i] * wm * wm * dt
+        k_r += 0.5 * J[i] * wo * wn
+        omg[i] = wn
+        rot[i] += dt * wn
+    ke[0] = k_t
+    ke[1] = k_r
+    ledger[L_WORK] += work
+    ledger[L_MASSDAMP] += dmass
+
+
+@njit(cache=True)
+def wall_forces(walls, x, v, d, f, dt, ledger):
+    """Elastic / viscoelastic half-plane walls: row (px, py, nx, ny, k, c); an automaton whose
+    disc crosses the wall line gets ``(k g - c v.n) n`` with g the penetration depth.
+    Returns the elastic wall energy ``sum k g^2 / 2``."""
+    e = 0.0
+    for w in range(walls.shape[0]):
+        px, py, wx, wy, k, c = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3], walls[w, 4], walls[w, 5]
+        for i in range(x.shape[0]):
+            g = 0.5 * d[i] - ((x[i, 0] - px) * wx + (x[i, 1] - py) * wy)
+            if g > 0.0:
+                vn = v[i, 0] * wx + v[i, 1] * wy
+                fw = k * g - c * vn
+                f[i, 0] += fw * wx
+                f[i, 1] += fw * wy
+                e += 0.5 * k * g * g
+                ledger[L_DAMP] += c * vn * vn * dt
+    return e
+
+
+@njit(cache=True)
+def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
+                    adj_start, adj_pairs, wall_k):
+    """Gershgorin-type bound of omega_max^2 of M^-1 K (THEORY.md T11): for every automaton the
+    sum, over the pair elements and many-body elements touching it, of the element's largest
+    eigenvalue with the full masses; returns the largest sum and the automaton."""
+    n = m.shape[0]
+    row = np.zeros(n)
+    for k in range(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        knk = max(kn[k], kc[k])
+        inv = 1.0 / m[i] + 1.0 / m[j]
+        lam_e = knk * inv + kt[k] * (inv + r_arm_i[k] ** 2 / J[i] + r_arm_j[k] ** 2 / J[j])
+        row[i] += lam_e
+        row[j] += lam_e
+    for i in range(n):
+        sx = 0.0
+        sy = 0.0
+        s2 = 0.0
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] != 1:
+                continue
+            if pi[k] == i:
+                c = ci[k]
+                other = pj[k]
+                sx -= c * nx[k]
+                sy -= c * ny[k]
+            else:
+                c = cj[k]
+                other = pi[k]
+                sx += c * nx[k]
+                sy += c * ny[k]
+            s2 += c * c / m[other]
+        lam_e = lam_eff[i] * vol[i] * ((sx * sx + sy * sy) / m[i] + s2)
+        row[i] += lam_e
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] == 1:
+                row[pj[k] if pi[k] == i else pi[k]] += lam_e
+    best = 0.0
+    arg = 0
+    for i in range(n):
+        r = row[i] + wall_k / m[i]
+        if r > best:
+            best = r
+            arg = i
+    return best, arg

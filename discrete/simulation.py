@@ -1,0 +1,383 @@
+"""The MCA time loop: Python orchestrates, the Numba kernels of ``forces`` and ``integrate`` work.
+
+One step: (1) Verlet-list check / rebuild of the contact candidates (cell list);
+(2) pair kinematics and switching; (3) many-body weights of automata whose bonds changed;
+(4) pair stresses, automaton response (plasticity, degradation), forces and torques;
+(5) leapfrog. Coupled automata (flag ``coupled``) are not integrated: their positions and
+velocities come from outside (``set_coupled_state``) and their MCA force is read back.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from . import forces as K
+from . import materials as M
+from .contacts import candidate_pairs, max_displacement
+from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
+                        wall_forces)
+from .packing import Packing
+from .state import adjacency, build, merge_pairs
+
+FABRIC_TOL = 1e-6
+
+
+class NonFiniteStateError(FloatingPointError):
+    """The state became non-finite; the simulation keeps the last good state."""
+
+    def __init__(self, step: int, automaton: int, time: float):
+        super().__init__(f"non-finite force or velocity at step {step} (t = {time:.6g} s, automaton "
+                         f"{automaton}); stopped, the state of step {step - 1} is kept")
+        self.step = step
+        self.automaton = automaton
+
+
+def _time_function(value) -> Callable[[float], float]:
+    if callable(value):
+        return value
+    v = float(value)
+    return lambda t: v
+
+
+class Simulation:
+    """A 2D MCA model (plane strain, unit thickness) built from a packing and its materials.
+
+    dt: time step (s); ``None`` takes ``cfl * dt_stable``; a dt above ``dt_stable`` is refused.
+    mean_stress: ``"corrected"`` (default, THEORY.md T6-T8, free-surface / missing-contact
+    correction) or ``"published"`` (force-based Love-Weber mean stress divided by the full
+    cell area, the uncorrected form, kept for comparison).
+    mass_damping: alpha (1/s) of a global ``-alpha m v`` damping (quasi-static runs only).
+    skin: Verlet skin of the contact candidates as a fraction of the smallest automaton size.
+    """
+
+    def __init__(self, packing: Packing, materials: Sequence[M.Material], *, dt: float | None = None,
+                 cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
+                 skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
+                 allow_disconnected: bool = False):
+        if mean_stress not in ("corrected", "published"):
+            raise ValueError(f"mean_stress = {mean_stress!r} must be 'corrected' or 'published'")
+        if not (0.0 < skin < 0.7):
+            raise ValueError(f"skin = {skin!r} must be in (0, 0.7) (fraction of the automaton size)")
+        if not (math.isfinite(mass_damping) and mass_damping >= 0.0):
+            raise ValueError(f"mass_damping = {mass_damping!r} must be >= 0 (1/s)")
+        self.materials = list(materials)
+        self.packing = packing
+        self.aut, self.pairs, self.table, self.n_components = build(
+            packing, self.materials, bond_tolerance, overlap_tolerance, allow_disconnected, skin)
+        self.period_x = float(packing.period_x)
+        self.width_factor = packing.width_factor
+        self.corrected = mean_stress == "corrected"
+        self.mean_stress_mode = mean_stress
+        self.mass_damping = float(mass_damping)
+        self.skin_abs = skin * float(self.aut.size.min())
+        self.time = 0.0
+        self.step_count = 0
+        self.ledger = np.zeros(K.N_LEDGER)
+        self.ke = np.zeros(2)
+        self.walls = np.zeros((0, 6))
+        self.energy_vol = 0.0
+        self.energy_wall = 0.0
+        self._velocity_sets: list = []
+        self._force_sets: list = []
+        self._events = np.zeros(16, np.int64)
+        self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
+        self.needs_stress = bool(np.any(self.table[:, M.CRIT] >= K.CRIT_INTENSITY))
+        self.rebuilds = 0
+        self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0}
+        self._x_build = self.aut.x.copy()
+        self._setup_pairs(full=True)
+        self.dt_stable = self.stable_time_step()
+        if dt is None:
+            dt = cfl * self.dt_stable
+        self.dt = self._check_dt(dt)
+
+    # ---------------------------------------------------------------- set-up
+    def _setup_pairs(self, full: bool):
+        p, a = self.pairs, self.aut
+        self.adj_start, self.adj_pairs = adjacency(p.pi, p.pj, len(a))
+        if len(self._events) < len(p):
+            self._events = np.zeros(len(p), np.int64)
+        self._geometry()
+        if full:
+            everyone = np.arange(len(a), dtype=np.int64)
+            self._refresh(everyone)
+            a.lam_eff[:] = self.table[a.material, M.LAM]
+            if not self.corrected:
+                d_mb = self.table[a.material, M.LAM] / (self.table[a.material, M.LAM] + a.gmod)
+                a.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * a.coverage)
+            K.areal_strain(everyone, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
+                           a.theta)
+
+    def _geometry(self):
+        p, a = self.pairs, self.aut
+        dx = a.x[p.pj] - a.x[p.pi]
+        if self.period_x > 0:
+            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
+        r = np.hypot(dx[:, 0], dx[:, 1])
+        p.nx[:] = dx[:, 0] / r
+        p.ny[:] = dx[:, 1] / r
+        p.h[:] = r - p.r0
+
+    def _refresh(self, automata: np.ndarray):
+        p, a = self.pairs, self.aut
+        for _ in range(2):
+            K.refresh_weights(automata, self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.r0, p.S,
+                              p.wi, p.nx, p.ny, p.h, a.area, FABRIC_TOL, self.corrected, p.ci, p.cj,
+                              a.vol, a.finv, a.coverage)
+
+    def stable_time_step(self) -> float:
+        """2 / sqrt(bound of omega_max^2) from the stiffest pairs and smallest masses (THEORY.md T11),
+        reduced for the damping present."""
+        p, a = self.pairs, self.aut
+        arm_i = np.maximum(p.qi, 0.5 * a.size[p.pi])
+        arm_j = np.maximum(p.qj, 0.5 * a.size[p.pj])
+        wall_k = float(self.walls[:, 4].sum()) if len(self.walls) else 0.0
+        w2, _ = stiffness_bound(a.mass, a.inertia, p.pi, p.pj, p.kn, p.kt, p.kc, p.linked, p.ci, p.cj,
+                                p.nx, p.ny, a.lam_eff, a.vol, arm_i, arm_j, self.adj_start,
+                                self.adj_pairs, wall_k)
+        omega = math.sqrt(w2)
+        eta = np.maximum(p.eta1, p.zeta1) * p.S
+        c_row = np.zeros(len(a))
+        np.add.at(c_row, p.pi, 2.0 * eta * (1.0 / a.mass[p.pi] + 1.0 / a.mass[p.pj]))
+        np.add.at(c_row, p.pj, 2.0 * eta * (1.0 / a.mass[p.pi] + 1.0 / a.mass[p.pj]))
+        xi = 0.5 * (float(c_row.max()) + self.mass_damping) / omega
+        return 2.0 / omega * (math.sqrt(1.0 + xi * xi) - xi)
+
+    def _check_dt(self, dt: float) -> float:
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"time step dt = {dt!r} must be positive and finite")
+        if dt > self.dt_stable * (1.0 + 1e-12):
+            raise ValueError(f"time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
+                             f"(stiffest pair / smallest mass); use dt <= {self.dt_stable:.6g} s")
+        return float(dt)
+
+    def set_time_step(self, dt: float):
+        self.dt = self._check_dt(dt)
+
+    # ---------------------------------------------------------------- boundaries
+    def _indices(self, indices, what: str) -> np.ndarray:
+        idx = np.asarray(indices)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        idx = idx.astype(np.int64).ravel()
+        if len(idx) == 0:
+            raise ValueError(f"{what}: the automaton set is empty (it names no automata)")
+        if idx.min() < 0 or idx.max() >= len(self.aut):
+            raise ValueError(f"{what}: automaton index out of range 0..{len(self.aut) - 1}")
+        return idx
+
+    def select(self, predicate: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> np.ndarray:
+        """Indices of automata whose centre satisfies ``predicate(x, y)``."""
+        return np.flatnonzero(predicate(self.aut.x[:, 0], self.aut.x[:, 1]))
+
+    def fix(self, indices):
+        """Fixed automata: zero velocity and angular velocity."""
+        idx = self._indices(indices, "fix")
+        self.aut.cons[idx] = 1
+        self.aut.vpres[idx] = 0.0
+        self.aut.v[idx] = 0.0
+        self.aut.omg[idx] = 0.0
+        self.aut.flag[idx] = FIXED
+
+    def prescribe_velocity(self, indices, vx=None, vy=None, omega=None):
+        """Prescribed velocity components (floats or functions of time, m/s and rad/s); a
+        component left ``None`` stays free."""
+        idx = self._indices(indices, "prescribe_velocity")
+        comps = [(c, _time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
+        if not comps:
+            raise ValueError("prescribe_velocity: give at least one of vx, vy, omega")
+        for c, _ in comps:
+            self.aut.cons[idx, c] = 1
+        self.aut.flag[idx] = VELOCITY
+        self._velocity_sets.append((idx, comps))
+        for c, fn in comps:
+            self.aut.vpres[idx, c] = fn(0.5 * self.dt if hasattr(self, "dt") else 0.0)
+
+    def apply_force(self, indices, fx=None, fy=None, total: bool = True):
+        """Prescribed external force (N per m of thickness, floats or functions of time); with
+        ``total`` the force is shared equally by the automata of the set."""
+        idx = self._indices(indices, "apply_force")
+        comps = [(c, _time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
+        if not comps:
+            raise ValueError("apply_force: give fx and/or fy")
+        self.aut.flag[idx] = np.where(self.aut.flag[idx] == 0, FORCE, self.aut.flag[idx])
+        self._force_sets.append((idx, comps, 1.0 / len(idx) if total else 1.0))
+
+    def add_wall(self, point, normal, stiffness: float, damping: float = 0.0):
+        """Elastic (damping 0) or viscoelastic half-plane wall through ``point`` with inward
+        ``normal``; stiffness N/m and damping N s/m per automaton contact (unit thickness)."""
+        nrm = np.asarray(normal, dtype=np.float64)
+        if not (np.all(np.isfinite(nrm)) and np.hypot(*nrm) > 0):
+            raise ValueError(f"wall normal {normal!r} must be a non-zero vector")
+        if not (stiffness > 0 and math.isfinite(stiffness)) or damping < 0:
+            raise ValueError("wall stiffness must be > 0 and damping >= 0")
+        nrm = nrm / np.hypot(*nrm)
+        row = np.array([[point[0], point[1], nrm[0], nrm[1], stiffness, damping]], dtype=np.float64)
+        self.walls = np.vstack([self.walls, row])
+        self.dt_stable = self.stable_time_step()
+        self._check_dt(self.dt)
+
+    def set_coupled(self, indices):
+        """Mark automata as coupled: positions/velocities set from outside, forces read back."""
+        idx = self._indices(indices, "set_coupled")
+        self.aut.flag[idx] = COUPLED
+        self.coupled = idx
+
+    def set_coupled_state(self, x=None, v=None, indices=None):
+        """Set positions and/or velocities (arrays (k, 2)) of the coupled automata."""
+        idx = self.coupled if indices is None else self._indices(indices, "set_coupled_state")
+        if x is not None:
+            self.aut.x[idx] = x
+        if v is not None:
+            self.aut.v[idx] = v
+
+    # ---------------------------------------------------------------- stepping
+    def _maybe_rebuild(self):
+        moved = max_displacement(self.aut.x, self._x_build, self.period_x)
+        if 2.0 * moved >= self.skin_abs:
+            a = self.aut
+            pi, pj = candidate_pairs(a.x, a.size, self.skin_abs, self.period_x)
+            self.pairs = merge_pairs(self.pairs, pi, pj, a.x, a.size, a.material, self.table,
+                                     self.width_factor, self.period_x, len(a))
+            self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(a))
+            if len(self._events) < len(self.pairs):
+                self._events = np.zeros(len(self.pairs), np.int64)
+            self._x_build = a.x.copy()
+            self.rebuilds += 1
+
+    def compute_forces(self):
+        """Pair kinematics, switching and forces at the current positions without integrating;
+        returns the force (n, 2) and torque (n,) arrays (MCA forces on every automaton)."""
+        import time as _time
+
+        t0 = _time.perf_counter()
+        self._maybe_rebuild()
+        t1 = _time.perf_counter()
+        p, a = self.pairs, self.aut
+        nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.dt, p.pi, p.pj, p.linked, p.r0,
+                                p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi, p.qj, p.nx,
+                                p.ny, p.h, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
+                                a.mean_stress, a.theta, self._events, self.ledger)
+        if nev:
+            ev = self._events[:nev]
+            p.ever_linked[ev[p.linked[ev] == 1]] = 1
+            touched = np.unique(np.concatenate([p.pi[ev], p.pj[ev]])).astype(np.int64)
+            e_old = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched],
+                                         a.theta[touched])
+            self._refresh(touched)
+            K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
+                           a.theta)
+            e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched],
+                                         a.theta[touched])
+            self.ledger[K.L_BROKEN] += e_old - e_new
+        a.force[:] = 0.0
+        a.torque[:] = 0.0
+        tsum = np.zeros((len(a), 4))
+        args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
+                p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
+                p.qj, p.nx, p.ny, p.h, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
+                a.mean_stress, a.force, a.torque, tsum, self.ledger)
+        if self.needs_return:
+            K.pair_forces(0, *args)
+            K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
+                                 a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
+                                 a.return_factor, True, self.ledger)
+            K.pair_forces(1, *args)
+        else:
+            K.pair_forces(2, *args)
+            if self.needs_stress:
+                K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
+                                     a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
+                                     a.return_factor, False, self.ledger)
+        self.energy_vol = K.mean_stress_energy(a.lam_eff, a.vol, a.damage, a.theta)
+        if len(self.walls):
+            self.energy_wall = wall_forces(self.walls, a.x, a.v, a.size, a.force, self.dt, self.ledger)
+        t2 = _time.perf_counter()
+        self.timing["contact_search"] += t1 - t0
+        self.timing["forces"] += t2 - t1
+        return a.force, a.torque
+
+    def _boundary_values(self):
+        a = self.aut
+        th = self.time + 0.5 * self.dt
+        for idx, comps in self._velocity_sets:
+            for c, fn in comps:
+                a.vpres[idx, c] = fn(th)
+        if self._force_sets:
+            a.force_ext[:] = 0.0
+            for idx, comps, share in self._force_sets:
+                for c, fn in comps:
+                    a.force_ext[idx, c] += fn(self.time) * share
+
+    def step(self):
+        """Advance one time step."""
+        import time as _time
+
+        self.compute_forces()
+        t0 = _time.perf_counter()
+        a = self.aut
+        self._boundary_values()
+        bad = first_nonfinite(a.force, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
+        if bad >= 0:
+            raise NonFiniteStateError(self.step_count + 1, int(bad), self.time + self.dt)
+        leapfrog(self.dt, a.x, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
+                 a.cons, a.vpres, a.flag, self.mass_damping, self.ke, self.ledger)
+        self.time += self.dt
+        self.step_count += 1
+        self.timing["integration"] += _time.perf_counter() - t0
+
+    def run(self, n_steps: int, every: int = 0, callback: Callable | None = None):
+        """Run ``n_steps`` steps; ``callback(sim)`` every ``every`` steps."""
+        for s in range(int(n_steps)):
+            self.step()
+            if every and callback is not None and (s + 1) % every == 0:
+                callback(self)
+
+    # ---------------------------------------------------------------- diagnostics
+    def energy(self) -> dict:
+        """Energy ledger (J per m of thickness) at the last step: kinetic (leapfrog, translational
+        and rotational), elastic (pairs, many-body term, walls), dissipated by channel, external
+        work and the balance ``kinetic + elastic + dissipated - external``."""
+        L = self.ledger
+        kin = float(self.ke[0] + self.ke[1])
+        el = float(L[K.L_ELASTIC_PAIR] + self.energy_vol + self.energy_wall)
+        diss = {"damping": float(L[K.L_DAMP]), "friction": float(L[K.L_FRICTION]),
+                "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
+                "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
+        total_d = sum(diss.values())
+        return {"kinetic": kin, "kinetic_translational": float(self.ke[0]),
+                "kinetic_rotational": float(self.ke[1]), "elastic": el, "dissipated": diss,
+                "external_work": float(L[K.L_WORK]), "total": kin + el + total_d - float(L[K.L_WORK])}
+
+    def automaton_stress(self) -> np.ndarray:
+        """Current stress (sxx, syy, sxy) of every automaton (fabric-corrected Love-Weber, Pa);
+        also refreshes ``aut.stress_intensity`` and ``aut.mean_stress``."""
+        p, a = self.pairs, self.aut
+        tsum = np.zeros((len(a), 4))
+        scratch_f = np.zeros_like(a.force)
+        scratch_t = np.zeros_like(a.torque)
+        ledger = np.zeros(K.N_LEDGER)
+        sig, tau = p.sig.copy(), p.tau.copy()
+        K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
+                      p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
+                      tau, p.qi, p.qj, p.nx, p.ny, p.h, a.theta, a.lam_eff, a.vol, a.gmod, a.damage,
+                      a.return_factor, a.mean_stress, scratch_f, scratch_t, tsum, ledger)
+        K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
+                             a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
+        return a.stress
+
+    def pair_counts(self) -> dict:
+        p = self.pairs
+        linked = int(np.sum(p.linked == 1))
+        broken = int(np.sum((p.linked == 0) & (p.ever_linked == 1)))
+        contact = int(np.sum((p.linked == 0) & (p.h < 0)))
+        return {"linked": linked, "broken": broken, "unlinked_in_contact": contact, "listed": len(p)}
+
+    def displacement(self) -> np.ndarray:
+        """Displacement from the packing positions (minimum image along a periodic x)."""
+        u = self.aut.x - self.packing.centres
+        if self.period_x > 0:
+            u[:, 0] -= self.period_x * np.floor(u[:, 0] / self.period_x + 0.5)
+        return u

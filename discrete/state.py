@@ -1,0 +1,272 @@
+"""Structure-of-arrays state of automata and pairs, and its construction from a packing."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numba import njit
+
+from . import materials as M
+from .contacts import candidate_pairs
+from .packing import Packing
+
+
+@dataclass
+class Automata:
+    """Per-automaton arrays (n rows). Positions/velocities (n, 2), rotation/angular velocity,
+    mass, moment of inertia, size d, cell area, material id, boundary flag, the areal strain
+    theta, mean-stress volume, damage, accumulated plastic strain, stress (sxx, syy, sxy),
+    stress intensity and mean stress."""
+
+    x: np.ndarray
+    v: np.ndarray
+    rot: np.ndarray
+    omg: np.ndarray
+    mass: np.ndarray
+    inertia: np.ndarray
+    size: np.ndarray
+    area: np.ndarray
+    material: np.ndarray
+    flag: np.ndarray
+    gmod: np.ndarray
+    lam_eff: np.ndarray
+    theta: np.ndarray
+    vol: np.ndarray
+    coverage: np.ndarray
+    finv: np.ndarray
+    damage: np.ndarray
+    plastic_strain: np.ndarray
+    stress: np.ndarray
+    stress_intensity: np.ndarray
+    mean_stress: np.ndarray
+    return_factor: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    force_ext: np.ndarray
+    cons: np.ndarray
+    vpres: np.ndarray
+
+    def __len__(self):
+        return len(self.x)
+
+
+PAIR_CONSTANTS = ("r0", "S", "wi", "kn", "kt", "kc", "mu", "eta1", "eta2", "zeta1", "zeta2",
+                  "crit", "thr", "scomp", "adh")
+PAIR_STATE = ("linked", "ever_linked", "hp", "ut", "sig", "tau", "qi", "qj", "ci", "cj", "nx", "ny", "h")
+
+
+@dataclass
+class Pairs:
+    """Per-pair arrays: ends i, j; state linked (1) / unlinked (0); constants (reference
+    distance r0, contact width S, compliance weight of i, normal / shear / contact stiffness,
+    friction, damping, break criterion); state (plastic normal displacement hp, elastic
+    tangential displacement ut, stresses sigma and tau, contact-point distances q_ij, q_ji,
+    many-body weights, current normal and overlap h)."""
+
+    pi: np.ndarray
+    pj: np.ndarray
+    r0: np.ndarray
+    S: np.ndarray
+    wi: np.ndarray
+    kn: np.ndarray
+    kt: np.ndarray
+    kc: np.ndarray
+    mu: np.ndarray
+    eta1: np.ndarray
+    eta2: np.ndarray
+    zeta1: np.ndarray
+    zeta2: np.ndarray
+    crit: np.ndarray
+    thr: np.ndarray
+    scomp: np.ndarray
+    adh: np.ndarray
+    linked: np.ndarray
+    ever_linked: np.ndarray
+    hp: np.ndarray
+    ut: np.ndarray
+    sig: np.ndarray
+    tau: np.ndarray
+    qi: np.ndarray
+    qj: np.ndarray
+    ci: np.ndarray
+    cj: np.ndarray
+    nx: np.ndarray
+    ny: np.ndarray
+    h: np.ndarray
+
+    def __len__(self):
+        return len(self.pi)
+
+    @property
+    def strain(self) -> np.ndarray:
+        """Pair normal strain h / r0."""
+        return self.h / self.r0
+
+
+def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None) -> dict:
+    """Constants of pairs (i, j): r0 (given, else (d_i + d_j)/2), S, weights and stiffnesses
+    of the equal-stress series split (THEORY.md T1)."""
+    di, dj = d[pi], d[pj]
+    if r0 is None:
+        r0 = 0.5 * (di + dj)
+    r0 = np.asarray(r0, dtype=np.float64)
+    S = width_factor * np.minimum(di, dj)
+    q0i = r0 * di / (di + dj)
+    q0j = r0 - q0i
+    mi, mj = mat[pi], mat[pj]
+    gi, gj = table[mi, M.G], table[mj, M.G]
+    ki, kj = table[mi, M.KMOD], table[mj, M.KMOD]
+    comp_i, comp_j = q0i / (2.0 * gi), q0j / (2.0 * gj)
+    kn = S / (comp_i + comp_j)
+    wi = comp_i / (comp_i + comp_j)
+    kc = S / (q0i / ki + q0j / kj)
+    weaker = table[mi, M.THR] <= table[mj, M.THR]
+    crit = np.where(weaker, table[mi, M.CRIT], table[mj, M.CRIT]).astype(np.int8)
+    thr = np.minimum(table[mi, M.THR], table[mj, M.THR])
+    scomp = np.where(weaker, table[mi, M.SC], table[mj, M.SC])
+    avg = lambda col: 0.5 * (table[mi, col] + table[mj, col])
+    return dict(r0=r0, S=S, wi=wi, kn=kn, kt=kn.copy(), kc=kc, mu=avg(M.MU), eta1=avg(M.ETA1),
+                eta2=avg(M.ETA2), zeta1=avg(M.ZETA1), zeta2=avg(M.ZETA2), crit=crit, thr=thr,
+                scomp=scomp, adh=avg(M.ADH))
+
+
+def new_pairs(pi, pj, const: dict, linked) -> Pairs:
+    npair = len(pi)
+    z = lambda: np.zeros(npair)
+    linked = np.asarray(linked, dtype=np.int8)
+    r0, wi = const["r0"], const["wi"]
+    return Pairs(pi=pi.astype(np.int32), pj=pj.astype(np.int32), **const, linked=linked.copy(),
+                 ever_linked=linked.copy(), hp=z(), ut=z(), sig=z(), tau=z(), qi=r0 * wi,
+                 qj=r0 * (1.0 - wi), ci=z(), cj=z(), nx=z(), ny=z(), h=z())
+
+
+def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
+    """Pair list (pi, pj) ∪ the linked pairs of ``old``, keeping the state of pairs in both."""
+    keep = old.linked == 1
+    key_new = pi.astype(np.int64) * n_aut + pj
+    key_old = old.pi.astype(np.int64) * n_aut + old.pj
+    keys = np.union1d(key_new, key_old[keep])
+    pos = np.searchsorted(key_old, keys)
+    pos_c = np.minimum(pos, max(len(key_old) - 1, 0))
+    found = (len(key_old) > 0) & (key_old[pos_c] == keys) if len(key_old) else np.zeros(len(keys), bool)
+    npi = (keys // n_aut).astype(np.int32)
+    npj = (keys % n_aut).astype(np.int32)
+    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x)
+    out = new_pairs(npi, npj, const, np.zeros(len(keys), np.int8))
+    src = pos_c[found]
+    for name in PAIR_CONSTANTS + PAIR_STATE:
+        getattr(out, name)[found] = getattr(old, name)[src]
+    return out
+
+
+def adjacency(pi, pj, n):
+    """CSR list of the pairs of every automaton: ``adj_pairs[adj_start[i]:adj_start[i+1]]``."""
+    ends = np.concatenate([pi, pj]).astype(np.int64)
+    ids = np.concatenate([np.arange(len(pi)), np.arange(len(pj))]).astype(np.int64)
+    order = np.argsort(ends, kind="stable")
+    counts = np.bincount(ends, minlength=n)
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    return start, ids[order]
+
+
+@njit(cache=True)
+def _components(n, pi, pj):
+    parent = np.arange(n)
+    for k in range(pi.shape[0]):
+        a = pi[k]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        b = pj[k]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    for i in range(n):
+        a = i
+        while parent[a] != a:
+            a = parent[a]
+        parent[i] = a
+    return parent
+
+
+def connected_components(n, pi, pj) -> np.ndarray:
+    """Component label (smallest automaton index) of every automaton over the given pairs."""
+    return _components(n, pi.astype(np.int64), pj.astype(np.int64))
+
+
+def check_packing(packing: Packing, n_materials: int):
+    """Refuse invalid sizes, material ids and positions with a message naming the automaton."""
+    if len(packing) == 0:
+        raise ValueError("the packing holds no automata")
+    bad = np.flatnonzero(~np.isfinite(packing.sizes) | (packing.sizes <= 0))
+    if len(bad):
+        i = bad[0]
+        raise ValueError(f"automaton {i} has invalid size d = {packing.sizes[i]!r} (must be a positive "
+                         f"finite length in m); {len(bad)} automata affected")
+    bad = np.flatnonzero((packing.material < 0) | (packing.material >= n_materials))
+    if len(bad):
+        i = bad[0]
+        raise ValueError(f"automaton {i} has material id {packing.material[i]} but only "
+                         f"{n_materials} materials (ids 0..{n_materials - 1}) are given")
+    bad = np.flatnonzero(~np.all(np.isfinite(packing.centres), axis=1))
+    if len(bad):
+        raise ValueError(f"automaton {bad[0]} has a non-finite centre {packing.centres[bad[0]]}")
+
+
+def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.02,
+          allow_disconnected=False, skin=0.3):
+    """Automata and pairs of a packing: neighbours closer than ``(d_i+d_j)/2 (1 + bond_tolerance)``
+    are linked with r0 = their distance (stress free); a pair closer than
+    ``(1 - overlap_tolerance) (d_i+d_j)/2`` is an overlap and refused; several linked
+    components are refused unless ``allow_disconnected``."""
+    table = M.material_table(materials)
+    check_packing(packing, len(table))
+    x = packing.centres.copy()
+    d = packing.sizes.copy()
+    n = len(x)
+    mat = packing.material.astype(np.int32)
+    period = float(packing.period_x)
+    dmin = float(d.min())
+    skin_abs = skin * dmin
+    pi, pj = candidate_pairs(x, d, max(skin_abs, bond_tolerance * float(d.max())), period)
+    dx = x[pj] - x[pi]
+    if period > 0:
+        dx[:, 0] -= period * np.floor(dx[:, 0] / period + 0.5)
+    r = np.hypot(dx[:, 0], dx[:, 1])
+    contact = 0.5 * (d[pi] + d[pj])
+    over = np.flatnonzero(r < (1.0 - overlap_tolerance) * contact)
+    if len(over):
+        k = over[np.argmin(r[over] / contact[over])]
+        raise ValueError(f"automata {pi[k]} and {pj[k]} overlap: centre distance {r[k]:.6g} m is below "
+                         f"{1.0 - overlap_tolerance:g} x the contact distance {contact[k]:.6g} m "
+                         f"({len(over)} overlapping pairs)")
+    linked = (r <= (1.0 + bond_tolerance) * contact).astype(np.int8)
+    lk = linked == 1
+    labels = connected_components(n, pi[lk], pj[lk])
+    n_comp = len(np.unique(labels))
+    if n_comp > 1 and not allow_disconnected:
+        sizes = np.bincount(np.unique(labels, return_inverse=True)[1])
+        iso = int(np.sum(sizes == 1))
+        raise ValueError(f"the packing is disconnected: {n_comp} linked components (sizes "
+                         f"{sorted(sizes.tolist(), reverse=True)[:5]}...), {iso} isolated automata; "
+                         f"pass allow_disconnected=True for separate bodies")
+    r0 = np.where(lk, r, contact)
+    const = pair_constants(pi, pj, x, d, mat, table, packing.width_factor, period, r0=r0)
+    pairs = new_pairs(pi, pj, const, linked)
+    area = packing.cell_area.copy()
+    rho = table[mat, M.RHO]
+    mass = rho * area
+    inertia = mass * d ** 2 / 8.0
+    z = lambda: np.zeros(n)
+    aut = Automata(x=x, v=np.zeros((n, 2)), rot=z(), omg=z(), mass=mass, inertia=inertia, size=d,
+                   area=area, material=mat, flag=np.zeros(n, np.int8), gmod=table[mat, M.G].copy(),
+                   lam_eff=table[mat, M.LAM].copy(), theta=z(), vol=area.copy(), coverage=np.ones(n),
+                   finv=np.zeros((n, 3)), damage=z(), plastic_strain=z(), stress=np.zeros((n, 3)),
+                   stress_intensity=z(), mean_stress=z(), return_factor=np.ones(n),
+                   force=np.zeros((n, 2)), torque=z(), force_ext=np.zeros((n, 2)),
+                   cons=np.zeros((n, 3), np.int8), vpres=np.zeros((n, 3)))
+    return aut, pairs, table, n_comp
