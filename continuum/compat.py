@@ -118,12 +118,8 @@ def xdmf_file(comm, path: str, mode: str = "w"):
 
 def interpolate_expression(f, expr) -> None:
     """Interpolate a UFL expression into a Function."""
-    V = f.function_space
-    if LEGACY:
-        e = dolfinx.fem.Expression(expr, V.element.interpolation_points)
-    else:
-        e = dolfinx.fem.Expression(expr, V.element.interpolation_points())
-    f.interpolate(e)
+    points = f.function_space.element.interpolation_points
+    f.interpolate(dolfinx.fem.Expression(expr, points() if callable(points) else points))
 
 
 __all__ = [name for name in dir() if not name.startswith("_")] + ["ufl"]

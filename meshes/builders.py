@@ -26,9 +26,13 @@ def _start(name: str) -> None:
     gmsh.model.add(name)
 
 
-def _finish(comm: MPI.Comm) -> TaggedMesh:
+def _finish(comm: MPI.Comm, refinements: int = 0) -> TaggedMesh:
+    if refinements < 0:
+        raise ValueError(f"refinements must be >= 0, got {refinements}")
     if comm.rank == 0:
         gmsh.model.mesh.generate(2)
+        for _ in range(refinements):
+            gmsh.model.mesh.refine()
     tm = from_gmsh_model(gmsh.model, comm, 0, gdim=2)
     gmsh.clear()
     return tm
@@ -76,9 +80,12 @@ def strip(length: float, width: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD
 
 
 def half_space(width: float, depth: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
-               source_x: float = 0.0, refine_radius: float = 0.0, refine_factor: float = 1.0) -> TaggedMesh:
+               source_x: float = 0.0, refine_radius: float = 0.0, refine_factor: float = 1.0,
+               refinements: int = 0) -> TaggedMesh:
     """Block [-width/2, width/2] x [-depth, 0] with a mesh node at the surface source (source_x, 0).
 
+    ``refinements`` splits every triangle into four that many times after meshing (a
+    self-similar family h, h/2, ... for convergence studies; final size h / 2**refinements).
     Within ``refine_radius`` of the source the element size is ``h / refine_factor``
     (a gmsh Distance + Threshold field), growing back to ``h`` over another radius.
     """
@@ -104,7 +111,7 @@ def half_space(width: float, depth: float, h: float, comm: MPI.Comm = MPI.COMM_W
             gmsh.model.mesh.field.setAsBackgroundMesh(f_thr)
             gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
             gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
-    return _finish(comm)
+    return _finish(comm, refinements)
 
 
 def _physical(dim: int, entities: list[int], name: str) -> int:
@@ -112,6 +119,47 @@ def _physical(dim: int, entities: list[int], name: str) -> int:
     tag = gmsh.model.addPhysicalGroup(dim, entities)
     gmsh.model.setPhysicalName(dim, tag, name)
     return tag
+
+
+def structured_half_space(width: float, depth: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
+                          source_x: float = 0.0) -> TaggedMesh:
+    """Block [-width/2, width/2] x [-depth, 0] of two transfinite halves split at x = source_x.
+
+    Triangles from squares of side ~h with alternating diagonals; groups ``top``, ``bottom``,
+    ``left``, ``right`` (sides), ``midline`` (the vertical line x = source_x), and the cell
+    groups ``left_half`` and ``right_half`` (a cell belongs to exactly one cell group).
+    """
+    _check_sizes(width=width, depth=depth, h=h)
+    x0, x1 = -width / 2, width / 2
+    if not x0 < source_x < x1:
+        raise ValueError(f"source_x={source_x} is not inside ({x0}, {x1})")
+    _start("structured_half_space")
+    if comm.rank == 0:
+        geo = gmsh.model.geo
+        p = [geo.addPoint(x, y, 0, h) for x, y in
+             ((x0, -depth), (source_x, -depth), (x1, -depth), (x1, 0.0), (source_x, 0.0), (x0, 0.0))]
+        b_left, b_right = geo.addLine(p[0], p[1]), geo.addLine(p[1], p[2])
+        right = geo.addLine(p[2], p[3])
+        t_right, t_left = geo.addLine(p[3], p[4]), geo.addLine(p[4], p[5])
+        left = geo.addLine(p[5], p[0])
+        mid = geo.addLine(p[1], p[4])
+        s_left = geo.addPlaneSurface([geo.addCurveLoop([b_left, mid, t_left, left])])
+        s_right = geo.addPlaneSurface([geo.addCurveLoop([b_right, right, t_right, -mid])])
+        n_depth = max(int(round(depth / h)), 1) + 1
+        n_left = max(int(round((source_x - x0) / h)), 1) + 1
+        n_right = max(int(round((x1 - source_x) / h)), 1) + 1
+        for curve, n in ((b_left, n_left), (t_left, n_left), (b_right, n_right), (t_right, n_right),
+                         (left, n_depth), (right, n_depth), (mid, n_depth)):
+            geo.mesh.setTransfiniteCurve(curve, n)
+        for surface in (s_left, s_right):
+            geo.mesh.setTransfiniteSurface(surface, "Alternate")
+        geo.synchronize()
+        for name, curves in (("bottom", [b_left, b_right]), ("right", [right]), ("top", [t_right, t_left]),
+                             ("left", [left]), ("midline", [mid])):
+            _physical(1, curves, name)
+        _physical(2, [s_left], "left_half")
+        _physical(2, [s_right], "right_half")
+    return _finish(comm)
 
 
 def _check_sizes(**sizes: float) -> None:

@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# One-command set-up on Debian 12 (as root): installs what is missing, then runs
+#   ./bootstrap.sh demo   -> the main demo (writes results/)
+#   ./bootstrap.sh test   -> the test suite
+# Idempotent: a second run only checks and goes straight to the demo or the tests.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+DEBIAN_PACKAGES=(python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-numba
+                 python3-meshio python3-pytest python3-matplotlib python3-scipy python3-venv
+                 python3-setuptools python3-wheel python3-pip openmpi-bin)
+SYS_PY=/usr/bin/python3
+VENV=.venv
+
+missing=()
+for p in "${DEBIAN_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+    echo "bootstrap: installing Debian packages: ${missing[*]}"
+    [ "$(id -u)" -eq 0 ] || { echo "bootstrap: run as root to install ${missing[*]}" >&2; exit 2; }
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq
+    apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+stamp="$VENV/.hybrid-installed"
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "bootstrap: creating $VENV (system site packages: Debian's DOLFINx, numpy, numba)"
+    "$SYS_PY" -m venv --system-site-packages "$VENV"
+fi
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    numpy_version=$("$SYS_PY" -c "import numpy; print(numpy.__version__)")
+    echo "numpy==$numpy_version" > "$VENV/constraints.txt"
+    "$VENV/bin/python" -m pip install -q --no-build-isolation --no-deps -c "$VENV/constraints.txt" -e . \
+        || { echo "bootstrap: pip install -e . failed" >&2; exit 1; }
+    touch "$stamp"
+fi
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
+PY="$VENV/bin/python"
+
+case "${1:-}" in
+    demo) shift; exec "$PY" demos/lamb_continuum.py "$@" ;;
+    test) shift; exec "$PY" -m pytest -q tests "$@" ;;
+    *) echo "usage: $0 demo|test [args]" >&2; exit 2 ;;
+esac
