@@ -1,0 +1,579 @@
+"""Verification cases of the MCA engine (DESIGN.md section 6), run by ``python -m hybrid verify``.
+
+Every case returns ``{"case", "passed", "params", "metrics", "tolerances"}`` with plain
+JSON numbers; with ``out`` it also writes pictures / ``.npz`` there.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import packing as P
+from .materials import Material
+from .simulation import Simulation
+
+D = 1e-3  # automaton size used by the cases (m)
+
+
+def ricker(t, f0: float, t0: float):
+    """Ricker wavelet (1 - 2 a) exp(-a), a = (pi f0 (t - t0))^2."""
+    a = (math.pi * f0 * (np.asarray(t) - t0)) ** 2
+    return (1.0 - 2.0 * a) * np.exp(-a)
+
+
+def delay(trace_a: np.ndarray, trace_b: np.ndarray, dt: float) -> float:
+    """Time by which ``trace_b`` lags ``trace_a`` (cross-correlation peak, parabolic refinement)."""
+    a = trace_a - trace_a.mean()
+    b = trace_b - trace_b.mean()
+    n = len(a)
+    cc = np.fft.irfft(np.fft.rfft(b, 2 * n) * np.conj(np.fft.rfft(a, 2 * n)), 2 * n)
+    cc = np.concatenate([cc[-(n - 1):], cc[:n]])
+    k = int(np.argmax(cc))
+    shift = 0.0
+    if 0 < k < len(cc) - 1:
+        y0, y1, y2 = cc[k - 1], cc[k], cc[k + 1]
+        den = y0 - 2 * y1 + y2
+        shift = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+    return (k - (n - 1) + shift) * dt
+
+
+def _report(name, passed, params, metrics, tolerances):
+    return {"case": name, "passed": bool(passed), "params": params, "metrics": metrics,
+            "tolerances": tolerances}
+
+
+def _save_plot(out, fname, draw):
+    if out is None:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    draw(ax)
+    fig.tight_layout()
+    fig.savefig(out / fname, dpi=110)
+    plt.close(fig)
+
+
+def _fit_gradient(x: np.ndarray, u: np.ndarray):
+    """Least-squares displacement gradient du_a/dx_b of u = u0 + H x."""
+    A = np.column_stack([np.ones(len(x)), x[:, 0], x[:, 1]])
+    coef, *_ = np.linalg.lstsq(A, u, rcond=None)
+    return coef[1:].T
+
+
+def _grip_block(mat: Material, nx: int, ny: int, alpha_factor: float = 1.0, **kw):
+    pk = P.box(nx * D, ny * 0.5 * math.sqrt(3.0) * D + D, D)
+    x = pk.centres
+    c = mat.c_p
+    L = x[:, 0].max() - x[:, 0].min()
+    alpha = alpha_factor * math.pi * mat.c_s / L
+    sim = Simulation(pk, [mat], mass_damping=alpha, **kw)
+    left = sim.select(lambda X, Y: X < X.min() + 0.75 * D)
+    right = sim.select(lambda X, Y: X > X.max() - 0.75 * D)
+    return sim, left, right, L
+
+
+def _uniaxial_relax(sim, left, right, L, strain, mat, steps):
+    """Quasi-static uniaxial stress by a smooth ramp of the right grip, then relaxation."""
+    t_ramp = 0.5 * steps * sim.dt
+    v_end = strain * L / t_ramp
+    sim.prescribe_velocity(left, vx=0.0)
+    anchor = left[np.argmin(np.abs(sim.aut.x[left, 1] - np.median(sim.aut.x[left, 1])))]
+    sim.prescribe_velocity([anchor], vx=0.0, vy=0.0)
+    sim.prescribe_velocity(right, vx=lambda t: v_end * 2.0 * math.sin(math.pi * min(t, t_ramp) / t_ramp) ** 2
+                           if t < t_ramp else 0.0)
+    sim.run(steps)
+
+
+def case_elastic(quick: bool = False, out: Path | None = None) -> dict:
+    """Hexagonal block in uniaxial stress (plane strain) reproduces E (3%) and nu (0.02) for nu = 0.2..0.4."""
+    nus = (0.2, 0.25, 0.3, 0.35, 0.4)
+    nx, ny = (24, 24) if quick else (40, 40)
+    steps = 1500 if quick else 3000
+    strain = 1e-4
+    results = []
+    for nu in nus:
+        mat = Material(name=f"nu{nu}", density=7800.0, young=200e9, poisson=nu)
+        sim, left, right, L = _grip_block(mat, nx, ny)
+        _uniaxial_relax(sim, left, right, L, strain, mat, steps)
+        x0 = sim.packing.centres
+        u = sim.displacement()
+        xs, ys = x0[:, 0], x0[:, 1]
+        inner = ((xs > xs.min() + 0.25 * L) & (xs < xs.max() - 0.25 * L)
+                 & (ys > ys.min() + 2.5 * D) & (ys < ys.max() - 2.5 * D))
+        grad = _fit_gradient(x0[inner], u[inner])
+        exx, eyy = grad[0, 0], grad[1, 1]
+        stress = sim.automaton_stress()
+        sxx = float(stress[inner, 0].mean())
+        height = (ys.max() - ys.min()) + 0.5 * math.sqrt(3.0) * D
+        sim.compute_forces()
+        reaction = float(-sim.aut.force[right, 0].sum())
+        e_ps = sxx / exx
+        nu_ps = -eyy / exx
+        nu_m = nu_ps / (1.0 + nu_ps)
+        e_m = e_ps * (1.0 - nu_m ** 2)
+        e_reac = reaction / height / exx * (1.0 - nu_m ** 2)
+        results.append({"nu": nu, "E_measured": e_m, "nu_measured": nu_m,
+                        "E_rel_error": e_m / mat.young - 1.0, "nu_error": nu_m - nu,
+                        "E_from_reaction": e_reac, "kinetic_over_elastic": sim.energy()["kinetic"] /
+                        max(sim.energy()["elastic"], 1e-300)})
+    e_err = max(abs(r["E_rel_error"]) for r in results)
+    nu_err = max(abs(r["nu_error"]) for r in results)
+    passed = e_err <= 0.03 and nu_err <= 0.02
+    _save_plot(out, "elastic_nu.png", lambda ax: (
+        ax.plot(nus, [r["nu_measured"] for r in results], "o-", label="MCA"),
+        ax.plot(nus, nus, "k--", label="prescribed"), ax.set_xlabel("nu prescribed"),
+        ax.set_ylabel("nu measured"), ax.legend()))
+    params = {"material": {"density": 7800.0, "young": 200e9, "poisson": list(nus)},
+              "packing": "hex", "automata_x": nx, "rows": ny, "spacing": D, "strain": strain,
+              "steps": steps, "loading": "right grip x-velocity ramp, left grip vx = 0, lateral free",
+              "measurement": "interior stress (Love-Weber) and displacement-gradient fit"}
+    metrics = {"max_E_rel_error": e_err, "max_nu_error": nu_err, "per_nu": results}
+    for r in results:
+        metrics[f"E_err_nu{r['nu']}"] = r["E_rel_error"]
+        metrics[f"nu_meas_nu{r['nu']}"] = r["nu_measured"]
+    return _report("mca-elastic", passed, params, metrics, {"E_rel": 0.03, "nu_abs": 0.02})
+
+
+def _strip_wave(mat, polarisation: str, quick: bool):
+    width_n = 6
+    wavelength = 24 * D
+    c = mat.c_p if polarisation == "P" else mat.c_s
+    f0 = c / wavelength
+    y1, y2 = (50 * D, 110 * D) if quick else (80 * D, 180 * D)
+    length = y2 + 4 * wavelength
+    pk = P.box(width_n * D, length, D, periodic_x=True)
+    sim = Simulation(pk, [mat])
+    x0 = pk.centres
+    bottom = sim.select(lambda X, Y: Y < Y.min() + 0.25 * D)
+    t0 = 1.2 / f0
+    amp = 1e-3 * c * 1e-3
+    src = (lambda t: amp * float(ricker(t, f0, t0)))
+    if polarisation == "P":
+        sim.prescribe_velocity(bottom, vx=0.0, vy=src)
+    else:
+        sim.prescribe_velocity(bottom, vx=src, vy=0.0)
+    rows = x0[:, 1] - x0[:, 1].min()
+    r1 = np.flatnonzero(np.abs(rows - y1) < 0.45 * D)
+    r2 = np.flatnonzero(np.abs(rows - y2) < 0.45 * D)
+    dist = float(rows[r2].mean() - rows[r1].mean())
+    t_end = t0 + (y2 + 1.5 * wavelength) / c
+    n_steps = int(t_end / sim.dt)
+    comp = 1 if polarisation == "P" else 0
+    tr1 = np.zeros(n_steps)
+    tr2 = np.zeros(n_steps)
+    for s in range(n_steps):
+        sim.step()
+        tr1[s] = sim.aut.v[r1, comp].mean()
+        tr2[s] = sim.aut.v[r2, comp].mean()
+    lag = delay(tr1, tr2, sim.dt)
+    speed = dist / lag
+    return speed, c, {"f0": f0, "t0": t0, "wavelength": wavelength, "dt": sim.dt, "steps": n_steps,
+                      "receivers_y": [float(rows[r1].mean()), float(rows[r2].mean())],
+                      "amplitude_m_per_s": amp, "strip_width": width_n * D, "strip_length": length,
+                      "automata": len(pk)}, (tr1, tr2, sim.dt)
+
+
+def case_wave_speed(quick: bool = False, out: Path | None = None) -> dict:
+    """P and S pulse speeds in a packed strip (periodic across) within 3% of the continuum values."""
+    mat = Material(name="steel", density=7800.0, young=200e9, poisson=0.25)
+    cp_m, cp, par_p, tr_p = _strip_wave(mat, "P", quick)
+    cs_m, cs, par_s, tr_s = _strip_wave(mat, "S", quick)
+    ep, es = cp_m / cp - 1.0, cs_m / cs - 1.0
+    passed = abs(ep) <= 0.03 and abs(es) <= 0.03
+
+    def draw(ax):
+        for (a, b, dt), lab in ((tr_p, "P"), (tr_s, "S")):
+            t = np.arange(len(a)) * dt
+            ax.plot(t, a / np.abs(a).max(), label=f"{lab} near")
+            ax.plot(t, b / np.abs(b).max(), "--", label=f"{lab} far")
+        ax.set_xlabel("t (s)")
+        ax.legend()
+
+    _save_plot(out, "wave_traces.png", draw)
+    params = {"material": mat.as_dict(), "packing": "hex, periodic along x", "spacing": D,
+              "source": "prescribed velocity of the bottom row, Ricker", "P": par_p, "S": par_s}
+    metrics = {"c_p_measured": cp_m, "c_p_theory": cp, "c_p_rel_error": ep,
+               "c_s_measured": cs_m, "c_s_theory": cs, "c_s_rel_error": es}
+    return _report("mca-wave-speed", passed, params, metrics, {"c_p_rel": 0.03, "c_s_rel": 0.03})
+
+
+def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: float = 0.25):
+    """Ricker line load on the free surface of a packed half-space; returns speeds and traces."""
+    mat = Material(name="steel", density=7800.0, young=200e9, poisson=poisson)
+    cr = mat.c_r
+    wavelength = (20 if quick else 26) * D
+    f0 = cr / wavelength
+    x1, x2 = (25 * D, 65 * D) if quick else (35 * D, 95 * D)
+    z1, z2 = (12 * D, 40 * D) if quick else (15 * D, 55 * D)
+    t0 = 1.2 / f0
+    t_r = t0 + (x2 + 1.2 * wavelength) / cr
+    t_p = t0 + z2 / mat.c_p + 1.2 / f0
+    width = 2.0 * max(x2 + mat.c_p * t_r - x2 + 4 * wavelength, x2 + 4 * D) * 0.5
+    width = max(width, (x2 + mat.c_p * t_r) * 1.05)
+    depth = 0.5 * math.sqrt(max((mat.c_p * t_r) ** 2 - x2 ** 2, 0.0)) + 2 * wavelength
+    depth = max(depth, 0.5 * (z2 + mat.c_p * t_p) + D)
+    pk = P.box(width, depth, D, periodic_x=True)
+    sim = Simulation(pk, [mat], mean_stress=mean_stress)
+    x0 = pk.centres
+    top_y = x0[:, 1].max()
+    surface = np.flatnonzero(np.abs(x0[:, 1] - top_y) < 0.25 * D)
+    xs = 0.5 * (x0[:, 0].min() + x0[:, 0].max())
+    src = surface[np.argmin(np.abs(x0[surface, 0] - xs))]
+    xs = x0[src, 0]
+    bottom = sim.select(lambda X, Y: Y < Y.min() + 0.25 * D)
+    sim.fix(bottom)
+    amp = 1e-6 * mat.young * D
+    sim.apply_force([src], fy=lambda t: -amp * float(ricker(t, f0, t0)))
+
+    def nearest(points, target):
+        return int(points[np.argmin(np.abs(points - target))])
+
+    surf_x = x0[surface, 0] - xs
+    rs = [surface[np.argmin(np.abs(surf_x - x1))], surface[np.argmin(np.abs(surf_x - x2))]]
+    axis = np.flatnonzero(np.abs(x0[:, 0] - xs) < 0.25 * D)
+    zz = top_y - x0[axis, 1]
+    rp = [axis[np.argmin(np.abs(zz - z1))], axis[np.argmin(np.abs(zz - z2))]]
+    n_steps = int(max(t_r, t_p) / sim.dt)
+    vr = np.zeros((n_steps, 2))
+    vp = np.zeros((n_steps, 2))
+    for s in range(n_steps):
+        sim.step()
+        vr[s] = sim.aut.v[rs, 1]
+        vp[s] = sim.aut.v[rp, 1]
+    dt = sim.dt
+    t = (np.arange(n_steps) + 1) * dt
+    dx = float(abs(x0[rs[1], 0] - xs) - abs(x0[rs[0], 0] - xs))
+    dz = float(x0[rp[0], 1] - x0[rp[1], 1])
+    # Rayleigh window: around the expected arrival at each receiver
+    win = []
+    for k, r in enumerate(rs):
+        ta = t0 + abs(x0[r, 0] - xs) / cr
+        w = (t > ta - 1.0 / f0) & (t < ta + 1.0 / f0)
+        win.append(np.where(w, vr[:, k], 0.0))
+    lag_r = delay(win[0], win[1], dt)
+    winp = []
+    for k, r in enumerate(rp):
+        ta = t0 + (top_y - x0[r, 1]) / mat.c_p
+        w = (t > ta - 1.0 / f0) & (t < ta + 1.0 / f0)
+        winp.append(np.where(w, vp[:, k], 0.0))
+    lag_p = delay(winp[0], winp[1], dt)
+    return {"c_R_measured": dx / lag_r, "c_R_theory": cr, "c_p_measured": dz / lag_p,
+            "c_p_theory": mat.c_p, "t": t, "vr": vr, "vp": vp,
+            "params": {"material": mat.as_dict(), "spacing": D, "width": float(width),
+                       "depth": float(depth), "automata": len(pk), "dt": dt, "steps": n_steps,
+                       "source": "vertical force on one surface automaton", "wavelet": "Ricker",
+                       "f0": f0, "t0": t0, "amplitude_N_per_m": amp,
+                       "receivers_surface_x": [float(x0[r, 0] - xs) for r in rs],
+                       "receivers_axis_depth": [float(top_y - x0[r, 1]) for r in rp],
+                       "mean_stress": mean_stress, "boundaries": "periodic x, fixed bottom"}}
+
+
+def case_rayleigh(quick: bool = False, out: Path | None = None) -> dict:
+    """Ricker line load on a packed half-space: Rayleigh speed (2%) and P arrival (3%)."""
+    res = rayleigh_run(quick)
+    er = res["c_R_measured"] / res["c_R_theory"] - 1.0
+    ep = res["c_p_measured"] / res["c_p_theory"] - 1.0
+    passed = abs(er) <= 0.02 and abs(ep) <= 0.03
+
+    def draw(ax):
+        ax.plot(res["t"], res["vr"][:, 0], label="surface near")
+        ax.plot(res["t"], res["vr"][:, 1], label="surface far")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("v_y (m/s)")
+        ax.legend()
+
+    _save_plot(out, "rayleigh_surface.png", draw)
+    if out is not None:
+        np.savez(Path(out) / "rayleigh_traces.npz", t=res["t"], v_surface=res["vr"], v_axis=res["vp"])
+    metrics = {"c_R_measured": res["c_R_measured"], "c_R_theory": res["c_R_theory"], "c_R_rel_error": er,
+               "c_p_measured": res["c_p_measured"], "c_p_theory": res["c_p_theory"], "c_p_rel_error": ep}
+    return _report("mca-rayleigh", passed, res["params"], metrics, {"c_R_rel": 0.02, "c_p_rel": 0.03})
+
+
+def case_energy(quick: bool = False, out: Path | None = None) -> dict:
+    """Undamped elastic vibration of a free block: total energy drift below 0.5% over 5000 steps."""
+    mat = Material(name="steel", density=7800.0, young=200e9, poisson=0.3)
+    nx, ny = (16, 16) if quick else (30, 30)
+    steps = 5000
+    pk = P.box(nx * D, ny * 0.5 * math.sqrt(3.0) * D + D, D)
+    sim = Simulation(pk, [mat])
+    x = pk.centres - pk.centres.mean(axis=0)
+    L = np.ptp(pk.centres[:, 0])
+    v0 = 1e-3 * mat.c_s
+    sim.aut.v[:, 0] = v0 * np.sin(math.pi * x[:, 1] / L)
+    sim.aut.v[:, 1] = 0.5 * v0 * np.cos(math.pi * x[:, 0] / L)
+    sim.aut.omg[:] = 0.0
+    totals = np.zeros(steps)
+    kin = np.zeros(steps)
+    for s in range(steps):
+        sim.step()
+        e = sim.energy()
+        totals[s] = e["total"]
+        kin[s] = e["kinetic"]
+    e0 = totals[0]
+    drift = float(np.max(np.abs(totals - e0)) / abs(e0))
+    final = float(abs(totals[-1] - e0) / abs(e0))
+    passed = drift <= 0.005
+    _save_plot(out, "energy.png", lambda ax: (ax.plot(totals / e0, label="total"),
+                                             ax.plot(kin / e0, label="kinetic"), ax.legend(),
+                                             ax.set_xlabel("step")))
+    params = {"material": mat.as_dict(), "packing": "hex", "automata": len(pk), "spacing": D,
+              "dt": sim.dt, "dt_stable": sim.dt_stable, "steps": steps,
+              "initial_velocity": "v_x = v0 sin(pi y/L), v_y = v0/2 cos(pi x/L)", "v0": v0,
+              "damping": 0.0}
+    metrics = {"max_rel_energy_drift": drift, "final_rel_energy_drift": final,
+               "min_kinetic_fraction": float(kin.min() / e0), "max_kinetic_fraction": float(kin.max() / e0)}
+    return _report("mca-energy", passed, params, metrics, {"rel_drift": 0.005})
+
+
+def case_plastic(quick: bool = False, out: Path | None = None) -> dict:
+    """Uniaxial tension of an elastic-plastic block: yield at the analytic stress (3%), unloading slope E (3%)."""
+    sy = 200e6
+    hard = 10e9
+    mat = Material(name="elastic-plastic", density=7800.0, young=200e9, poisson=0.3,
+                   response="elastic-plastic", yield_stress=sy, hardening=hard)
+    nx, ny = (16, 12) if quick else (30, 20)
+    sim, left, right, L = _grip_block(mat, nx, ny, alpha_factor=0.5)
+    # plane-strain uniaxial stress: in-plane intensity sqrt(3)/2 |s_xx| reaches sigma_y
+    s_yield = 2.0 * sy / math.sqrt(3.0)
+    e_ps = mat.plane_strain_modulus
+    eps_y = s_yield / e_ps
+    eps_max = 3.0 * eps_y
+    transit = L / mat.c_s
+    rate = eps_max / (60.0 * transit if not quick else 40.0 * transit)
+    t_load = eps_max / rate
+    t_unload = 0.4 * t_load
+    sim.prescribe_velocity(left, vx=0.0)
+    anchor = left[np.argmin(np.abs(sim.aut.x[left, 1] - np.median(sim.aut.x[left, 1])))]
+    sim.prescribe_velocity([anchor], vx=0.0, vy=0.0)
+    vgrip = rate * L
+    sim.prescribe_velocity(right, vx=lambda t: vgrip if t < t_load else (-vgrip if t < t_load + t_unload else 0.0))
+    x0 = sim.packing.centres
+    xs, ys = x0[:, 0], x0[:, 1]
+    inner = ((xs > xs.min() + 0.25 * L) & (xs < xs.max() - 0.25 * L)
+             & (ys > ys.min() + 2.5 * D) & (ys < ys.max() - 2.5 * D))
+    n_steps = int((t_load + t_unload) / sim.dt)
+    every = max(1, n_steps // 300)
+    strain, stress, times = [], [], []
+    for s in range(n_steps):
+        sim.step()
+        if (s + 1) % every == 0:
+            u = sim.displacement()
+            g = _fit_gradient(x0[inner], u[inner])
+            st = sim.automaton_stress()
+            strain.append(g[0, 0])
+            stress.append(float(st[inner, 0].mean()))
+            times.append(sim.time)
+    strain = np.array(strain)
+    stress = np.array(stress)
+    times = np.array(times)
+    load = times < t_load
+    el = load & (stress < 0.7 * s_yield) & (stress > 0.1 * s_yield)
+    k_el, b_el = np.polyfit(strain[el], stress[el], 1)
+    pl = load & (strain > 1.6 * eps_y) & (strain < 0.97 * eps_max)
+    k_pl, b_pl = np.polyfit(strain[pl], stress[pl], 1)
+    eps_int = (b_pl - b_el) / (k_el - k_pl)
+    s_meas = k_el * eps_int + b_el
+    smax = stress[load].max()
+    un = (times > t_load) & (stress < smax - 0.1 * s_yield) & (stress > smax - 0.8 * s_yield)
+    k_un, _ = np.polyfit(strain[un], stress[un], 1)
+    e_yield = s_meas / s_yield - 1.0
+    e_un = k_un / e_ps - 1.0
+    passed = abs(e_yield) <= 0.03 and abs(e_un) <= 0.03
+    _save_plot(out, "plastic_curve.png", lambda ax: (ax.plot(strain, stress / 1e6, ".-"),
+                                                    ax.axhline(s_yield / 1e6, color="k", ls="--"),
+                                                    ax.set_xlabel("axial strain"),
+                                                    ax.set_ylabel("axial stress (MPa)")))
+    params = {"material": mat.as_dict(), "packing": "hex", "automata": len(sim.aut), "spacing": D,
+              "dt": sim.dt, "steps": n_steps, "strain_rate": rate, "max_strain": eps_max,
+              "mass_damping": sim.mass_damping, "stress_intensity": "in-plane von Mises, sqrt(3)/2 |s1-s2|"}
+    metrics = {"yield_stress_measured": float(s_meas), "yield_stress_theory": s_yield,
+               "yield_rel_error": float(e_yield), "loading_slope": float(k_el),
+               "hardening_slope": float(k_pl), "unloading_slope": float(k_un),
+               "plane_strain_modulus": e_ps, "unloading_rel_error": float(e_un),
+               "loading_rel_error": float(k_el / e_ps - 1.0)}
+    return _report("mca-plastic", passed, params, metrics, {"yield_rel": 0.03, "unloading_E_rel": 0.03})
+
+
+def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
+    """Bar in tension breaks at the prescribed strength (5%); a notched plate cracks from the notch tip."""
+    strength = 100e6
+    mat = Material(name="brittle", density=7800.0, young=200e9, poisson=0.25,
+                   break_criterion="normal-stress", break_threshold=strength,
+                   damping_normal=(0.0, 0.0))
+    nx, ny = (20, 8) if quick else (40, 12)
+    sim, left, right, L = _grip_block(mat, nx, ny, alpha_factor=0.5)
+    e_ps = mat.plane_strain_modulus
+    eps_break = strength / e_ps
+    transit = L / mat.c_s
+    rate = 1.3 * eps_break / (40.0 * transit)
+    sim.prescribe_velocity(left, vx=0.0)
+    anchor = left[np.argmin(np.abs(sim.aut.x[left, 1] - np.median(sim.aut.x[left, 1])))]
+    sim.prescribe_velocity([anchor], vx=0.0, vy=0.0)
+    sim.prescribe_velocity(right, vx=rate * L)
+    x0 = sim.packing.centres
+    height = np.ptp(x0[:, 1]) + 0.5 * math.sqrt(3.0) * D
+    n_steps = int(1.3 * eps_break / rate / sim.dt)
+    peak = 0.0
+    hist = []
+    broken_at = None
+    for s in range(n_steps):
+        sim.step()
+        reaction = float(-sim.aut.force[right, 0].sum()) / height
+        hist.append(reaction)
+        peak = max(peak, reaction)
+        if broken_at is None and sim.pair_counts()["broken"] > 0:
+            broken_at = s
+        if broken_at is not None and s > broken_at + int(3 * transit / sim.dt):
+            break
+    e_bar = peak / strength - 1.0
+    # notched plate
+    n2 = 30 if quick else 50
+    mat2 = Material(name="brittle", density=7800.0, young=200e9, poisson=0.25,
+                    break_criterion="normal-stress", break_threshold=strength,
+                    damping_normal=(0.02 * 7800 * mat.c_p, 0.0))
+    pk = P.box(n2 * D, n2 * 0.5 * math.sqrt(3.0) * D, D)
+    xc, yc = pk.centres[:, 0], pk.centres[:, 1]
+    ymid = 0.5 * (yc.min() + yc.max())
+    notch_len = 0.25 * np.ptp(xc)
+    keep = ~((xc < xc.min() + notch_len) & (np.abs(yc - ymid) < 0.45 * D))
+    pk = pk.select(keep)
+    tip = np.array([pk.centres[:, 0].min() + notch_len, ymid])
+    alpha = 0.3 * math.pi * mat.c_s / np.ptp(pk.centres[:, 1])
+    plate = Simulation(pk, [mat2], mass_damping=alpha)
+    yc = pk.centres[:, 1]
+    bot = plate.select(lambda X, Y: Y < Y.min() + 0.25 * D)
+    top = plate.select(lambda X, Y: Y > Y.max() - 0.25 * D)
+    plate.prescribe_velocity(bot, vx=0.0, vy=0.0)
+    Hp = np.ptp(yc)
+    rate2 = 3.0 * eps_break / (60.0 * Hp / mat.c_s)
+    plate.prescribe_velocity(top, vx=0.0, vy=rate2 * Hp)
+    n2_steps = int(3.0 * eps_break / rate2 / plate.dt)
+    first = None
+    for s in range(n2_steps):
+        plate.step()
+        if first is None and plate.pair_counts()["broken"] > 0:
+            p = plate.pairs
+            brk = np.flatnonzero((p.linked == 0) & (p.ever_linked == 1))
+            mid = 0.5 * (plate.aut.x[p.pi[brk]] + plate.aut.x[p.pj[brk]])
+            first = mid
+        if plate.pair_counts()["broken"] > 0.6 * n2:
+            break
+    p = plate.pairs
+    brk = np.flatnonzero((p.linked == 0) & (p.ever_linked == 1))
+    mids = 0.5 * (pk.centres[p.pi[brk]] + pk.centres[p.pj[brk]])
+    first_dist = float(np.min(np.hypot(first[:, 0] - tip[0], first[:, 1] - tip[1]))) if first is not None else math.inf
+    path_dev = float(np.max(np.abs(mids[:, 1] - ymid))) if len(mids) else math.inf
+    crack_ok = first is not None and first_dist < 2.0 * D and path_dev < 0.25 * Hp
+    passed = abs(e_bar) <= 0.05 and crack_ok
+    if out is not None:
+        from .output import snapshot_png
+
+        snapshot_png(Path(out) / "notched_plate.png", plate, "broken_pairs", "notched plate: broken pairs")
+        np.savez(Path(out) / "crack_path.npz", broken_pair_midpoints=mids, tip=tip)
+    order = np.argsort(mids[:, 0]) if len(mids) else np.zeros(0, int)
+    params = {"material": mat.as_dict(), "bar_automata": len(sim.aut), "spacing": D, "dt": sim.dt,
+              "strain_rate": rate, "criterion": "normal-stress", "plate_automata": len(pk),
+              "notch_length": float(notch_len), "notch_tip": tip.tolist(), "plate_strain_rate": rate2}
+    metrics = {"bar_peak_stress": peak, "strength": strength, "bar_strength_rel_error": e_bar,
+               "bar_broken_pairs": sim.pair_counts()["broken"],
+               "plate_broken_pairs": int(len(brk)), "first_break_distance_to_tip": first_dist,
+               "crack_max_deviation_from_notch_line": path_dev,
+               "crack_path_xy": mids[order][:: max(1, len(order) // 40)].tolist()}
+    return _report("mca-fracture", passed, params, metrics,
+                   {"strength_rel": 0.05, "first_break_distance_to_tip": 2.0 * D,
+                    "crack_deviation": 0.25 * Hp})
+
+
+def case_friction(quick: bool = False, out: Path | None = None) -> dict:
+    """Block sliding on a block (unlinked interface): friction force / normal force = mu within 5%."""
+    mu = 0.3
+    mat = Material(name="slider", density=7800.0, young=200e9, poisson=0.25, friction=mu)
+    nx = 16 if quick else 30
+    ny = 6 if quick else 10
+    lower = P.box(nx * D, ny * D, D, kind="square", periodic_x=True)
+    upper = P.box(nx * D, ny * D, D, kind="square", periodic_x=True, origin=(0.0, ny * D))
+    pk = P.concatenate(lower, upper)
+    n_low = len(lower)
+    alpha = 0.5 * math.pi * mat.c_s / (2 * ny * D)
+    sim = Simulation(pk, [mat], allow_disconnected=True, mass_damping=alpha)
+    # the two blocks share no bond: unlink the interface pairs found at build time
+    p = sim.pairs
+    cross = (p.pi < n_low) != (p.pj < n_low)
+    p.linked[cross] = 0
+    p.ever_linked[cross] = 0
+    sim._setup_pairs(full=True)
+    sim.dt_stable = sim.stable_time_step()
+    sim.set_time_step(0.9 * sim.dt_stable)
+    y = pk.centres[:, 1]
+    bottom = np.flatnonzero(y < y.min() + 0.25 * D)
+    top = np.flatnonzero(y > y.max() - 0.25 * D)
+    sim.fix(bottom)
+    pressure = 50e6
+    normal = pressure * nx * D
+    t_press = 30.0 * (2 * ny * D) / mat.c_s
+    sim.apply_force(top, fy=lambda t: -normal * min(1.0, t / t_press))
+    sim.prescribe_velocity(top, vx=0.0)
+    n_press = int(1.5 * t_press / sim.dt)
+    sim.run(n_press)
+    # slide by +-delta about the aligned position so that the contact normals average vertical
+    delta = 0.004 * D
+    t_slide = 40.0 * (2 * ny * D) / mat.c_s
+    v_slide = 2.0 * delta / t_slide
+    t_start = sim.time
+    sim._velocity_sets = [s for s in sim._velocity_sets if s[0] is not top]
+    sim.prescribe_velocity(top, vx=lambda t: -v_slide if t - t_start < 0.5 * t_slide else v_slide)
+    n_back = int(0.5 * t_slide / sim.dt)
+    sim.run(n_back)
+    ratios, fxs, fys = [], [], []
+    n_slide = int(t_slide / sim.dt)
+    for s in range(n_slide):
+        sim.step()
+        p = sim.pairs
+        inter = ((p.pi < n_low) != (p.pj < n_low)) & (p.h < 0)
+        fx = fy = 0.0
+        if np.any(inter):
+            sn, tt = p.sig[inter] * p.S[inter], p.tau[inter] * p.S[inter]
+            ex, ey = p.nx[inter], p.ny[inter]
+            fx = float(np.sum(sn * ex - tt * ey))
+            fy = float(np.sum(sn * ey + tt * ex))
+        fxs.append(fx)
+        fys.append(fy)
+    fxs, fys = np.abs(np.array(fxs)), np.abs(np.array(fys))
+    sliding = slice(int(0.25 * n_slide), int(0.75 * n_slide))
+    ratio = float(np.mean(fxs[sliding]) / np.mean(fys[sliding]))
+    p = sim.pairs
+    inter = ((p.pi < n_low) != (p.pj < n_low)) & (p.h < 0)
+    slipping = float(np.mean(np.abs(p.tau[inter]) >= 0.999 * mu * np.abs(p.sig[inter])))
+    err = ratio / mu - 1.0
+    passed = abs(err) <= 0.05
+    _save_plot(out, "friction.png", lambda ax: (ax.plot(fxs / np.maximum(fys, 1e-30)),
+                                               ax.axhline(mu, color="k", ls="--"),
+                                               ax.set_xlabel("step"), ax.set_ylabel("F_t / F_n")))
+    params = {"material": mat.as_dict(), "packing": "square, periodic along x, two blocks",
+              "automata": len(pk), "spacing": D, "dt": sim.dt, "normal_pressure": pressure,
+              "slide_amplitude": delta, "slide_speed": v_slide, "mass_damping": alpha}
+    metrics = {"friction_ratio": ratio, "mu": mu, "rel_error": err, "normal_force": float(np.mean(fys[sliding])),
+               "friction_force": float(np.mean(fxs[sliding])), "fraction_of_contacts_slipping": slipping,
+               "interface_contacts": int(np.sum(inter))}
+    return _report("mca-friction", passed, params, metrics, {"ratio_rel": 0.05})
+
+
+CASES: dict[str, Callable] = {
+    "mca-elastic": case_elastic,
+    "mca-wave-speed": case_wave_speed,
+    "mca-rayleigh": case_rayleigh,
+    "mca-energy": case_energy,
+    "mca-plastic": case_plastic,
+    "mca-fracture": case_fracture,
+    "mca-friction": case_friction,
+}
