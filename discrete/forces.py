@@ -161,9 +161,22 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
         if use_fit:
             rhs = np.array([1.0 - m00, 1.0 - m11, -m01])
             mu = np.linalg.solve(g, rhs)
+        if use_fit:
+            # keep the fit only if it stays a moderate change of the Love-Weber weights
+            c0max = 0.0
+            dcmax = 0.0
+            for s in range(adj_start[i], adj_start[i + 1]):
+                k = adj_pairs[s]
+                if linked[k] != 1:
+                    continue
+                q0 = wi[k] * r0[k] if pi[k] == i else (1.0 - wi[k]) * r0[k]
+                c0 = S[k] * q0 / (A[i] * r0[k])
+                dc = (mu[0] * nx[k] * nx[k] + mu[1] * ny[k] * ny[k] + mu[2] * nx[k] * ny[k]) * r0[k]
+                c0max = max(c0max, c0)
+                dcmax = max(dcmax, abs(dc))
+            if dcmax > 1.5 * c0max:
+                use_fit = False
         scale = 1.0
-        if corrected and not complete and not use_fit and coverage[i] > 0.0:
-            scale = 1.0 / coverage[i]
         num = 0.0
         den = 0.0
         num_all = 0.0
@@ -191,7 +204,7 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
                 if coverage[other] > 1.0 - area_fabric_tol:
                     num += A[i] * c0 * c
                     den += c * c
-        if complete or not corrected:
+        if complete or not corrected or not use_fit:
             vol[i] = A[i]
         elif den > 0.0:
             vol[i] = num / den

@@ -237,6 +237,11 @@ class Simulation:
     def _maybe_rebuild(self):
         moved = max_displacement(self.aut.x, self._x_build, self.period_x)
         if 2.0 * moved >= self.skin_abs:
+            self.rebuild_contacts()
+
+    def rebuild_contacts(self):
+        """Rebuild the contact candidate list (cell list) keeping the state of listed pairs."""
+        if True:
             a = self.aut
             pi, pj = candidate_pairs(a.x, a.size, self.skin_abs, self.period_x)
             self.pairs = merge_pairs(self.pairs, pi, pj, a.x, a.size, a.material, self.table,

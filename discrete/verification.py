@@ -69,15 +69,15 @@ def _fit_gradient(x: np.ndarray, u: np.ndarray):
     return coef[1:].T
 
 
-def _grip_block(mat: Material, nx: int, ny: int, alpha_factor: float = 1.0, **kw):
+def _grip_block(mat: Material, nx: int, ny: int, alpha_factor: float = 1.0, grip: float = 0.75, **kw):
     pk = P.box(nx * D, ny * 0.5 * math.sqrt(3.0) * D + D, D)
     x = pk.centres
     c = mat.c_p
     L = x[:, 0].max() - x[:, 0].min()
     alpha = alpha_factor * math.pi * mat.c_s / L
     sim = Simulation(pk, [mat], mass_damping=alpha, **kw)
-    left = sim.select(lambda X, Y: X < X.min() + 0.75 * D)
-    right = sim.select(lambda X, Y: X > X.max() - 0.75 * D)
+    left = sim.select(lambda X, Y: X < X.min() + grip * D)
+    right = sim.select(lambda X, Y: X > X.max() - grip * D)
     return sim, left, right, L
 
 
@@ -206,21 +206,26 @@ def case_wave_speed(quick: bool = False, out: Path | None = None) -> dict:
     return _report("mca-wave-speed", passed, params, metrics, {"c_p_rel": 0.03, "c_s_rel": 0.03})
 
 
-def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: float = 0.25):
-    """Ricker line load on the free surface of a packed half-space; returns speeds and traces."""
+def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: float = 0.25,
+                 wavelength_d: float | None = None, x_wavelengths=(2.5, 6.0), z_wavelengths=(1.5, 3.5)):
+    """Ricker line load on the free surface of a packed half-space; returns speeds and traces.
+
+    Surface receivers at ``x_wavelengths`` Rayleigh wavelengths from the load, axis receivers at
+    ``z_wavelengths`` P wavelengths below it; the box is sized so that no reflection (bottom)
+    or wrapped wave (periodic x) reaches a receiver inside its analysis window.
+    """
     mat = Material(name="steel", density=7800.0, young=200e9, poisson=poisson)
-    cr = mat.c_r
-    wavelength = (20 if quick else 26) * D
+    cr, cp = mat.c_r, mat.c_p
+    wavelength = (wavelength_d or (16 if quick else 36)) * D
     f0 = cr / wavelength
-    x1, x2 = (25 * D, 65 * D) if quick else (35 * D, 95 * D)
-    z1, z2 = (12 * D, 40 * D) if quick else (15 * D, 55 * D)
+    lam_p = cp / f0
+    x1, x2 = x_wavelengths[0] * wavelength, x_wavelengths[1] * wavelength
+    z1, z2 = z_wavelengths[0] * lam_p, z_wavelengths[1] * lam_p
     t0 = 1.2 / f0
-    t_r = t0 + (x2 + 1.2 * wavelength) / cr
-    t_p = t0 + z2 / mat.c_p + 1.2 / f0
-    width = 2.0 * max(x2 + mat.c_p * t_r - x2 + 4 * wavelength, x2 + 4 * D) * 0.5
-    width = max(width, (x2 + mat.c_p * t_r) * 1.05)
-    depth = 0.5 * math.sqrt(max((mat.c_p * t_r) ** 2 - x2 ** 2, 0.0)) + 2 * wavelength
-    depth = max(depth, 0.5 * (z2 + mat.c_p * t_p) + D)
+    t_r = t0 + (x2 + wavelength) / cr
+    t_p = t0 + (z2 + lam_p) / cp
+    width = x2 + cp * (t_r - t0) + 2 * D
+    depth = 0.5 * max(math.sqrt(max((cp * (t_r - t0)) ** 2 - x2 ** 2, 0.0)), 2 * z2 + lam_p) + 2 * D
     pk = P.box(width, depth, D, periodic_x=True)
     sim = Simulation(pk, [mat], mean_stress=mean_stress)
     x0 = pk.centres
@@ -411,7 +416,7 @@ def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
                    break_criterion="normal-stress", break_threshold=strength,
                    damping_normal=(0.0, 0.0))
     nx, ny = (20, 8) if quick else (40, 12)
-    sim, left, right, L = _grip_block(mat, nx, ny, alpha_factor=0.5)
+    sim, left, right, L = _grip_block(mat, nx, ny, alpha_factor=0.5, grip=3.0)
     e_ps = mat.plane_strain_modulus
     eps_break = strength / e_ps
     transit = L / mat.c_s
@@ -526,7 +531,7 @@ def case_friction(quick: bool = False, out: Path | None = None) -> dict:
     n_press = int(1.5 * t_press / sim.dt)
     sim.run(n_press)
     # slide by +-delta about the aligned position so that the contact normals average vertical
-    delta = 0.004 * D
+    delta = 0.02 * D
     t_slide = 40.0 * (2 * ny * D) / mat.c_s
     v_slide = 2.0 * delta / t_slide
     t_start = sim.time
