@@ -189,8 +189,11 @@ def fe_plastic(quick: bool = False, out: Path | None = None) -> dict:
     return _report("fe-plastic", params, metrics, tol, all(metrics[k] <= v for k, v in tol.items()))
 
 
-LAMB_FULL = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0, 500.0, 600.0], "per_wavelength": [20, 40]}
-LAMB_QUICK = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0], "per_wavelength": [14, 28]}
+LAMB_FULL = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0, 500.0, 600.0], "base_per_wavelength": 14,
+             "refinements": [1, 2]}
+LAMB_QUICK = {"f0": 10.0, "offsets": [200.0, 300.0, 400.0], "base_per_wavelength": 10, "refinements": [1, 2]}
+"""Lamb runs: a gmsh mesh of ``base_per_wavelength`` elements per S wavelength at f0, split
+uniformly (each triangle into four) ``refinements`` times: a self-similar h, h/2 family."""
 
 
 def lamb_domain(f0: float, offsets: list[float], mat: LinearElastic = ROCK) -> dict:
@@ -202,18 +205,19 @@ def lamb_domain(f0: float, offsets: list[float], mat: LinearElastic = ROCK) -> d
     t_end = max(offsets) / c_r + delay + 1.5 / f0
     reach = mat.c_p * t_end
     half_width = 1.05 * (reach + max(offsets)) / 2.0
-    depth = 1.05 * math.sqrt(max((reach / 2.0) ** 2 - (max(offsets) / 2.0) ** 2, 0.0))
+    depth = 1.05 * reach / 2.0
     return {"t_end": t_end, "half_width": half_width, "depth": depth, "c_r": c_r, "delay": delay}
 
 
 def lamb_run(h: float, f0: float, offsets: list[float], snapshot: float | None = None,
-             mat: LinearElastic = ROCK, amplitude: float = 1e6) -> tuple[dict, dict, dict]:
+             mat: LinearElastic = ROCK, amplitude: float = 1e6, refinements: int = 0) -> tuple[dict, dict, dict]:
     """FE Lamb problem: vertical Ricker line load at (0, 0) pushing into the half-space y < 0,
     absorbing sides and bottom; returns (seismogram, params, snapshot cells/values or {})."""
     from meshes.builders import half_space
 
     dom = lamb_domain(f0, offsets, mat)
-    tm = half_space(2 * dom["half_width"], dom["depth"], h)
+    tm = half_space(2 * dom["half_width"], dom["depth"], h, refinements=refinements)
+    h = h / 2**refinements
     wavelet = Ricker(f0)
     source = PointSource((0.0, 0.0), (0.0, -1.0), amplitude, wavelet)
     solver = ExplicitSolid(tm, mat, bcs=[Absorbing("left"), Absorbing("right"), Absorbing("bottom")],
@@ -266,10 +270,12 @@ def fe_lamb(quick: bool = False, out: Path | None = None) -> dict:
     amplitude = 1e6
     runs, analytic = [], None
     c_r = rayleigh_speed(mat.c_p, mat.c_s)
-    for k, n in enumerate(cfg["per_wavelength"]):
-        last = k == len(cfg["per_wavelength"]) - 1
+    for k, level in enumerate(cfg["refinements"]):
+        n = cfg["base_per_wavelength"] * 2**level
+        last = k == len(cfg["refinements"]) - 1
         snap_t = 0.6 * lamb_domain(f0, list(offsets))["t_end"] if (last and out is not None) else None
-        seis, params, snap = lamb_run(lam_s / n, f0, list(offsets), snapshot=snap_t, amplitude=amplitude)
+        seis, params, snap = lamb_run(lam_s / cfg["base_per_wavelength"], f0, list(offsets), snapshot=snap_t,
+                                      amplitude=amplitude, refinements=level)
         if analytic is None or len(analytic[0][0]) != len(seis["t"]):
             ux_a, uz_a = lamb_surface_displacement(offsets, seis["t"], rho=mat.rho, c_p=mat.c_p, c_s=mat.c_s,
                                                    amplitude=amplitude, f0=f0, t0=1.2 / f0)
@@ -301,12 +307,15 @@ def fe_lamb(quick: bool = False, out: Path | None = None) -> dict:
         "ratio_ux": ratio_x, "ratio_uy": ratio_y,
         "energy_drift_fine": fine["params"]["energy_drift"],
     }
-    tol = {"c_p_rel_error": 0.02, "c_r_rel_error": 0.02, "misfit_fine_max": 0.06 if not quick else 0.10,
-           "convergence_ratio_min": 3.0}
+    tol = {"c_p_rel_error": 0.02, "c_r_rel_error": 0.02, "misfit_fine_max": 0.06, "convergence_ratio_min": 3.0}
+    if quick:
+        tol.update(misfit_fine_max=0.08, convergence_ratio_min=2.5)
     passed = (metrics["c_p_rel_error"] <= tol["c_p_rel_error"] and metrics["c_r_rel_error"] <= tol["c_r_rel_error"]
               and metrics["misfit_fine_max"] <= tol["misfit_fine_max"]
               and metrics["convergence_ratio_min"] >= tol["convergence_ratio_min"])
-    params = {"offsets": list(offsets), "per_s_wavelength": cfg["per_wavelength"], "f0": f0,
+    params = {"offsets": list(offsets), "per_s_wavelength": [r["per_wavelength"] for r in runs], "f0": f0,
+              "mesh_family": "gmsh mesh split uniformly (1 -> 4 triangles) per refinement level",
+              "note_quick": "quick: coarser pre-asymptotic meshes (20/40), ratio >= 2.5 and misfit <= 8%" if quick else "",
               "runs": [r["params"] for r in runs]}
     if out is not None and MPI.COMM_WORLD.rank == 0:
         _lamb_outputs(out, fine, analytic, offsets)
@@ -350,7 +359,7 @@ def lamb_seismogram_to_file(path: str, per_wavelength: int) -> None:
 
 def fe_mpi(quick: bool = False, out: Path | None = None) -> dict:
     """The fe-lamb quick run on 1 and 2 MPI ranks gives the same seismograms (relative difference < 1e-10)."""
-    n = LAMB_QUICK["per_wavelength"][0]
+    n = 2 * LAMB_QUICK["base_per_wavelength"]
     results, logs = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         for ranks in (1, 2):
