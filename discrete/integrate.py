@@ -19,11 +19,11 @@ FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE
 
 
 @njit(cache=True)
-def first_nonfinite(f, trq, v, omg, m, J, dt):
+def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
     """Index of the first automaton whose force or next velocity is not finite, else -1."""
     for i in range(f.shape[0]):
-        a = v[i, 0] + dt * f[i, 0] / m[i]
-        b = v[i, 1] + dt * f[i, 1] / m[i]
+        a = v[i, 0] + dt * (f[i, 0] + fext[i, 0]) / m[i]
+        b = v[i, 1] + dt * (f[i, 1] + fext[i, 1]) / m[i]
         c = omg[i] + dt * trq[i] / J[i]
         if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
             return i

@@ -324,7 +324,7 @@ class Simulation:
         t0 = _time.perf_counter()
         a = self.aut
         self._boundary_values()
-        bad = first_nonfinite(a.force, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
+        bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
         if bad >= 0:
             raise NonFiniteStateError(self.step_count + 1, int(bad), self.time + self.dt)
         leapfrog(self.dt, a.x, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,

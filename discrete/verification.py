@@ -421,11 +421,14 @@ def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
     eps_break = strength / e_ps
     transit = L / mat.c_s
     rate = 1.3 * eps_break / (40.0 * transit)
-    sim.prescribe_velocity(left, vx=0.0)
-    anchor = left[np.argmin(np.abs(sim.aut.x[left, 1] - np.median(sim.aut.x[left, 1])))]
-    sim.prescribe_velocity([anchor], vx=0.0, vy=0.0)
-    sim.prescribe_velocity(right, vx=rate * L)
+    # grips follow the uniaxial-stress kinematics (lateral contraction nu' = nu/(1-nu)), so that
+    # they do not constrain the bar and the stress stays uniform up to the grips
     x0 = sim.packing.centres
+    yc = 0.5 * (x0[:, 1].min() + x0[:, 1].max())
+    nu_ps = mat.poisson / (1.0 - mat.poisson)
+    for grip, sign in ((left, -0.5), (right, 0.5)):
+        for k in grip:
+            sim.prescribe_velocity([k], vx=sign * rate * L, vy=-nu_ps * rate * (x0[k, 1] - yc))
     height = np.ptp(x0[:, 1]) + 0.5 * math.sqrt(3.0) * D
     n_steps = int(1.3 * eps_break / rate / sim.dt)
     peak = 0.0
@@ -433,7 +436,7 @@ def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
     broken_at = None
     for s in range(n_steps):
         sim.step()
-        reaction = float(-sim.aut.force[right, 0].sum()) / height
+        reaction = 0.5 * float(sim.aut.force[left, 0].sum() - sim.aut.force[right, 0].sum()) / height
         hist.append(reaction)
         peak = max(peak, reaction)
         if broken_at is None and sim.pair_counts()["broken"] > 0:

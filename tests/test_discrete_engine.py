@@ -1,0 +1,119 @@
+"""MCA engine: Hooke's law from the many-body term, patch test at a free surface, bad input."""
+import math
+
+import numpy as np
+import pytest
+
+from discrete import packing as P
+from discrete.materials import Material
+from discrete.simulation import NonFiniteStateError, Simulation
+
+D = 1e-3
+
+
+def _affine(sim, eps):
+    x0 = sim.packing.centres
+    c = x0.mean(axis=0)
+    sim.aut.x[:] = c + (x0 - c) @ (np.eye(2) + eps).T
+    sim.aut.v[:] = ((x0 - c) @ eps.T) / sim.dt
+    sim.pairs.ut[:] = 0.0
+    sim.compute_forces()
+
+
+@pytest.mark.parametrize("nu", [0.2, 0.3, 0.4])
+def test_bulk_stress_is_plane_strain_hooke(nu):
+    mat = Material(young=200e9, poisson=nu)
+    sim = Simulation(P.box(0.016, 0.016, D), [mat])
+    eps = np.array([[1e-5, 0.4e-5], [0.4e-5, -0.3e-5]])
+    _affine(sim, eps)
+    x0 = sim.packing.centres
+    lo, hi = x0.min(axis=0) + 3 * D, x0.max(axis=0) - 3 * D
+    interior = np.all((x0 > lo) & (x0 < hi), axis=1)
+    s = sim.automaton_stress()[interior].mean(axis=0)
+    G, lam = mat.shear_modulus, mat.lame_lambda
+    tr = np.trace(eps)
+    expected = np.array([2 * G * eps[0, 0] + lam * tr, 2 * G * eps[1, 1] + lam * tr, 2 * G * eps[0, 1]])
+    assert np.allclose(s, expected, rtol=2e-3, atol=2e-3 * np.abs(expected).max())
+
+
+def test_flat_free_surface_patch_test():
+    """Uniaxial stress along a flat free surface is an equilibrium with the correction."""
+    mat = Material(young=200e9, poisson=0.3)
+    sim = Simulation(P.box(0.03, 0.02, D), [mat])
+    E, nu = mat.young, mat.poisson
+    s = 1e8
+    eps = np.diag([(1 - nu ** 2) * s / E, -nu * (1 + nu) * s / E])
+    _affine(sim, eps)
+    x0 = sim.packing.centres
+    y, x = x0[:, 1], x0[:, 0]
+    edge = (np.isclose(y, y.max()) | np.isclose(y, y.min())) & (x > x.min() + 2 * D) & (x < x.max() - 2 * D)
+    assert np.abs(sim.aut.force[edge]).max() < 1e-3 * s * D
+
+
+def test_overlapping_packing_refused():
+    pk = P.box(0.01, 0.01, D)
+    pk.centres[5] = pk.centres[4] + [0.5 * D, 0.0]
+    with pytest.raises(ValueError, match="overlap"):
+        Simulation(pk, [Material()])
+
+
+def test_disconnected_packing_refused():
+    a = P.box(0.005, 0.005, D)
+    b = a.shifted(0.02, 0.0)
+    with pytest.raises(ValueError, match="disconnected"):
+        Simulation(P.concatenate(a, b), [Material()])
+
+
+def test_invalid_size_and_material():
+    pk = P.box(0.005, 0.005, D)
+    pk.sizes[3] = -1.0
+    with pytest.raises(ValueError, match="automaton 3 has invalid size"):
+        Simulation(pk, [Material()])
+    pk = P.box(0.005, 0.005, D, material=2)
+    with pytest.raises(ValueError, match="material id 2"):
+        Simulation(pk, [Material()])
+    with pytest.raises(ValueError, match="'poisson'.*\\[0, 0.5\\)"):
+        Material(poisson=0.7)
+    with pytest.raises(ValueError, match="automaton size"):
+        P.box(0.01, 0.01, 0.0)
+
+
+def test_empty_velocity_set_refused():
+    sim = Simulation(P.box(0.005, 0.005, D), [Material()])
+    with pytest.raises(ValueError, match="names no automata"):
+        sim.prescribe_velocity(sim.select(lambda x, y: x > 1.0), vx=1.0)
+
+
+def test_unstable_time_step_refused_with_stable_value():
+    sim = Simulation(P.box(0.005, 0.005, D), [Material()])
+    with pytest.raises(ValueError, match=f"{sim.dt_stable:.6g}"):
+        sim.set_time_step(1.5 * sim.dt_stable)
+    with pytest.raises(ValueError, match="stable step"):
+        Simulation(P.box(0.005, 0.005, D), [Material()], dt=1.0)
+
+
+def test_nonfinite_state_stops_and_keeps_last_good_state():
+    sim = Simulation(P.box(0.005, 0.005, D), [Material()])
+    sim.run(3)
+    bad = [False]
+    sim.apply_force([0], fx=lambda t: math.inf if bad[0] else 0.0)
+    sim.run(2)
+    x_good = sim.aut.x.copy()
+    bad[0] = True
+    sim.aut.force_ext[:] = 0.0
+    with pytest.raises(NonFiniteStateError, match="step 6"):
+        sim.step()
+    assert sim.step_count == 5
+    assert np.array_equal(sim.aut.x, x_good)
+
+
+def test_coupled_automata_not_integrated_and_forces_read_back():
+    sim = Simulation(P.box(0.008, 0.008, D), [Material()])
+    idx = sim.select(lambda x, y: y < y.min() + 0.25 * D)
+    sim.set_coupled(idx)
+    target = sim.aut.x[idx] + [0.0, 1e-7]
+    sim.set_coupled_state(x=target, v=np.zeros((len(idx), 2)))
+    f, _ = sim.compute_forces()
+    assert np.all(f[idx, 1] < 0)            # pulled back by the packing
+    sim.step()
+    assert np.array_equal(sim.aut.x[idx], target)
