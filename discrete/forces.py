@@ -33,14 +33,16 @@ SQRT3 = math.sqrt(3.0)
 
 
 @njit(cache=True)
-def pair_kinematics(x, v, omg, period_x, dt, pi, pj, linked, r0, ci, cj, kn, kt, kc, hp, ut,
-                    sig, qi, qj, nx, ny, h, crit, thr, scomp, adh, sint, smean, theta, events,
-                    ledger):
+def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, ci, cj, kn, kt, kc,
+                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
+                    events, ledger):
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
 
     Switching uses the pair / automaton stresses of the previous step. Returns the number of
     pairs that switched (their indices in ``events``). ``theta`` is accumulated over the
     pairs linked before switching; ``refresh_weights`` fixes the automata involved.
+    Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
+    ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
     """
     npair = pi.shape[0]
     theta[:] = 0.0
@@ -49,14 +51,17 @@ def pair_kinematics(x, v, omg, period_x, dt, pi, pj, linked, r0, ci, cj, kn, kt,
         i = pi[k]
         j = pj[k]
         dx = x[j, 0] - x[i, 0]
+        wk = 0.0
         if period_x > 0.0:
-            dx -= period_x * math.floor(dx / period_x + 0.5)
+            wk = math.floor(dx / period_x + 0.5)
+            dx -= period_x * wk
+        wrap[k] = wk
         dy = x[j, 1] - x[i, 1]
         r = math.sqrt(dx * dx + dy * dy)
         ex = dx / r
         ey = dy / r
         hk = r - r0[k]
-        vt = (-(v[j, 0] - v[i, 0]) * ey + (v[j, 1] - v[i, 1]) * ex
+        vt = (-(v[j, 0] - v[i, 0] - wk * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
               - (omg[i] * qi[k] + omg[j] * qj[k]))
         nx[k] = ex
         ny[k] = ey
@@ -239,8 +244,8 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 
 @njit(cache=True)
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
-                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, theta, lam_eff,
-                vol, gmod, dmg, mret, smean, f, trq, tsum, ledger):
+                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger):
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
@@ -328,7 +333,7 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
             continue
         sig[k] = fn / Sk
         tau[k] = ft / Sk
-        dvx = v[j, 0] - v[i, 0]
+        dvx = v[j, 0] - v[i, 0] - wrap[k] * period_rate
         dvy = v[j, 1] - v[i, 1]
         vn = dvx * ex + dvy * ey
         vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])

@@ -67,6 +67,8 @@ class Simulation:
         self.aut, self.pairs, self.table, self.n_components = build(
             packing, self.materials, bond_tolerance, overlap_tolerance, allow_disconnected, skin)
         self.period_x = float(packing.period_x)
+        self._period_fn = None
+        self.period_rate = 0.0
         self.width_factor = packing.width_factor
         self.corrected = mean_stress == "corrected"
         self.mean_stress_mode = mean_stress
@@ -233,6 +235,23 @@ class Simulation:
         if v is not None:
             self.aut.v[idx] = v
 
+    def set_period_x(self, period):
+        """Period along x (m) of a periodic packing: a float, or a function of time evaluated at
+        every force computation (``period(t)`` at the time of the positions), e.g. a bar stretched
+        homogeneously by growing its period, without grips. The work of a changing period is not
+        in the energy ledger."""
+        if self.period_x <= 0.0:
+            raise ValueError("set_period_x: the packing is not periodic along x")
+        fn = period if callable(period) else None
+        value = float(fn(self.time) if fn else period)
+        cell = float(self.aut.size.max()) + self.skin_abs
+        if not (math.isfinite(value) and value >= 3.0 * cell):
+            raise ValueError(f"set_period_x: period {value!r} m must be finite and at least 3 search "
+                             f"cells ({3.0 * cell:g} m)")
+        self._period_fn = fn
+        self.period_x = value
+        self.period_rate = 0.0
+
     # ---------------------------------------------------------------- stepping
     def _maybe_rebuild(self):
         moved = max_displacement(self.aut.x, self._x_build, self.period_x)
@@ -258,12 +277,16 @@ class Simulation:
         import time as _time
 
         t0 = _time.perf_counter()
+        if self._period_fn is not None:
+            self.period_x = float(self._period_fn(self.time))
+            # rate over the last step, consistent with the leapfrog velocities v^(n-1/2)
+            self.period_rate = (self.period_x - float(self._period_fn(self.time - self.dt))) / self.dt
         self._maybe_rebuild()
         t1 = _time.perf_counter()
         p, a = self.pairs, self.aut
-        nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.dt, p.pi, p.pj, p.linked, p.r0,
-                                p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi, p.qj, p.nx,
-                                p.ny, p.h, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
+        nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
+                                p.linked, p.r0, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
+                                p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
                                 a.mean_stress, a.theta, self._events, self.ledger)
         if nev:
             ev = self._events[:nev]
@@ -282,8 +305,8 @@ class Simulation:
         tsum = np.zeros((len(a), 4))
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
-                p.qj, p.nx, p.ny, p.h, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                a.mean_stress, a.force, a.torque, tsum, self.ledger)
+                p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
+                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger)
         if self.needs_return:
             K.pair_forces(0, *args)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
@@ -367,8 +390,9 @@ class Simulation:
         sig, tau = p.sig.copy(), p.tau.copy()
         K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
-                      tau, p.qi, p.qj, p.nx, p.ny, p.h, a.theta, a.lam_eff, a.vol, a.gmod, a.damage,
-                      a.return_factor, a.mean_stress, scratch_f, scratch_t, tsum, ledger)
+                      tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
+                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
+                      tsum, ledger)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress

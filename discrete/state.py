@@ -53,7 +53,8 @@ class Automata:
 
 PAIR_CONSTANTS = ("r0", "S", "wi", "kn", "kt", "kc", "mu", "eta1", "eta2", "zeta1", "zeta2",
                   "crit", "thr", "scomp", "adh")
-PAIR_STATE = ("linked", "ever_linked", "hp", "ut", "sig", "tau", "qi", "qj", "ci", "cj", "nx", "ny", "h")
+PAIR_STATE = ("linked", "ever_linked", "hp", "ut", "sig", "tau", "qi", "qj", "ci", "cj", "nx", "ny", "h",
+              "wrap")
 
 
 @dataclass
@@ -62,7 +63,8 @@ class Pairs:
     distance r0, contact width S, compliance weight of i, normal / shear / contact stiffness,
     friction, damping, break criterion); state (plastic normal displacement hp, elastic
     tangential displacement ut, stresses sigma and tau, contact-point distances q_ij, q_ji,
-    many-body weights, current normal and overlap h)."""
+    many-body weights, current normal and overlap h, and ``wrap``: along a periodic x the pair
+    joins i to the image ``x_j - wrap * period`` of j)."""
 
     pi: np.ndarray
     pj: np.ndarray
@@ -94,6 +96,11 @@ class Pairs:
     nx: np.ndarray
     ny: np.ndarray
     h: np.ndarray
+    wrap: np.ndarray = None
+
+    def __post_init__(self):
+        if self.wrap is None:
+            self.wrap = np.zeros(len(self.pi))
 
     def __len__(self):
         return len(self.pi)

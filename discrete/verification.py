@@ -409,41 +409,74 @@ def case_plastic(quick: bool = False, out: Path | None = None) -> dict:
     return _report("mca-plastic", passed, params, metrics, {"yield_rel": 0.03, "unloading_E_rel": 0.03})
 
 
+def mean_stress_virial(sim: Simulation) -> np.ndarray:
+    """Mean stress (sxx, syy, sxy) of the whole body from its pair forces (virial
+    ``(1/A) sum_pairs r (x) F`` over the linked and contact pairs, A the total cell area):
+    for a periodic bar the mean section force per unit height."""
+    p = sim.pairs
+    r = p.r0 + p.h
+    fx = p.S * (p.sig * p.nx - p.tau * p.ny)
+    fy = p.S * (p.sig * p.ny + p.tau * p.nx)
+    area = float(sim.aut.area.sum())
+    return np.array([np.sum(r * p.nx * fx), np.sum(r * p.ny * fy),
+                     0.5 * np.sum(r * (p.nx * fy + p.ny * fx))]) / area
+
+
 def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
     """Bar in tension breaks at the prescribed strength (5%); a notched plate cracks from the notch tip."""
     strength = 100e6
     mat = Material(name="brittle", density=7800.0, young=200e9, poisson=0.25,
                    break_criterion="normal-stress", break_threshold=strength,
                    damping_normal=(0.0, 0.0))
-    nx, ny = (20, 8) if quick else (40, 12)
-    sim, left, right, L = _grip_block(mat, nx, ny, alpha_factor=0.5, grip=3.0)
+    # Bar periodic along x, stretched by growing the period at the constant engineering strain
+    # rate eps_dot, started with the matching affine velocity field of uniaxial plane-strain
+    # stress (v_x = eps_dot x, v_y = -nu/(1-nu) eps_dot y): no grips, the state stays homogeneous
+    # (net force zero on every automaton) until the bonds break.
+    nx, rows = (20, 24) if quick else (30, 48)
+    h_row = 0.5 * math.sqrt(3.0) * D
+    pk = P.box(nx * D, (rows - 1) * h_row + D, D, periodic_x=True)
+    sim = Simulation(pk, [mat])
+    x0 = pk.centres
+    c0 = x0.mean(axis=0)
     e_ps = mat.plane_strain_modulus
     eps_break = strength / e_ps
-    transit = L / mat.c_s
-    rate = 1.3 * eps_break / (40.0 * transit)
-    # grips follow the uniaxial-stress kinematics (lateral contraction nu' = nu/(1-nu)), so that
-    # they do not constrain the bar and the stress stays uniform up to the grips
-    x0 = sim.packing.centres
-    yc = 0.5 * (x0[:, 1].min() + x0[:, 1].max())
+    steps_to_break = 1000 if quick else 2000
+    rate = eps_break / (steps_to_break * sim.dt)
     nu_ps = mat.poisson / (1.0 - mat.poisson)
-    for grip, sign in ((left, -0.5), (right, 0.5)):
-        for k in grip:
-            sim.prescribe_velocity([k], vx=sign * rate * L, vy=-nu_ps * rate * (x0[k, 1] - yc))
-    height = np.ptp(x0[:, 1]) + 0.5 * math.sqrt(3.0) * D
-    n_steps = int(1.3 * eps_break / rate / sim.dt)
-    peak = 0.0
-    hist = []
-    broken_at = None
-    for s in range(n_steps):
+    period0 = pk.period_x
+    sim.aut.v[:, 0] = rate * (x0[:, 0] - c0[0])
+    sim.aut.v[:, 1] = -nu_ps * rate * (x0[:, 1] - c0[1])
+    sim.set_period_x(lambda t: period0 * (1.0 + rate * t))
+    y0 = x0[:, 1]
+    interior = (y0 > y0.min() + 2.5 * D) & (y0 < y0.max() - 2.5 * D)
+    strain_h, stress_h = [], []
+    peak, peak_step, broken_at = 0.0, -1, None
+    interior_at_peak = surface_ratio = math.nan
+    n_max = int(1.5 * steps_to_break)
+    for s in range(n_max):
         sim.step()
-        reaction = 0.5 * float(sim.aut.force[left, 0].sum() - sim.aut.force[right, 0].sum()) / height
-        hist.append(reaction)
-        peak = max(peak, reaction)
+        sxx = float(mean_stress_virial(sim)[0])
+        strain_h.append(rate * (sim.time - sim.dt))  # forces of this step: positions at t - dt
+        stress_h.append(sxx)
+        if sxx > peak:
+            peak, peak_step = sxx, s
+            if sim.pair_counts()["broken"] == 0:
+                st = sim.automaton_stress()
+                interior_at_peak = float(st[interior, 0].mean())
+                p = sim.pairs
+                hor = (np.abs(p.ny) < 1e-6) & (p.linked == 1)
+                surf = hor & ((np.abs(y0[p.pi] - y0.max()) < 0.25 * D) | (np.abs(y0[p.pi] - y0.min()) < 0.25 * D))
+                surface_ratio = float(p.sig[surf].mean() / p.sig[hor & interior[p.pi] & interior[p.pj]].mean())
         if broken_at is None and sim.pair_counts()["broken"] > 0:
             broken_at = s
-        if broken_at is not None and s > broken_at + int(3 * transit / sim.dt):
+        if broken_at is not None and sxx < 0.5 * peak:
             break
+    strain_h, stress_h = np.array(strain_h), np.array(stress_h)
+    el = (stress_h < 0.8 * strength) & (np.arange(len(stress_h)) < peak_step)
+    bar_modulus = float(np.polyfit(strain_h[el], stress_h[el], 1)[0])
     e_bar = peak / strength - 1.0
+    bar_broken = sim.pair_counts()["broken"]
+    bar_dt = sim.dt
     # notched plate
     n2 = 30 if quick else 50
     mat2 = Material(name="brittle", density=7800.0, young=200e9, poisson=0.25,
@@ -489,11 +522,20 @@ def case_fracture(quick: bool = False, out: Path | None = None) -> dict:
         snapshot_png(Path(out) / "notched_plate.png", plate, "broken_pairs", "notched plate: broken pairs")
         np.savez(Path(out) / "crack_path.npz", broken_pair_midpoints=mids, tip=tip)
     order = np.argsort(mids[:, 0]) if len(mids) else np.zeros(0, int)
-    params = {"material": mat.as_dict(), "bar_automata": len(sim.aut), "spacing": D, "dt": sim.dt,
+    params = {"material": mat.as_dict(), "bar_automata": len(sim.aut), "bar_columns": nx, "bar_rows": rows,
+              "bar": "periodic along x, period grown at the strain rate, affine uniaxial-stress "
+                     "initial velocity, free top/bottom, no grips",
+              "bar_strength_measure": "peak mean axial stress (virial of the pair forces / cell area)",
+              "spacing": D, "dt": bar_dt,
               "strain_rate": rate, "criterion": "normal-stress", "plate_automata": len(pk),
               "notch_length": float(notch_len), "notch_tip": tip.tolist(), "plate_strain_rate": rate2}
     metrics = {"bar_peak_stress": peak, "strength": strength, "bar_strength_rel_error": e_bar,
-               "bar_broken_pairs": sim.pair_counts()["broken"],
+               "bar_broken_pairs": bar_broken,
+               "bar_strain_at_first_break": float(strain_h[broken_at]) if broken_at is not None else None,
+               "bar_strain_at_first_break_theory_interior": eps_break,
+               "bar_interior_stress_at_peak": interior_at_peak,
+               "bar_surface_row_bond_stress_ratio": surface_ratio,
+               "bar_modulus_over_plane_strain_E": bar_modulus / e_ps,
                "plate_broken_pairs": int(len(brk)), "first_break_distance_to_tip": first_dist,
                "crack_max_deviation_from_notch_line": path_dev,
                "crack_path_xy": mids[order][:: max(1, len(order) // 40)].tolist()}

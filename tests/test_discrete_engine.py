@@ -117,3 +117,34 @@ def test_coupled_automata_not_integrated_and_forces_read_back():
     assert np.all(f[idx, 1] < 0)            # pulled back by the packing
     sim.step()
     assert np.array_equal(sim.aut.x[idx], target)
+
+
+def test_growing_period_keeps_affine_stretch_homogeneous():
+    """A periodic strip stretched by growing its period with the affine velocity field: the
+    images across the period move with v_j + dP/dt, so the uniaxial plane-strain stress state
+    stays homogeneous (no net force) and the interior bonds along x carry E/(1-nu^2) eps."""
+    mat = Material(young=200e9, poisson=0.25)
+    pk = P.box(0.012, 10 * 0.5 * math.sqrt(3) * D, D, periodic_x=True)
+    sim = Simulation(pk, [mat])
+    x0 = pk.centres
+    c = x0.mean(axis=0)
+    n = 200
+    rate = 1e-4 / (n * sim.dt)
+    sim.aut.v[:, 0] = rate * (x0[:, 0] - c[0])
+    sim.aut.v[:, 1] = -mat.poisson / (1 - mat.poisson) * rate * (x0[:, 1] - c[1])
+    period0 = pk.period_x
+    sim.set_period_x(lambda t: period0 * (1 + rate * t))
+    sim.run(n)
+    eps = rate * (sim.time - sim.dt)  # forces of the last step were computed at t - dt
+    s = mat.plane_strain_modulus * eps
+    assert np.abs(sim.aut.force).max() < 2e-3 * s * D
+    p = sim.pairs
+    y = x0[:, 1]
+    inner = (y > y.min() + 2 * D) & (y < y.max() - 2 * D)
+    hor = (np.abs(p.ny) < 1e-6) & inner[p.pi] & inner[p.pj]
+    wrapped = hor & (p.wrap != 0)
+    assert wrapped.any()
+    assert np.allclose(p.sig[hor], s, rtol=2e-3)
+    assert np.allclose(p.sig[wrapped], s, rtol=2e-3)
+    with pytest.raises(ValueError, match="not periodic"):
+        Simulation(P.box(0.01, 0.01, D), [mat]).set_period_x(0.02)

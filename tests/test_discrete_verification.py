@@ -11,7 +11,8 @@ def test_case_registry():
         assert fn.__doc__.strip().splitlines()[0]
 
 
-@pytest.mark.parametrize("name", ["mca-elastic", "mca-wave-speed", "mca-energy", "mca-plastic", "mca-friction"])
+@pytest.mark.parametrize("name", ["mca-elastic", "mca-wave-speed", "mca-energy", "mca-plastic", "mca-fracture",
+                                  "mca-friction"])
 def test_quick_case(name):
     report = CASES[name](quick=True)
     assert report["passed"], report["metrics"]
