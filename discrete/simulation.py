@@ -19,7 +19,7 @@ from .contacts import candidate_pairs, max_displacement
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         wall_forces)
 from .packing import Packing
-from .state import adjacency, build, merge_pairs
+from .state import adjacency, build, clipped_cell_fractions, merge_pairs
 
 FABRIC_TOL = 1e-6
 
@@ -48,6 +48,9 @@ class Simulation:
     mean_stress: ``"corrected"`` (default, THEORY.md T6-T8, free-surface / missing-contact
     correction) or ``"published"`` (force-based Love-Weber mean stress divided by the full
     cell area, the uncorrected form, kept for comparison).
+    surface_cells: ``"full"`` (every automaton has its whole Voronoi cell) or ``"clipped"``
+    (automata on a free surface represent only the part of their cell inside the body: half
+    on a flat surface, with half the contact width along the surface row, THEORY.md T12).
     mass_damping: alpha (1/s) of a global ``-alpha m v`` damping (quasi-static runs only).
     skin: Verlet skin of the contact candidates as a fraction of the smallest automaton size.
     """
@@ -55,7 +58,9 @@ class Simulation:
     def __init__(self, packing: Packing, materials: Sequence[M.Material], *, dt: float | None = None,
                  cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
                  skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
-                 allow_disconnected: bool = False):
+                 allow_disconnected: bool = False, surface_cells: str = "clipped"):
+        if surface_cells not in ("full", "clipped"):
+            raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
         if mean_stress not in ("corrected", "published"):
             raise ValueError(f"mean_stress = {mean_stress!r} must be 'corrected' or 'published'")
         if not (0.0 < skin < 0.7):
@@ -67,6 +72,9 @@ class Simulation:
         self.aut, self.pairs, self.table, self.n_components = build(
             packing, self.materials, bond_tolerance, overlap_tolerance, allow_disconnected, skin)
         self.period_x = float(packing.period_x)
+        self.surface_cells = surface_cells
+        if surface_cells == "clipped":
+            self._clip_cells()
         self._period_fn = None
         self.period_rate = 0.0
         self.width_factor = packing.width_factor
@@ -96,6 +104,21 @@ class Simulation:
         self.dt = self._check_dt(dt)
 
     # ---------------------------------------------------------------- set-up
+    def _clip_cells(self):
+        """Free-surface automata represent only the part of their Voronoi cell inside the body
+        (THEORY.md T12): cell area, mass, inertia and the contact width (with the pair
+        stiffnesses) of the bonds along the surface scaled by the clipped fractions."""
+        a, p = self.aut, self.pairs
+        frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, self.period_x)
+        a.area *= frac
+        a.mass *= frac
+        a.inertia *= frac
+        a.vol[:] = a.area
+        lk = p.linked == 1
+        for name in ("S", "kn", "kt", "kc"):
+            getattr(p, name)[lk] *= wfrac[lk]
+        self.cell_fraction = frac
+
     def _setup_pairs(self, full: bool):
         p, a = self.pairs, self.aut
         self.adj_start, self.adj_pairs = adjacency(p.pi, p.pj, len(a))

@@ -277,3 +277,81 @@ def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.
                    force=np.zeros((n, 2)), torque=z(), force_ext=np.zeros((n, 2)),
                    cons=np.zeros((n, 3), np.int8), vpres=np.zeros((n, 3)))
     return aut, pairs, table, n_comp
+
+
+@njit(cache=True)
+def _linked_to(start, nbrs, a, b):
+    for s in range(start[a], start[a + 1]):
+        if nbrs[s] == b:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _clip_sectors(n, start, nbrs, angs, pids, npair, frac, side, count):
+    tol = 1e-6
+    for i in range(n):
+        s0 = start[i]
+        m = start[i + 1] - s0
+        if m == 0:
+            continue
+        inside = np.zeros(m)
+        for q in range(m):
+            a = nbrs[s0 + q]
+            b = nbrs[s0 + (q + 1) % m]
+            gap = angs[s0 + (q + 1) % m] - angs[s0 + q]
+            if q == m - 1:
+                gap += 2.0 * math.pi
+            if m < 2 or gap >= math.pi - tol:
+                continue
+            # a closed lattice face between i, a and b: triangle (a-b linked) or square
+            # (a and b share a linked neighbour other than i)
+            closed = _linked_to(start, nbrs, a, b)
+            if not closed:
+                for sa in range(start[a], start[a + 1]):
+                    c = nbrs[sa]
+                    if c != i and _linked_to(start, nbrs, b, c):
+                        closed = True
+                        break
+            if closed:
+                inside[q] = 1.0
+                frac[i] += gap / (2.0 * math.pi)
+        for q in range(m):
+            k = pids[s0 + q]
+            before = inside[(q - 1) % m]
+            side[k] += 0.5 * (inside[q] + before)
+            count[k] += 1.0
+
+
+def clipped_cell_fractions(x, pi, pj, linked, period_x=0.0, floor_area=1.0 / 6.0, floor_width=0.5):
+    """Body-clipped Voronoi cells of a lattice packing (THEORY.md T12).
+
+    The body is the union of the closed lattice faces (triangles of the hexagonal lattice,
+    squares of the square one) of linked automata; an automaton on a free surface represents
+    only the part of its Voronoi cell inside the body. Returns the area fraction of every
+    automaton (sum of the angles of its sectors that lie in a closed face / 2 pi: 1/2 on a flat
+    surface, 1 in the bulk) and the contact-width fraction of every pair (half per side of the
+    bond that lies in a closed face, averaged over the two ends; 1/2 along a flat surface row),
+    floored at ``floor_area`` / ``floor_width`` for automata and bonds outside every face.
+    """
+    n = len(x)
+    lk = np.flatnonzero(linked == 1)
+    dx = x[pj[lk]] - x[pi[lk]]
+    if period_x > 0:
+        dx[:, 0] -= period_x * np.floor(dx[:, 0] / period_x + 0.5)
+    ang = np.arctan2(dx[:, 1], dx[:, 0])
+    ends = np.concatenate([pi[lk], pj[lk]]).astype(np.int64)
+    others = np.concatenate([pj[lk], pi[lk]]).astype(np.int64)
+    angs = np.mod(np.concatenate([ang, ang + math.pi]), 2.0 * math.pi)
+    pids = np.concatenate([lk, lk]).astype(np.int64)
+    order = np.lexsort((angs, ends))
+    ends, others, angs, pids = ends[order], others[order], angs[order], pids[order]
+    start = np.searchsorted(ends, np.arange(n + 1)).astype(np.int64)
+    frac = np.zeros(n)
+    side = np.zeros(len(linked))
+    count = np.zeros(len(linked))
+    _clip_sectors(n, start, others, angs, pids, len(linked), frac, side, count)
+    width = np.ones(len(linked))
+    has = count > 0
+    width[has] = side[has] / count[has]
+    return np.maximum(frac, floor_area), np.maximum(width, floor_width)

@@ -207,7 +207,8 @@ def case_wave_speed(quick: bool = False, out: Path | None = None) -> dict:
 
 
 def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: float = 0.25,
-                 wavelength_d: float | None = None, x_wavelengths=(2.5, 6.0), z_wavelengths=(1.5, 3.5)):
+                 wavelength_d: float | None = None, x_wavelengths=(2.5, 6.0), z_wavelengths=(1.5, 3.5),
+                 surface_cells: str | None = None):
     """Ricker line load on the free surface of a packed half-space; returns speeds and traces.
 
     Surface receivers at ``x_wavelengths`` Rayleigh wavelengths from the load, axis receivers at
@@ -227,7 +228,8 @@ def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: f
     width = x2 + cp * (t_r - t0) + 2 * D
     depth = 0.5 * max(math.sqrt(max((cp * (t_r - t0)) ** 2 - x2 ** 2, 0.0)), 2 * z2 + lam_p) + 2 * D
     pk = P.box(width, depth, D, periodic_x=True)
-    sim = Simulation(pk, [mat], mean_stress=mean_stress)
+    kw = {} if surface_cells is None else {"surface_cells": surface_cells}
+    sim = Simulation(pk, [mat], mean_stress=mean_stress, **kw)
     x0 = pk.centres
     top_y = x0[:, 1].max()
     surface = np.flatnonzero(np.abs(x0[:, 1] - top_y) < 0.25 * D)
@@ -279,7 +281,8 @@ def rayleigh_run(quick: bool = False, mean_stress: str = "corrected", poisson: f
                        "f0": f0, "t0": t0, "amplitude_N_per_m": amp,
                        "receivers_surface_x": [float(x0[r, 0] - xs) for r in rs],
                        "receivers_axis_depth": [float(top_y - x0[r, 1]) for r in rp],
-                       "mean_stress": mean_stress, "boundaries": "periodic x, fixed bottom"}}
+                       "mean_stress": mean_stress, "surface_cells": sim.surface_cells,
+                       "boundaries": "periodic x, fixed bottom"}}
 
 
 def case_rayleigh(quick: bool = False, out: Path | None = None) -> dict:

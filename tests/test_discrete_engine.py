@@ -148,3 +148,37 @@ def test_growing_period_keeps_affine_stretch_homogeneous():
     assert np.allclose(p.sig[wrapped], s, rtol=2e-3)
     with pytest.raises(ValueError, match="not periodic"):
         Simulation(P.box(0.01, 0.01, D), [mat]).set_period_x(0.02)
+
+
+def test_clipped_surface_cells_area_and_surface_stress():
+    """Clipped cells: the cell areas add up to the area of the body spanned by the lattice
+    triangles (counted independently), a flat-surface automaton has half its cell and the
+    bonds along the surface half the contact width, and under uniaxial stress parallel to
+    the surface those bonds carry the bulk stress (full cells: the many-body part is halved)."""
+    mat = Material(young=200e9, poisson=0.3)
+    pk = P.box(0.03, 0.02, D)
+    sim = Simulation(pk, [mat])
+    p = sim.pairs
+    lk = p.linked == 1
+    nbr = [set() for _ in range(len(pk))]
+    for i, j in zip(p.pi[lk], p.pj[lk]):
+        nbr[i].add(j)
+        nbr[j].add(i)
+    triangles = sum(1 for i in range(len(pk)) for j in nbr[i] if j > i for k in nbr[i] & nbr[j] if k > j)
+    assert math.isclose(sim.aut.area.sum(), triangles * math.sqrt(3) / 4 * D ** 2, rel_tol=1e-12)
+    assert math.isclose(sim.aut.mass.sum(), mat.density * sim.aut.area.sum(), rel_tol=1e-12)
+    x0 = pk.centres
+    y, x = x0[:, 1], x0[:, 0]
+    top = np.isclose(y, y.max()) & (x > x.min() + 2 * D) & (x < x.max() - 2 * D)
+    assert np.allclose(sim.cell_fraction[top], 0.5)
+    E, nu = mat.young, mat.poisson
+    s = 1e8
+    eps = np.diag([(1 - nu ** 2) * s / E, -nu * (1 + nu) * s / E])
+    _affine(sim, eps)
+    hor = (np.abs(p.ny) < 1e-9) & lk
+    surf = hor & top[p.pi] & top[p.pj]
+    assert np.allclose(p.S[surf], 0.5 * D / math.sqrt(3))
+    assert np.allclose(p.sig[surf], s, rtol=1e-3)
+    inner = (y > y.min() + 3 * D) & (y < y.max() - 3 * D) & (x > x.min() + 3 * D) & (x < x.max() - 3 * D)
+    assert np.allclose(p.sig[hor & inner[p.pi] & inner[p.pj]], s, rtol=1e-3)
+    assert np.abs(sim.aut.force[top]).max() < 1e-3 * s * D
