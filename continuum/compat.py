@@ -111,6 +111,23 @@ def model_to_mesh(model, comm, rank: int, gdim: int):
     return out.mesh, out.cell_tags, out.facet_tags
 
 
+def points_in_cells(mesh, points: np.ndarray) -> np.ndarray:
+    """For each point (n, 2 or 3), True if it lies in (or on) a local cell of the mesh."""
+    import dolfinx.geometry as geom
+    pts = np.zeros((len(points), 3))
+    pts[:, : points.shape[1]] = points
+    tdim = mesh.topology.dim
+    if hasattr(geom, "bb_tree"):
+        tree = geom.bb_tree(mesh, tdim)
+        candidates = geom.compute_collisions_points(tree, pts)
+    else:
+        tree = geom.BoundingBoxTree(mesh, tdim)
+        candidates = geom.compute_collisions(tree, pts)
+    cells = geom.compute_colliding_cells(mesh, candidates, pts)
+    offsets = np.asarray(cells.offsets)
+    return np.diff(offsets) > 0
+
+
 def xdmf_file(comm, path: str, mode: str = "w"):
     from dolfinx.io import XDMFFile
     return XDMFFile(comm, str(path), mode)

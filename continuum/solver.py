@@ -252,6 +252,20 @@ class ExplicitSolid:
             node = k if d[k] <= 1e-6 * self.h_min else -1
             self.sources.append((src, node, src.unit_direction(), 0 <= node < self.n_owned_nodes))
 
+    def group_nodes(self, name: str) -> tuple[np.ndarray, int]:
+        """Local nodes (owned first, then ghosts) of a facet group and how many are owned."""
+        pairs, length, _ = self._group_facets(name)
+        mark = self._nodal_sum(pairs, np.ones(len(length)))
+        nodes, n_own = self._ordered(np.flatnonzero(mark > 0))
+        self._require_nonempty(name, nodes)
+        return nodes, n_own
+
+    def add_lumped_mass(self, nodes: np.ndarray, mass: np.ndarray) -> None:
+        """Add nodal masses (both components) on local nodes, given identically on every copy."""
+        for c in (0, 1):
+            self.mass[2 * nodes + c] += mass
+        self.inv_mass = 1.0 / self.mass
+
     # receivers ---------------------------------------------------------------------------
     def add_receivers(self, points) -> None:
         """Record displacement u^n and velocity (v^{n-1/2} + v^{n+1/2})/2 at these points every step."""

@@ -38,8 +38,12 @@ def _finish(comm: MPI.Comm, refinements: int = 0) -> TaggedMesh:
     return tm
 
 
-def _box(x0: float, y0: float, x1: float, y1: float, h: float, top_points: list[float]) -> dict[str, list[int]]:
-    """Rectangle by the built-in kernel; the top side is split at ``top_points`` (x values)."""
+def _box(x0: float, y0: float, x1: float, y1: float, h: float, top_points: list[float],
+         names: dict[str, str] | None = None, structured: bool = False) -> dict[str, list[int]]:
+    """Rectangle by the built-in kernel; the top side is split at ``top_points`` (x values).
+
+    ``names`` renames sides (e.g. ``{"top": "interface"}``); ``structured`` makes a transfinite
+    mesh of ~h squares split by alternating diagonals (exact node spacing on every side)."""
     geo = gmsh.model.geo
     p_bl, p_br = geo.addPoint(x0, y0, 0, h), geo.addPoint(x1, y0, 0, h)
     tops = [geo.addPoint(x1, y1, 0, h)]
@@ -56,19 +60,34 @@ def _box(x0: float, y0: float, x1: float, y1: float, h: float, top_points: list[
     surface = geo.addPlaneSurface([loop])
     geo.synchronize()
     sides = {"bottom": bottom, "right": right, "top": top, "left": left}
+    if structured:
+        if top_points:
+            raise ValueError("a structured rectangle cannot split its top side")
+        nx = max(int(round((x1 - x0) / h)), 1) + 1
+        ny = max(int(round((y1 - y0) / h)), 1) + 1
+        for curve, n in ((bottom[0], nx), (top[0], nx), (left[0], ny), (right[0], ny)):
+            geo.mesh.setTransfiniteCurve(curve, n)
+        geo.mesh.setTransfiniteSurface(surface, "Alternate")
+        geo.synchronize()
+    names = names or {}
+    unknown = set(names) - set(sides)
+    if unknown:
+        raise ValueError(f"cannot rename {sorted(unknown)}: the sides are {sorted(sides)}")
     for name, curves in sides.items():
-        _physical(1, curves, name)
+        _physical(1, curves, names.get(name, name))
     _physical(2, [surface], "domain")
     return sides
 
 
 def rectangle(lx: float, ly: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
-              origin: tuple[float, float] = (0.0, 0.0)) -> TaggedMesh:
-    """Rectangle [x0, x0+lx] x [y0, y0+ly], triangles of size ``h``, four sides tagged."""
+              origin: tuple[float, float] = (0.0, 0.0), names: dict[str, str] | None = None,
+              structured: bool = False) -> TaggedMesh:
+    """Rectangle [x0, x0+lx] x [y0, y0+ly], triangles of size ``h``, four sides tagged
+    (``names`` renames sides, e.g. ``{"top": "interface"}``; ``structured``: transfinite)."""
     _check_sizes(lx=lx, ly=ly, h=h)
     _start("rectangle")
     if comm.rank == 0:
-        _box(origin[0], origin[1], origin[0] + lx, origin[1] + ly, h, [])
+        _box(origin[0], origin[1], origin[0] + lx, origin[1] + ly, h, [], names, structured)
     return _finish(comm)
 
 

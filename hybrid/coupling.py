@@ -1,0 +1,355 @@
+"""The second interface approach: FE interface nodes carry automata (DESIGN.md 5, seed 1.3).
+
+Every FE node of the interface group carries one *node-automaton*. Automata between two
+interface nodes (mesh step = k automaton sizes) follow the facet's linear interpolation of
+the nodes, ``x_a = sum_j P_aj x_j``, and their MCA forces go back with the same weights,
+``F_j = sum_a P_aj F_a`` (virtual work). One coupled step (seed, algorithm steps 1-5):
+
+1. the FE solid holds its internal force at t_n (stress of step n);
+2. the positions x^n and velocities v^{n-1/2} of the interface nodes go to the MCA;
+3. the MCA takes its step: forces on every automaton, free automata integrated;
+4. the FE integrates the interface nodes with its internal force plus ``F_j`` (eq. 1.26,
+   the missing cells replaced by MCA forces);
+5. the step size is the smaller of the two stable steps, agreed at construction.
+
+Counted once. The interface line cuts the interface row of automata in half: the FE cells
+represent the part below it, the MCA the part above. Hence (i) each node gets the FE lumped
+mass plus the mass of the MCA half of its automata (``P^T m_a / 2``); (ii) the pairs *along*
+the interface row, whose contact band straddles the line, keep half their contact width and
+stiffness; (iii) the many-body (mean-stress) term of interface automata uses only their MCA
+contacts, with the missing-contact correction of the MCA engine (discrete/THEORY.md T7-T8),
+which gives them half a cell of volume on a straight interface. The pairs between interface
+automata and the MCA interior are MCA material only and stay whole. With the engine's
+``surface_cells="clipped"`` the interface row, a surface of the packing, already carries
+half cells and half-width pairs (THEORY.md T12); (i) then takes the clipped mass as it is
+and (ii) is not applied again.
+
+MPI: the FE mesh is distributed by DOLFINx; the MCA domain is advanced on rank 0. Each step
+the owned interface nodes' state is gathered to rank 0 by interface slot (a rank-independent
+numbering) and the slot forces are broadcast, so results do not depend on the rank count.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+from scipy.spatial import cKDTree
+
+from continuum import compat
+from continuum.solver import ExplicitSolid, UnstableTimeStepError
+from discrete.packing import Packing
+from discrete.simulation import Simulation
+
+
+class CouplingError(ValueError):
+    """Inconsistent FE mesh / MCA packing at the interface."""
+
+
+@dataclass
+class InterfaceMap:
+    """Interface automata and their interpolation from the interface slots (node-automata)."""
+
+    node_automata: np.ndarray
+    automata: np.ndarray
+    slot_a: np.ndarray
+    slot_b: np.ndarray
+    weight_a: np.ndarray
+    slot_xy: np.ndarray
+
+    @property
+    def n_slots(self) -> int:
+        return len(self.node_automata)
+
+    def interpolate(self, slot_values: np.ndarray) -> np.ndarray:
+        """Values at the interface automata: w_a s_a + (1 - w_a) s_b."""
+        wa = self.weight_a.reshape((-1,) + (1,) * (slot_values.ndim - 1))
+        return wa * slot_values[self.slot_a] + (1.0 - wa) * slot_values[self.slot_b]
+
+    def restrict(self, automaton_values: np.ndarray) -> np.ndarray:
+        """Transpose of :meth:`interpolate` (forces and masses back to the slots)."""
+        shape = (self.n_slots,) + automaton_values.shape[1:]
+        out = np.zeros(shape)
+        wa = self.weight_a.reshape((-1,) + (1,) * (automaton_values.ndim - 1))
+        np.add.at(out, self.slot_a, wa * automaton_values)
+        np.add.at(out, self.slot_b, (1.0 - wa) * automaton_values)
+        return out
+
+
+def automata_tree(packing: Packing):
+    """KD-tree of the automata centres and the map of points into the packing's x period."""
+    if packing.period_x > 0:
+        x0 = float(packing.centres[:, 0].min())
+        period = float(packing.period_x)
+
+        def wrap(p: np.ndarray) -> np.ndarray:
+            q = np.array(p, dtype=float, copy=True)
+            q[:, 0] = x0 + np.mod(q[:, 0] - x0 + 1e-9 * period, period) - 1e-9 * period
+            return q
+    else:
+        def wrap(p: np.ndarray) -> np.ndarray:
+            return np.asarray(p, dtype=float)
+    return cKDTree(packing.centres), wrap
+
+
+def _interface_facets(solid: ExplicitSolid, group: str) -> np.ndarray:
+    """Coordinates (nf, 2, 2) of the interface facets of all ranks, on every rank."""
+    pairs, _, _ = solid._group_facets(group)
+    xy = solid.node_xy[pairs] if len(pairs) else np.zeros((0, 2, 2))
+    return np.concatenate(solid.comm.allgather(xy))
+
+
+def build_interface_map(solid: ExplicitSolid, group: str, packing: Packing, tol: float = 1e-6) -> InterfaceMap:
+    """Match FE interface nodes with automata and interpolate the automata between them.
+
+    Raises :class:`CouplingError` when a node carries no automaton, when the automata
+    spacing is not commensurate with the mesh step, or when automata between the nodes are
+    missing."""
+    facets = _interface_facets(solid, group)
+    if len(facets) == 0:
+        raise CouplingError(f"interface group {group!r} has no facets")
+    d = float(np.min(packing.sizes))
+    tree, wrap = automata_tree(packing)
+    node_xy = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0) * (tol * d)
+    dist, idx = tree.query(wrap(node_xy))
+    bad = dist > 1e3 * tol * d
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        raise CouplingError(f"interface automata not on nodes: FE interface node at ({node_xy[k, 0]:.6g}, "
+                            f"{node_xy[k, 1]:.6g}) carries no automaton (nearest centre at {dist[k]:.3g} m, "
+                            f"automaton size {d:.3g} m); {int(bad.sum())} of {len(node_xy)} nodes unmatched")
+    node_automata = np.unique(idx)
+    slot_of = {int(a): s for s, a in enumerate(node_automata)}
+    slot_xy = packing.centres[node_automata]
+    automata, sa, sb, wa = [int(a) for a in node_automata], list(range(len(node_automata))), \
+        list(range(len(node_automata))), [1.0] * len(node_automata)
+    seen_facets = set()
+    for f in facets:
+        ia = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[0], axis=1))])]
+        ib = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[1], axis=1))])]
+        key = (min(ia, ib), max(ia, ib))
+        if key in seen_facets:
+            continue
+        seen_facets.add(key)
+        length = float(np.linalg.norm(f[1] - f[0]))
+        k = length / d
+        if abs(k - round(k)) > 1e-3 or round(k) < 1:
+            raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
+                                f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
+                                f"length {length:.6g} m, automaton size {d:.6g} m (ratio {k:.4f}, must be "
+                                f"an integer)")
+        k = int(round(k))
+        for s in range(1, k):
+            p = f[0] + (f[1] - f[0]) * s / k
+            dist_p, a = tree.query(wrap(p[None, :])[0])
+            if dist_p > 1e3 * tol * d:
+                raise CouplingError(f"no automaton at ({p[0]:.6g}, {p[1]:.6g}) on the interface facet between "
+                                    f"nodes ({f[0, 0]:.6g}, {f[0, 1]:.6g}) and ({f[1, 0]:.6g}, {f[1, 1]:.6g}): "
+                                    f"mesh step = {k} automaton sizes needs {k - 1} automata in between")
+            automata.append(int(a))
+            sa.append(ia)
+            sb.append(ib)
+            wa.append(1.0 - s / k)
+    imap = InterfaceMap(np.asarray(node_automata, np.int64), np.asarray(automata, np.int64),
+                        np.asarray(sa, np.int64), np.asarray(sb, np.int64), np.asarray(wa), slot_xy)
+    if len(np.unique(imap.automata)) != len(imap.automata):
+        raise CouplingError("an automaton is attached to two interface facets")
+    return imap
+
+
+def check_no_overlap(solid: ExplicitSolid, packing: Packing, interface_automata: np.ndarray) -> None:
+    """Automata other than the interface row must lie outside the FE cells."""
+    others = np.setdiff1d(np.arange(len(packing)), interface_automata)
+    inside_local = compat.points_in_cells(solid.tm.mesh, packing.centres[others]) if len(others) else np.zeros(0, bool)
+    inside = np.zeros_like(inside_local, dtype=np.int32)
+    solid.comm.Allreduce(inside_local.astype(np.int32), inside, op=MPI.MAX)
+    if np.any(inside):
+        k = others[np.flatnonzero(inside)[0]]
+        x, y = packing.centres[k]
+        raise CouplingError(f"MCA and FE regions overlap beyond the interface row: {int(inside.sum())} automata "
+                            f"lie inside FE cells, e.g. automaton {k} at ({x:.6g}, {y:.6g})")
+
+
+class CoupledModel:
+    """FE solid + MCA packing glued along the facet group ``interface``.
+
+    ``mca_options`` are passed to :class:`discrete.simulation.Simulation` (built on rank 0,
+    ``self.mca`` is None elsewhere). ``dt``: the common step, refused above the smaller of
+    the two stable steps (default: that minimum). ``half_interface_pairs`` applies rule (ii)
+    of the module docstring (kept switchable to measure its effect).
+    """
+
+    def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
+                 dt: float | None = None, half_interface_pairs: bool = True, rotation: bool = True,
+                 mca_options: dict | None = None):
+        self.solid, self.packing, self.comm = solid, packing, solid.comm
+        self.rotation = rotation
+        self.root = 0
+        solid.tm.group(interface, solid.tm.mesh.topology.dim - 1)
+        self.interface = interface
+        self.map = build_interface_map(solid, interface, packing)
+        check_no_overlap(solid, packing, self.map.automata)
+        nodes, n_own = solid.group_nodes(interface)
+        _, wrap = automata_tree(packing)
+        _, slots = cKDTree(self.map.slot_xy).query(wrap(solid.node_xy[nodes]))
+        self.nodes, self.n_owned, self.node_slots = nodes, n_own, slots.astype(np.int64)
+        count = np.bincount(self.node_slots[:n_own], minlength=self.map.n_slots).astype(np.int64)
+        self.slot_multiplicity = np.zeros_like(count)
+        self.comm.Allreduce(count, self.slot_multiplicity, op=MPI.SUM)
+        self._share = 1.0 / self.slot_multiplicity[self.node_slots]
+        self._setup_spin()
+        self.mca = None
+        mca_dt = 0.0
+        mass = None
+        if self.comm.rank == self.root:
+            self.mca = Simulation(packing, materials, **(mca_options or {}))
+            self.mca.set_coupled(self.map.automata)
+            clipped = getattr(self.mca, "surface_cells", "full") == "clipped"
+            if half_interface_pairs and not clipped:
+                self._halve_interface_pairs()
+            mca_dt = self.mca.dt_stable
+            share = 1.0 if clipped else 0.5
+            mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
+        self.mca_dt_stable = self.comm.bcast(mca_dt, root=self.root)
+        slot_mass = self.comm.bcast(mass, root=self.root)
+        solid.add_lumped_mass(nodes, slot_mass[self.node_slots] * self._share)
+        self.dt_stable = min(solid.dt_stable, self.mca_dt_stable)
+        if dt is None:
+            dt = self.dt_stable
+        elif not dt <= self.dt_stable:
+            raise UnstableTimeStepError(
+                f"common time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
+                f"(FE {solid.dt_stable:.6g} s, MCA {self.mca_dt_stable:.6g} s)")
+        self.dt = float(dt)
+        solid.dt = self.dt
+        if self.mca is not None:
+            self.mca.set_time_step(self.dt)
+        self.ledger: list[tuple[float, ...]] = []
+        self.t, self.step_count = 0.0, 0
+        self._slot_force = np.zeros((self.map.n_slots, 2))
+        self._slot_torque = np.zeros(self.map.n_slots)
+        self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+
+    def _setup_spin(self) -> None:
+        """Spin of each node-automaton: area average over the FE cells at its node of
+        omega_c = (1/2)(dv_y/dx - dv_x/dy), a linear map omega = G v; torques return as G^T T."""
+        s = self.solid
+        slot_of_node = np.full(s.n_nodes, -1, dtype=np.int64)
+        slot_of_node[self.nodes] = self.node_slots
+        cn = s.cell_nodes
+        hit = slot_of_node[cn]
+        cells, corner = np.nonzero(hit >= 0)
+        slots = hit[cells, corner]
+        area = s.area[cells]
+        local = np.zeros(self.map.n_slots)
+        np.add.at(local, slots, area)
+        total = np.zeros_like(local)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        self._spin_cells, self._spin_slots = cells, slots
+        self._spin_weight = area / total[slots]
+        self._torque_force = compat.dolfinx.fem.Function(s.V)
+
+    def _spin_partial(self) -> np.ndarray:
+        s = self.solid
+        v = s.v.x.array.reshape(-1, 2)
+        g = s.grad[self._spin_cells]
+        vn = v[s.cell_nodes[self._spin_cells]]
+        omega_c = 0.5 * np.sum(g[:, :, 0] * vn[:, :, 1] - g[:, :, 1] * vn[:, :, 0], axis=1)
+        out = np.zeros(self.map.n_slots)
+        np.add.at(out, self._spin_slots, self._spin_weight * omega_c)
+        return out
+
+    def _apply_torque(self, torque: np.ndarray) -> None:
+        """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated."""
+        s = self.solid
+        t = torque[self._spin_slots] * self._spin_weight * 0.5
+        g = s.grad[self._spin_cells]
+        f = np.zeros((s.n_nodes, 2))
+        nodes = s.cell_nodes[self._spin_cells]
+        np.add.at(f[:, 0], nodes.ravel(), (-t[:, None] * g[:, :, 1]).ravel())
+        np.add.at(f[:, 1], nodes.ravel(), (t[:, None] * g[:, :, 0]).ravel())
+        self._torque_force.x.array[:] = f.ravel()
+        compat.scatter_add(self._torque_force.x)
+        s.force += self._torque_force.x.array
+
+    def _halve_interface_pairs(self) -> None:
+        sim = self.mca
+        p = sim.pairs
+        on = np.zeros(len(sim.aut), bool)
+        on[self.map.automata] = True
+        along = on[p.pi] & on[p.pj]
+        for name in ("S", "kn", "kt", "kc"):
+            getattr(p, name)[along] *= 0.5
+        sim._setup_pairs(full=True)
+        sim.dt_stable = sim.stable_time_step()
+
+    def _gather_interface_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Displacement u^n and velocity v^{n-1/2} per slot (mean over the nodes sharing a slot
+        across a periodic seam), on the root."""
+        s = self.solid
+        own = self.nodes[: self.n_owned]
+        slots = self.node_slots[: self.n_owned]
+        share = self._share[: self.n_owned, None]
+        local = np.zeros((3, self.map.n_slots, 2))
+        np.add.at(local[0], slots, share * s.u.x.array.reshape(-1, 2)[own])
+        np.add.at(local[1], slots, share * s.v.x.array.reshape(-1, 2)[own])
+        if self.rotation:
+            local[2, :, 0] = self._spin_partial()
+        total = np.zeros_like(local) if self.comm.rank == self.root else None
+        self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
+        return None if total is None else (total[0], total[1], total[2, :, 0])
+
+    def step(self, record_energy: bool = False) -> None:
+        """One coupled step t_n -> t_{n+1} (algorithm steps 1-5 of the module docstring)."""
+        import time
+        t0 = time.perf_counter()
+        state = self._gather_interface_state()
+        t1 = time.perf_counter()
+        mca_energy = None
+        if self.comm.rank == self.root:
+            u_slot, v_slot, w_slot = state
+            sim = self.mca
+            sim.set_coupled_state(x=self.packing.centres[self.map.automata] + self.map.interpolate(u_slot),
+                                  v=self.map.interpolate(v_slot))
+            sim.aut.omg[self.map.automata] = self.map.interpolate(w_slot)
+            sim.step()
+            self._slot_force[:, :] = self.map.restrict(sim.aut.force[self.map.automata])
+            self._slot_torque[:] = self.map.restrict(sim.aut.torque[self.map.automata])
+            if record_energy:
+                e = sim.energy()
+                mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
+        t2 = time.perf_counter()
+        self.comm.Bcast(self._slot_force, root=self.root)
+        f = self.solid.force.reshape(-1, 2)
+        f[self.nodes] += self._slot_force[self.node_slots] * self._share[:, None]
+        if self.rotation:
+            self.comm.Bcast(self._slot_torque, root=self.root)
+            self._apply_torque(self._slot_torque)
+        t3 = time.perf_counter()
+        self.solid.step(record_energy=record_energy)
+        t4 = time.perf_counter()
+        if record_energy:
+            mca_energy = self.comm.bcast(mca_energy, root=self.root)
+            fe = self.solid.ledger.rows[-1]
+            kin = fe[1] + mca_energy[0]
+            elastic = fe[2] + mca_energy[1]
+            dissipated = fe[3] + fe[4] + fe[5] + mca_energy[2]
+            work = fe[6] + mca_energy[3]
+            self.ledger.append((self.t, kin, elastic, dissipated, work, kin + elastic + dissipated - work))
+        self.timing["exchange"] += (t1 - t0) + (t3 - t2)
+        self.timing["mca"] += t2 - t1
+        self.timing["fe"] += t4 - t3
+        self.t += self.dt
+        self.step_count += 1
+
+    def run(self, t_end: float, *, energy_every: int = 0, callback=None, callback_every: int = 0) -> None:
+        n = int(math.ceil((t_end - self.t) / self.dt - 1e-9))
+        for _ in range(n):
+            self.step(record_energy=bool(energy_every) and self.step_count % energy_every == 0)
+            if callback is not None and callback_every and self.step_count % callback_every == 0:
+                callback(self)
+
+    def energy_array(self) -> np.ndarray:
+        """Rows (t, kinetic, elastic, dissipated, external work, total) of the whole model."""
+        return np.array(self.ledger).reshape(-1, 6)

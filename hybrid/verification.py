@@ -1,0 +1,153 @@
+"""Verification cases of the FE + MCA coupling (DESIGN.md 6); each returns a JSON-able report."""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from continuum.loads import Absorbing, Fixed, PrescribedVelocity, Ricker
+from continuum.materials import LinearElastic
+from continuum.solver import ExplicitSolid
+from continuum.verification import ROCK, _report, mpirun
+from discrete.materials import Material
+from discrete.packing import Packing, lattice_points
+from hybrid.coupling import CoupledModel
+from meshes.builders import rectangle
+
+
+def mca_material(solid_material: LinearElastic) -> Material:
+    """The automaton material that stands for the same continuum (E, nu, rho)."""
+    return Material(density=solid_material.rho, young=solid_material.E, poisson=solid_material.nu)
+
+
+def spectral_amplitude(t: np.ndarray, v: np.ndarray, t_lo: float, t_hi: float, f: float) -> float:
+    """|int_{t_lo}^{t_hi} v(t) e^{-2 pi i f t} dt|: a windowed Fourier amplitude (phase-blind,
+    so lattice dispersion, which only shifts phases, does not change it)."""
+    m = (t >= t_lo) & (t <= t_hi)
+    return float(abs(np.sum(v[m] * np.exp(-2j * np.pi * f * t[m])) * (t[1] - t[0])))
+
+
+def plane_wave_run(polarisation: str, direction: str, k: int = 1, per_wavelength: int = 20,
+                   mat: LinearElastic = ROCK, d: float = 1.0, n_columns: int = 8) -> dict:
+    """A plane Ricker pulse crossing a horizontal interface at y = 0 (FE below, MCA above).
+
+    The strip is ``n_columns`` FE elements wide (rollers: u_x = 0 for P, u_y = 0 for S at
+    the FE sides; the MCA packing is periodic along x); the FE mesh step along the interface
+    is ``k`` automaton sizes. The pulse (``per_wavelength`` elements and >= 20 automata per
+    dominant wavelength) is a prescribed velocity on the far end of the source side.
+    Receivers at distance a = 1.5 wavelengths on both sides: the incident and reflected
+    pulses on the source side, the transmitted one on the other.
+    """
+    if polarisation not in ("P", "S") or direction not in ("fe-to-mca", "mca-to-fe"):
+        raise ValueError("polarisation P|S, direction fe-to-mca|mca-to-fe")
+    h = k * d
+    c = mat.c_p if polarisation == "P" else mat.c_s
+    lam = max(per_wavelength * h, 20 * d)
+    f0 = c / lam
+    width = n_columns * h
+    length = 6.0 * lam
+    comp = 1 if polarisation == "P" else 0
+    wavelet = Ricker(f0)
+    amp = 1e-3
+    fe_source = direction == "fe-to-mca"
+    tm = rectangle(width, length, h, origin=(0.0, -length), names={"top": "interface"}, structured=True)
+    bcs = [Fixed("left", 1 - comp), Fixed("right", 1 - comp)]
+    if fe_source:
+        bcs += [PrescribedVelocity("bottom", comp, lambda t: amp * wavelet(t)),
+                PrescribedVelocity("bottom", 1 - comp, 0.0)]
+    else:
+        bcs += [Absorbing("bottom")]
+    solid = ExplicitSolid(tm, mat, bcs=bcs)
+    packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, length), d, 0, "hex", period_x=width)
+    model = CoupledModel(solid, packing, [mca_material(mat)], "interface")
+    a = 1.5 * lam
+    rows = np.unique(np.round(packing.centres[:, 1], 9))
+    row_y = rows[np.argmin(np.abs(rows - a))]
+    row = np.flatnonzero(np.abs(packing.centres[:, 1] - row_y) < 1e-9 * d)
+    top = np.flatnonzero(np.abs(packing.centres[:, 1] - rows[-1]) < 1e-9 * d)
+    if model.mca is not None and not fe_source:
+        vel = {("vx", "vy")[comp]: (lambda t: amp * wavelet(t)), ("vx", "vy")[1 - comp]: 0.0}
+        model.mca.prescribe_velocity(top, **vel)
+    solid.add_receivers([(x, -a) for x in np.linspace(0.5 * h, width - 0.5 * h, n_columns)])
+    mca_hist: list = []
+
+    def sample(m: CoupledModel) -> None:
+        if m.mca is not None:
+            mca_hist.append((m.t, float(m.mca.aut.v[row, comp].mean())))
+
+    src_to_interface = length if fe_source else rows[-1]
+    t_end = wavelet.delay + src_to_interface / c + a / c + 4.0 / f0
+    model.run(t_end, energy_every=10, callback=sample, callback_every=1)
+    seis = solid.seismogram()
+    fe_t, fe_v = seis["t"], seis["v"][:, :, comp].mean(axis=0)
+    mca = np.array(mca_hist) if mca_hist else np.zeros((0, 2))
+    mca = model.comm.bcast(mca, root=0)
+    mca_t, mca_v = mca[:, 0], mca[:, 1]
+    src_t, src_v, src_a = (fe_t, fe_v, a) if fe_source else (mca_t, mca_v, row_y)
+    oth_t, oth_v, oth_a = (mca_t, mca_v, row_y) if fe_source else (fe_t, fe_v, a)
+    t_inc = wavelet.delay + (src_to_interface - src_a) / c
+    t_ref = wavelet.delay + (src_to_interface + src_a) / c
+    t_tr = wavelet.delay + (src_to_interface + oth_a) / c
+
+    def peak(tt, vv, tc):
+        m = np.abs(tt - tc) < 1.5 / f0
+        return float(np.max(np.abs(vv[m])))
+
+    inc_f = spectral_amplitude(src_t, src_v, t_inc - 1.5 / f0, t_inc + 1.5 / f0, f0)
+    ref_f = spectral_amplitude(src_t, src_v, t_ref - 1.5 / f0, t_ref + 1.5 / f0, f0)
+    tr_f = spectral_amplitude(oth_t, oth_v, t_tr - 1.5 / f0, t_tr + 4.0 / f0, f0)
+    energy = model.energy_array()
+    scale = max(np.max(np.abs(energy[:, 4])), np.max(energy[:, 1] + energy[:, 2]))
+    return {"polarisation": polarisation, "direction": direction, "k": k,
+            "reflected_over_incident": ref_f / inc_f, "transmitted_over_incident": tr_f / inc_f,
+            "reflected_over_incident_peak": peak(src_t, src_v, t_ref) / peak(src_t, src_v, t_inc),
+            "transmitted_over_incident_peak": peak(oth_t, oth_v, t_tr) / peak(src_t, src_v, t_inc),
+            "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
+            "f0": f0, "wavelength": lam, "h": h, "d": d, "dt": model.dt, "steps": model.step_count,
+            "automata": len(packing), "receiver_distance": a}
+
+
+def hybrid_plane_wave(quick: bool = False, out: Path | None = None) -> dict:
+    """Plane P and S Ricker pulses crossing a straight FE/MCA interface both ways: reflected
+    amplitude <= 2% (P) / 3% (S) of the incident, transmitted within 3%, for k = 1, 2, 4."""
+    ks = [1, 2] if quick else [1, 2, 4]
+    runs = []
+    for k in ks:
+        for pol in ("P", "S"):
+            for direction in ("fe-to-mca", "mca-to-fe"):
+                runs.append(plane_wave_run(pol, direction, k))
+    tol = {"reflected_P": 0.02, "reflected_S": 0.03, "transmitted_error": 0.03}
+    table = [{key: r[key] for key in ("polarisation", "direction", "k", "reflected_over_incident",
+                                      "transmitted_over_incident", "reflected_over_incident_peak",
+                                      "transmitted_over_incident_peak", "energy_drift")} for r in runs]
+    max_ref_p = max(r["reflected_over_incident"] for r in runs if r["polarisation"] == "P")
+    max_ref_s = max(r["reflected_over_incident"] for r in runs if r["polarisation"] == "S")
+    max_tr = max(abs(r["transmitted_over_incident"] - 1.0) for r in runs)
+    metrics = {"max_reflected_P": max_ref_p, "max_reflected_S": max_ref_s, "max_transmitted_error": max_tr,
+               "max_reflected_peak_P": max(r["reflected_over_incident_peak"] for r in runs if r["polarisation"] == "P"),
+               "max_reflected_peak_S": max(r["reflected_over_incident_peak"] for r in runs if r["polarisation"] == "S"),
+               "max_energy_drift": max(r["energy_drift"] for r in runs), "table": table}
+    params = {"material": ROCK.as_dict(), "runs": [{k: v for k, v in r.items() if k not in table[0] or k in
+                                                      ("polarisation", "direction", "k")} for r in runs],
+              "measure": "windowed Fourier amplitude at f0 of the row-averaged velocity, receivers 1.5 "
+                         "wavelengths from the interface; peak ratios reported too",
+              "wavelet": "ricker", "amplitude_m_per_s": 1e-3}
+    passed = max_ref_p <= tol["reflected_P"] and max_ref_s <= tol["reflected_S"] and max_tr <= tol["transmitted_error"]
+    if out is not None and MPI.COMM_WORLD.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "reflection_table.csv", "w") as fh:
+            fh.write("polarisation,direction,k,reflected,transmitted,reflected_peak,transmitted_peak,energy_drift\n")
+            for r in table:
+                fh.write(",".join(str(r[c]) for c in ("polarisation", "direction", "k", "reflected_over_incident",
+                                                       "transmitted_over_incident", "reflected_over_incident_peak",
+                                                       "transmitted_over_incident_peak", "energy_drift")) + "\n")
+    return _report("hybrid-plane-wave", params, metrics, tol, passed)
+
+
+CASES = {
+    "hybrid-plane-wave": hybrid_plane_wave,
+}
