@@ -181,8 +181,8 @@ class CoupledModel:
     """
 
     def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
-                 dt: float | None = None, half_interface_pairs: bool = True, rotation: bool = True,
-                 mca_options: dict | None = None):
+                 dt: float | None = None, substeps: int | str = 1, half_interface_pairs: bool = True,
+                 rotation: bool = True, mca_options: dict | None = None):
         self.solid, self.packing, self.comm = solid, packing, solid.comm
         self.rotation = rotation
         self.root = 0
@@ -213,23 +213,52 @@ class CoupledModel:
             mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
         self.mca_dt_stable = self.comm.bcast(mca_dt, root=self.root)
         slot_mass = self.comm.bcast(mass, root=self.root)
+        fe_node_mass = np.zeros(self.map.n_slots)
+        np.add.at(fe_node_mass, self.node_slots[:n_own], solid.mass[2 * nodes[:n_own]])
+        fe_slot_mass = np.zeros_like(fe_node_mass)
+        self.comm.Allreduce(fe_node_mass, fe_slot_mass, op=MPI.SUM)
         solid.add_lumped_mass(nodes, slot_mass[self.node_slots] * self._share)
-        self.dt_stable = min(solid.dt_stable, self.mca_dt_stable)
+        self.node_dt_stable = self._node_stable_step(fe_slot_mass, slot_mass, solid.dt_stable)
+        if substeps == "auto":
+            substeps = max(1, int(math.floor(solid.dt_stable / self.mca_dt_stable)))
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise ValueError(f"substeps must be a positive integer or 'auto', got {substeps!r}")
+        self.substeps = substeps
+        self.dt_stable = min(solid.dt_stable, substeps * self.mca_dt_stable, self.node_dt_stable)
         if dt is None:
             dt = self.dt_stable
         elif not dt <= self.dt_stable:
             raise UnstableTimeStepError(
                 f"common time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
-                f"(FE {solid.dt_stable:.6g} s, MCA {self.mca_dt_stable:.6g} s)")
+                f"(FE {solid.dt_stable:.6g} s, MCA {self.mca_dt_stable:.6g} s x {substeps} sub-steps, "
+                f"interface nodes {self.node_dt_stable:.6g} s)")
         self.dt = float(dt)
         solid.dt = self.dt
         if self.mca is not None:
-            self.mca.set_time_step(self.dt)
+            self.mca.set_time_step(self.dt / substeps)
+            self.mca.time = -0.5 * (substeps - 1) * self.dt / substeps
         self.ledger: list[tuple[float, ...]] = []
         self.t, self.step_count = 0.0, 0
         self._slot_force = np.zeros((self.map.n_slots, 2))
         self._slot_torque = np.zeros(self.map.n_slots)
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+
+    def _node_stable_step(self, fe_mass: np.ndarray, mca_mass: np.ndarray, fe_dt: float,
+                          cfl: float = 0.9) -> float:
+        """Stable step of the node-automata, integrated with the FE step but tied to stiff MCA
+        pairs: Gershgorin bound omega^2 <= (m_FE omega_FE^2 + 2 sum_a P_aj sum_pairs(a) (k_n + k_t)) / m,
+        with omega_FE = 2 / dt_FE (the FE row's own bound, the many-body term in the factor 2)."""
+        stiff = None
+        if self.comm.rank == self.root:
+            p, n = self.mca.pairs, len(self.mca.aut)
+            k_aut = np.zeros(n)
+            lk = p.linked == 1
+            np.add.at(k_aut, p.pi[lk], p.kn[lk] + p.kt[lk])
+            np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
+            stiff = self.map.restrict(2.0 * k_aut[self.map.automata])
+        stiff = self.comm.bcast(stiff, root=self.root)
+        omega2 = (fe_mass * (2.0 / fe_dt) ** 2 + stiff) / (fe_mass + mca_mass)
+        return float(cfl * 2.0 / math.sqrt(np.max(omega2)))
 
     def _setup_spin(self) -> None:
         """Spin of each node-automaton: area average over the FE cells at its node of
@@ -284,6 +313,28 @@ class CoupledModel:
         sim._setup_pairs(full=True)
         sim.dt_stable = sim.stable_time_step()
 
+    def _mca_substeps(self, u_slot: np.ndarray, v_slot: np.ndarray, w_slot: np.ndarray) -> None:
+        """The MCA steps of one coupled step: n sub-steps at t_n + (j + 1/2 - n/2) dt/n, the
+        interface automata at x^n + (tau - t_n) v^{n-1/2}; the slot forces and torques are the
+        sub-step averages (centred on t_n, so second order; n = 1 is the synchronous scheme)."""
+        sim, imap, n = self.mca, self.map, self.substeps
+        sub = self.dt / n
+        ref = self.packing.centres[imap.automata]
+        v_auto = imap.interpolate(v_slot)
+        u_auto = imap.interpolate(u_slot)
+        w_auto = imap.interpolate(w_slot)
+        self._slot_force[:] = 0.0
+        self._slot_torque[:] = 0.0
+        for j in range(n):
+            tau = (j + 0.5 - 0.5 * n) * sub
+            sim.set_coupled_state(x=ref + u_auto + tau * v_auto, v=v_auto)
+            sim.aut.omg[imap.automata] = w_auto
+            sim.step()
+            self._slot_force += imap.restrict(sim.aut.force[imap.automata])
+            self._slot_torque += imap.restrict(sim.aut.torque[imap.automata])
+        self._slot_force /= n
+        self._slot_torque /= n
+
     def _gather_interface_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Displacement u^n and velocity v^{n-1/2} per slot (mean over the nodes sharing a slot
         across a periodic seam), on the root."""
@@ -308,16 +359,9 @@ class CoupledModel:
         t1 = time.perf_counter()
         mca_energy = None
         if self.comm.rank == self.root:
-            u_slot, v_slot, w_slot = state
-            sim = self.mca
-            sim.set_coupled_state(x=self.packing.centres[self.map.automata] + self.map.interpolate(u_slot),
-                                  v=self.map.interpolate(v_slot))
-            sim.aut.omg[self.map.automata] = self.map.interpolate(w_slot)
-            sim.step()
-            self._slot_force[:, :] = self.map.restrict(sim.aut.force[self.map.automata])
-            self._slot_torque[:] = self.map.restrict(sim.aut.torque[self.map.automata])
+            self._mca_substeps(*state)
             if record_energy:
-                e = sim.energy()
+                e = self.mca.energy()
                 mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
         t2 = time.perf_counter()
         self.comm.Bcast(self._slot_force, root=self.root)

@@ -32,7 +32,8 @@ def spectral_amplitude(t: np.ndarray, v: np.ndarray, t_lo: float, t_hi: float, f
 
 
 def plane_wave_run(polarisation: str, direction: str, k: int = 1, per_wavelength: int = 20,
-                   mat: LinearElastic = ROCK, d: float = 1.0, n_columns: int = 8) -> dict:
+                   mat: LinearElastic = ROCK, d: float = 1.0, n_columns: int = 8,
+                   substeps: int | str = "auto") -> dict:
     """A plane Ricker pulse crossing a horizontal interface at y = 0 (FE below, MCA above).
 
     The strip is ``n_columns`` FE elements wide (rollers: u_x = 0 for P, u_y = 0 for S at
@@ -63,7 +64,7 @@ def plane_wave_run(polarisation: str, direction: str, k: int = 1, per_wavelength
         bcs += [Absorbing("bottom")]
     solid = ExplicitSolid(tm, mat, bcs=bcs)
     packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, length), d, 0, "hex", period_x=width)
-    model = CoupledModel(solid, packing, [mca_material(mat)], "interface")
+    model = CoupledModel(solid, packing, [mca_material(mat)], "interface", substeps=substeps)
     a = 1.5 * lam
     rows = np.unique(np.round(packing.centres[:, 1], 9))
     row_y = rows[np.argmin(np.abs(rows - a))]
@@ -108,6 +109,8 @@ def plane_wave_run(polarisation: str, direction: str, k: int = 1, per_wavelength
             "transmitted_over_incident_peak": peak(oth_t, oth_v, t_tr) / peak(src_t, src_v, t_inc),
             "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
             "f0": f0, "wavelength": lam, "h": h, "d": d, "dt": model.dt, "steps": model.step_count,
+            "substeps": model.substeps, "dt_fe_stable": solid.dt_stable, "dt_mca_stable": model.mca_dt_stable,
+            "dt_node_stable": model.node_dt_stable,
             "automata": len(packing), "receiver_distance": a}
 
 
