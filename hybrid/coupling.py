@@ -218,6 +218,8 @@ class CoupledModel:
         fe_slot_mass = np.zeros_like(fe_node_mass)
         self.comm.Allreduce(fe_node_mass, fe_slot_mass, op=MPI.SUM)
         solid.add_lumped_mass(nodes, slot_mass[self.node_slots] * self._share)
+        self.slot_total_mass = fe_slot_mass + slot_mass
+        self.slot_constrained = self._constrained_slots()
         self.node_dt_stable = self._node_stable_step(fe_slot_mass, slot_mass, solid.dt_stable)
         if substeps == "auto":
             substeps = max(1, int(math.floor(solid.dt_stable / self.mca_dt_stable)))
@@ -242,6 +244,18 @@ class CoupledModel:
         self._slot_force = np.zeros((self.map.n_slots, 2))
         self._slot_torque = np.zeros(self.map.n_slots)
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+
+    def _constrained_slots(self) -> np.ndarray:
+        """(n_slots, 2) mask of slot components held by an FE prescribed velocity."""
+        s = self.solid
+        held = np.zeros(2 * s.n_nodes, dtype=np.int32)
+        for _, dofs, _ in s.prescribed:
+            held[dofs] = 1
+        local = np.zeros((self.map.n_slots, 2), dtype=np.int32)
+        np.maximum.at(local, self.node_slots, held.reshape(-1, 2)[self.nodes])
+        total = np.zeros_like(local)
+        self.comm.Allreduce(local, total, op=MPI.MAX)
+        return total.astype(bool)
 
     def _node_stable_step(self, fe_mass: np.ndarray, mca_mass: np.ndarray, fe_dt: float,
                           cfl: float = 0.9) -> float:
@@ -313,21 +327,28 @@ class CoupledModel:
         sim._setup_pairs(full=True)
         sim.dt_stable = sim.stable_time_step()
 
-    def _mca_substeps(self, u_slot: np.ndarray, v_slot: np.ndarray, w_slot: np.ndarray) -> None:
-        """The MCA steps of one coupled step: n sub-steps at t_n + (j + 1/2 - n/2) dt/n, the
-        interface automata at x^n + (tau - t_n) v^{n-1/2}; the slot forces and torques are the
-        sub-step averages (centred on t_n, so second order; n = 1 is the synchronous scheme)."""
+    def _mca_substeps(self, u_slot: np.ndarray, v_slot: np.ndarray, w_slot: np.ndarray,
+                      f_slot: np.ndarray) -> None:
+        """The MCA steps of one coupled step: n sub-steps at tau = t_n + (j + 1/2 - n/2) dt/n,
+        the interface automata moving by interpolation in time through x^n: with v^{n-1/2}
+        before t_n and the predicted v^{n+1/2} = v^{n-1/2} + dt (f_FE + F_prev) / m after it;
+        the slot forces and torques are the sub-step averages (centred on t_n). n = 1 is the
+        synchronous scheme (no prediction used)."""
         sim, imap, n = self.mca, self.map, self.substeps
         sub = self.dt / n
         ref = self.packing.centres[imap.automata]
+        v_pred_slot = v_slot + self.dt * (f_slot + self._slot_force) / self.slot_total_mass[:, None]
+        v_pred_slot[self.slot_constrained] = v_slot[self.slot_constrained]
         v_auto = imap.interpolate(v_slot)
+        v_next = imap.interpolate(v_pred_slot)
         u_auto = imap.interpolate(u_slot)
         w_auto = imap.interpolate(w_slot)
         self._slot_force[:] = 0.0
         self._slot_torque[:] = 0.0
         for j in range(n):
             tau = (j + 0.5 - 0.5 * n) * sub
-            sim.set_coupled_state(x=ref + u_auto + tau * v_auto, v=v_auto)
+            vel = v_auto if tau <= 0.0 else v_next
+            sim.set_coupled_state(x=ref + u_auto + tau * vel, v=vel)
             sim.aut.omg[imap.automata] = w_auto
             sim.step()
             self._slot_force += imap.restrict(sim.aut.force[imap.automata])
@@ -342,14 +363,16 @@ class CoupledModel:
         own = self.nodes[: self.n_owned]
         slots = self.node_slots[: self.n_owned]
         share = self._share[: self.n_owned, None]
-        local = np.zeros((3, self.map.n_slots, 2))
+        local = np.zeros((4, self.map.n_slots, 2))
         np.add.at(local[0], slots, share * s.u.x.array.reshape(-1, 2)[own])
         np.add.at(local[1], slots, share * s.v.x.array.reshape(-1, 2)[own])
         if self.rotation:
             local[2, :, 0] = self._spin_partial()
+        if self.substeps > 1:
+            np.add.at(local[3], slots, s.force.reshape(-1, 2)[own])
         total = np.zeros_like(local) if self.comm.rank == self.root else None
         self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
-        return None if total is None else (total[0], total[1], total[2, :, 0])
+        return None if total is None else (total[0], total[1], total[2, :, 0], total[3])
 
     def step(self, record_energy: bool = False) -> None:
         """One coupled step t_n -> t_{n+1} (algorithm steps 1-5 of the module docstring)."""

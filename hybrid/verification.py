@@ -154,3 +154,58 @@ def hybrid_plane_wave(quick: bool = False, out: Path | None = None) -> dict:
 CASES = {
     "hybrid-plane-wave": hybrid_plane_wave,
 }
+
+
+def coupled_column(k: int = 1, n_columns: int = 4, height_d: float = 40.0, mat: LinearElastic = ROCK,
+                   d: float = 1.0, substeps: int | str = "auto") -> CoupledModel:
+    """FE column [0, W] x [-H, 0] (bottom fixed, rollers u_x = 0 at the sides) under a periodic
+    MCA column [0, W) x [0, H] (top free), glued at y = 0; mesh step k automaton sizes."""
+    h = k * d
+    width, height = n_columns * h, height_d * d
+    tm = rectangle(width, height, h, origin=(0.0, -height), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, mat, bcs=[Fixed("bottom"), Fixed("left", 0), Fixed("right", 0)])
+    packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, height), d, 0, "hex", period_x=width)
+    return CoupledModel(solid, packing, [mca_material(mat)], "interface", substeps=substeps)
+
+
+def hybrid_energy(quick: bool = False, out: Path | None = None) -> dict:
+    """Undamped coupled vibration of an FE + MCA column: total energy drift at most 0.5%."""
+    n_steps = 1000 if quick else 4000
+    metrics, params = {}, {"steps": n_steps, "material": ROCK.as_dict(),
+                           "initial_displacement": "u_y = A sin(pi (y + H) / (4 H)), u_x = A/4 sin(2 pi x / W) "
+                                                   "sin(pi (y + H) / (4 H)), both domains", "A": 1e-4}
+    for k, substeps in ((1, 1), (2, 1), (2, "auto")):
+        model = coupled_column(k=k, substeps=substeps)
+        s = model.solid
+        height, width = 40.0, 4 * k * 1.0
+
+        def field(xy: np.ndarray) -> np.ndarray:
+            shape = np.sin(np.pi * (xy[:, 1] + height) / (4 * height))
+            return 1e-4 * np.stack([0.25 * np.sin(2 * np.pi * xy[:, 0] / width) * shape, shape], axis=1)
+
+        s.set_initial_displacement(field(s.node_xy))
+        if model.mca is not None:
+            a = model.mca.aut
+            free = np.setdiff1d(np.arange(len(a)), model.map.automata)
+            a.x[free] = model.packing.centres[free] + field(model.packing.centres[free])
+            model.mca._setup_pairs(full=False)
+        model.run(n_steps * model.dt, energy_every=10)
+        e = model.energy_array()
+        scale = np.max(e[:, 1] + e[:, 2])
+        name = f"k{k}_substeps{model.substeps}"
+        metrics[f"{name}_energy_drift"] = float(np.max(np.abs(e[:, -1] - e[0, -1])) / scale)
+        metrics[f"{name}_kinetic_max_fraction"] = float(np.max(e[:, 1]) / scale)
+        params[name] = {"dt": model.dt, "substeps": model.substeps, "automata": len(model.packing),
+                        "fe_nodes": s.comm.allreduce(s.n_owned_nodes, MPI.SUM)}
+        if out is not None and s.comm.rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
+            np.savetxt(out / f"energy_{name}.csv", e, delimiter=",",
+                       header="t,kinetic,elastic,dissipated,external_work,total", comments="")
+    tol = {"energy_drift": 5e-3, "kinetic_max_fraction_min": 0.2}
+    drifts = [v for key, v in metrics.items() if key.endswith("energy_drift")]
+    kin = [v for key, v in metrics.items() if key.endswith("kinetic_max_fraction")]
+    passed = max(drifts) <= tol["energy_drift"] and min(kin) >= tol["kinetic_max_fraction_min"]
+    return _report("hybrid-energy", params, metrics, tol, passed)
+
+
+CASES["hybrid-energy"] = hybrid_energy
