@@ -140,6 +140,32 @@ def _physical(dim: int, entities: list[int], name: str) -> int:
     return tag
 
 
+def polygon(vertices, edge_names, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
+            surface_name: str = "domain") -> TaggedMesh:
+    """Plane polygon (vertices in counter-clockwise order) meshed with triangles of size h;
+    edge k (vertex k -> k+1) goes to the facet group ``edge_names[k]`` (equal names merge), so
+    a polyline interface (e.g. the zig-zag row of a hexagonal packing) is one named group.
+    Every vertex is a mesh node."""
+    verts = [tuple(map(float, v)) for v in vertices]
+    if len(edge_names) != len(verts):
+        raise ValueError(f"{len(verts)} vertices need {len(verts)} edge names, got {len(edge_names)}")
+    _check_sizes(h=h)
+    _start("polygon")
+    if comm.rank == 0:
+        geo = gmsh.model.geo
+        pts = [geo.addPoint(x, y, 0, h) for x, y in verts]
+        lines = [geo.addLine(pts[k], pts[(k + 1) % len(pts)]) for k in range(len(pts))]
+        surface = geo.addPlaneSurface([geo.addCurveLoop(lines)])
+        geo.synchronize()
+        groups: dict[str, list[int]] = {}
+        for line, name in zip(lines, edge_names):
+            groups.setdefault(name, []).append(line)
+        for name, curves in groups.items():
+            _physical(1, curves, name)
+        _physical(2, [surface], surface_name)
+    return _finish(comm)
+
+
 def structured_half_space(width: float, depth: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
                           source_x: float = 0.0) -> TaggedMesh:
     """Block [-width/2, width/2] x [-depth, 0] of two transfinite halves split at x = source_x.

@@ -1,0 +1,165 @@
+"""Lamb's problem across the FE / MCA interface (seed fig. 1.11).
+
+A vertical Ricker line load at the surface point (0, 0) of a half-space y < 0. The FE
+continuum fills x < 0, the MCA packing (hexagonal, rows along the free surface) x > 0. The
+interface is the zig-zag column of automata through the source: row r (y = -r sqrt(3)/2 d)
+has its interface automaton at x = (r mod 2) d/2; each one sits on an FE node, so the FE
+mesh step along the interface equals the automaton size (case b).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+
+from continuum.loads import Absorbing, PointSource, Ricker
+from continuum.materials import LinearElastic
+from continuum.solver import ExplicitSolid
+from continuum.verification import ROCK, lamb_domain
+from discrete.packing import Packing
+from hybrid.coupling import CoupledModel
+from hybrid.verification import mca_material
+from meshes.builders import polygon
+
+ROW = math.sqrt(3.0) / 2.0
+
+
+@dataclass
+class LambSetup:
+    """Geometry of a hybrid Lamb run; lengths in m."""
+
+    d: float
+    half_width: float
+    depth: float
+    n_rows: int
+    f0: float
+    t_end: float
+    offsets: list[float]
+
+
+def lamb_setup(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
+               d: float = 1.0) -> LambSetup:
+    """Automaton size d = S wavelength / ``per_wavelength``; receivers at the given offsets (in S
+    wavelengths, rounded to whole automata); block large enough for a reflection-free window."""
+    lam_s = per_wavelength * d
+    f0 = mat.c_s / lam_s
+    offsets = [round(a * lam_s / d) * d for a in offsets_in_wavelengths]
+    dom = lamb_domain(f0, offsets, mat)
+    n_rows = int(math.ceil(dom["depth"] / (ROW * d))) + 1
+    half_width = math.ceil(dom["half_width"] / d) * d
+    return LambSetup(d, half_width, (n_rows - 1) * ROW * d, n_rows, f0, dom["t_end"], offsets)
+
+
+def zigzag(setup: LambSetup) -> np.ndarray:
+    """Interface automata centres, top (source) to bottom."""
+    r = np.arange(setup.n_rows)
+    return np.stack([(r % 2) * 0.5 * setup.d, -r * ROW * setup.d], axis=1)
+
+
+def fe_mesh(setup: LambSetup, comm: MPI.Comm = MPI.COMM_WORLD):
+    """FE half x < zig-zag: groups ``interface`` (the zig-zag), ``top``, ``left``, ``bottom``."""
+    zz = zigzag(setup)
+    bottom_y = zz[-1, 1]
+    verts = [(-setup.half_width, bottom_y)] + [tuple(p) for p in zz[::-1]] + [(-setup.half_width, 0.0)]
+    names = ["bottom"] + ["interface"] * (len(zz) - 1) + ["top", "left"]
+    return polygon(verts, names, setup.d, comm)
+
+
+def mca_packing(setup: LambSetup) -> Packing:
+    """Hexagonal rows along the surface, from the interface column to x = half_width."""
+    d = setup.d
+    pts = []
+    for r in range(setup.n_rows):
+        x0 = (r % 2) * 0.5 * d
+        xs = np.arange(x0, setup.half_width + 1e-9 * d, d)
+        pts.append(np.stack([xs, np.full_like(xs, -r * ROW * d)], axis=1))
+    return Packing(np.concatenate(pts), d, 0, "hex")
+
+
+def build(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
+          amplitude: float = 1e6, substeps: int | str = 1, comm: MPI.Comm = MPI.COMM_WORLD):
+    """The coupled model, its setup, the FE-side receiver points and the MCA surface receivers."""
+    setup = lamb_setup(per_wavelength, offsets_in_wavelengths, mat)
+    tm = fe_mesh(setup, comm)
+    source = PointSource((0.0, 0.0), (0.0, -1.0), amplitude, Ricker(setup.f0))
+    solid = ExplicitSolid(tm, mat, bcs=[Absorbing("left"), Absorbing("bottom")], sources=[source])
+    packing = mca_packing(setup)
+    model = CoupledModel(solid, packing, [mca_material(mat)], "interface", substeps=substeps)
+    fe_points = [(-a, 0.0) for a in setup.offsets]
+    solid.add_receivers(fe_points)
+    surface = [int(np.argmin(np.hypot(packing.centres[:, 0] - a, packing.centres[:, 1]))) for a in setup.offsets]
+    return model, setup, source, fe_points, np.asarray(surface)
+
+
+def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
+        amplitude: float = 1e6, snapshot_fraction: float | None = None, substeps: int | str = 1) -> dict:
+    """Run the hybrid Lamb problem; returns the seismograms of both sides (on every rank)."""
+    model, setup, source, fe_points, surface = build(per_wavelength, offsets_in_wavelengths, mat, amplitude,
+                                                      substeps)
+    mca_u, mca_v, times = [], [], []
+    snap: dict = {}
+
+    def record(m: CoupledModel) -> None:
+        if m.mca is not None:
+            mca_u.append(m.mca.displacement()[surface].copy())
+            mca_v.append(m.mca.aut.v[surface].copy())
+        times.append(m.t)
+        if snapshot_fraction is not None and not snap and m.t >= snapshot_fraction * setup.t_end:
+            snap.update(snapshot(m))
+
+    record(model)
+    model.run(setup.t_end, energy_every=20, callback=record, callback_every=1)
+    fe = model.solid.seismogram()
+    n = len(fe["t"])
+    mca_u = model.comm.bcast(np.array(mca_u) if mca_u else None, root=0)
+    mca_v = model.comm.bcast(np.array(mca_v) if mca_v else None, root=0)
+    v_int = 0.5 * (mca_v[1:] + mca_v[:-1])
+    u_mca = np.transpose(mca_u[:n], (1, 0, 2))
+    v_mca = np.transpose(v_int[:n], (1, 0, 2))
+    points = np.array(fe_points + [tuple(model.packing.centres[k]) for k in surface])
+    energy = model.energy_array()
+    scale = max(np.max(np.abs(energy[:, 4])), 1e-300)
+    return {"t": fe["t"], "points": points, "u": np.concatenate([fe["u"], u_mca]),
+            "v": np.concatenate([fe["v"], v_mca]), "setup": setup, "source": source, "model": model,
+            "snapshot": snap, "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
+            "n_fe": len(fe_points)}
+
+
+def snapshot(model: CoupledModel) -> dict:
+    """Vertical velocity over both domains (FE cells and automata), gathered on rank 0."""
+    from continuum.output import gather_cells
+
+    g = gather_cells(model.solid, model.solid.v.x.array[1::2])
+    out = {"t": model.t}
+    if model.comm.rank == 0:
+        out.update(cells=g[0], v_cells=g[1], automata=model.mca.aut.x.copy(), v_automata=model.mca.aut.v[:, 1].copy(),
+                   interface=model.packing.centres[model.map.automata])
+    return out
+
+
+def plot_wavefield(snap: dict, path, title: str) -> None:
+    """FE field as filled triangles, automata as points coloured by the same quantity."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.tri as mtri
+
+    pts = snap["cells"].reshape(-1, 2)
+    tri = mtri.Triangulation(pts[:, 0], pts[:, 1], np.arange(len(pts)).reshape(-1, 3))
+    vmax = 0.25 * max(np.abs(snap["v_cells"]).max(), np.abs(snap["v_automata"]).max())
+    fig, ax = plt.subplots(figsize=(11, 5), dpi=130)
+    ax.tripcolor(tri, snap["v_cells"].reshape(-1), shading="gouraud", cmap="seismic", vmin=-vmax, vmax=vmax)
+    sc = ax.scatter(snap["automata"][:, 0], snap["automata"][:, 1], c=snap["v_automata"], s=0.6, cmap="seismic",
+                    vmin=-vmax, vmax=vmax, linewidths=0)
+    ax.plot(snap["interface"][:, 0], snap["interface"][:, 1], "k-", lw=0.6, label="interface")
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    ax.set_xlabel("x [m]  (FE | MCA)")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="lower left", fontsize=8)
+    fig.colorbar(sc, ax=ax, label="v_y [m/s]", shrink=0.8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
