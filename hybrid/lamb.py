@@ -150,8 +150,10 @@ def plot_wavefield(snap: dict, path, title: str) -> None:
     tri = mtri.Triangulation(pts[:, 0], pts[:, 1], np.arange(len(pts)).reshape(-1, 3))
     vmax = 0.25 * max(np.abs(snap["v_cells"]).max(), np.abs(snap["v_automata"]).max())
     fig, ax = plt.subplots(figsize=(11, 5), dpi=130)
+    span = np.ptp(snap["automata"][:, 0]) + np.ptp(pts[:, 0])
+    size = (0.7 * 11 * 72 * float(np.min(np.diff(np.unique(np.round(snap["interface"][:, 1], 9))))) / span) ** 2 * 1.6
     ax.tripcolor(tri, snap["v_cells"].reshape(-1), shading="gouraud", cmap="seismic", vmin=-vmax, vmax=vmax)
-    sc = ax.scatter(snap["automata"][:, 0], snap["automata"][:, 1], c=snap["v_automata"], s=0.6, cmap="seismic",
+    sc = ax.scatter(snap["automata"][:, 0], snap["automata"][:, 1], c=snap["v_automata"], s=size, cmap="seismic",
                     vmin=-vmax, vmax=vmax, linewidths=0)
     ax.plot(snap["interface"][:, 0], snap["interface"][:, 1], "k-", lw=0.6, label="interface")
     ax.set_aspect("equal")
