@@ -38,6 +38,7 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from continuum import compat
+from hybrid import kernels
 from continuum.solver import ExplicitSolid, UnstableTimeStepError
 from discrete.packing import Packing
 from discrete.simulation import Simulation
@@ -110,6 +111,14 @@ def build_interface_map(solid: ExplicitSolid, group: str, packing: Packing, tol:
     if len(facets) == 0:
         raise CouplingError(f"interface group {group!r} has no facets")
     d = float(np.min(packing.sizes))
+    for f in facets:
+        length = float(np.linalg.norm(f[1] - f[0]))
+        k = length / d
+        if abs(k - round(k)) > 1e-3 or round(k) < 1:
+            raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
+                                f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
+                                f"length {length:.6g} m, automaton size {d:.6g} m (ratio {k:.4f}, must be "
+                                f"an integer)")
     tree, wrap = automata_tree(packing)
     node_xy = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0) * (tol * d)
     dist, idx = tree.query(wrap(node_xy))
@@ -132,14 +141,7 @@ def build_interface_map(solid: ExplicitSolid, group: str, packing: Packing, tol:
         if key in seen_facets:
             continue
         seen_facets.add(key)
-        length = float(np.linalg.norm(f[1] - f[0]))
-        k = length / d
-        if abs(k - round(k)) > 1e-3 or round(k) < 1:
-            raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
-                                f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
-                                f"length {length:.6g} m, automaton size {d:.6g} m (ratio {k:.4f}, must be "
-                                f"an integer)")
-        k = int(round(k))
+        k = int(round(float(np.linalg.norm(f[1] - f[0])) / d))
         for s in range(1, k):
             p = f[0] + (f[1] - f[0]) * s / k
             dist_p, a = tree.query(wrap(p[None, :])[0])
@@ -292,29 +294,28 @@ class CoupledModel:
         self._spin_cells, self._spin_slots = cells, slots
         self._spin_weight = area / total[slots]
         self._torque_force = compat.dolfinx.fem.Function(s.V)
+        self._spin_grad = np.ascontiguousarray(s.grad[cells])
+        self._spin_nodes = np.ascontiguousarray(s.cell_nodes[cells])
+        marker = self._torque_force.x.array
+        marker[2 * self._spin_nodes.ravel()] = 1.0
+        marker[2 * self._spin_nodes.ravel() + 1] = 1.0
+        compat.scatter_add(self._torque_force.x)
+        self._torque_dofs = np.flatnonzero(marker)
+        marker[:] = 0.0
 
     def _spin_partial(self) -> np.ndarray:
-        s = self.solid
-        v = s.v.x.array.reshape(-1, 2)
-        g = s.grad[self._spin_cells]
-        vn = v[s.cell_nodes[self._spin_cells]]
-        omega_c = 0.5 * np.sum(g[:, :, 0] * vn[:, :, 1] - g[:, :, 1] * vn[:, :, 0], axis=1)
         out = np.zeros(self.map.n_slots)
-        np.add.at(out, self._spin_slots, self._spin_weight * omega_c)
+        kernels.spin_partial(self.solid.v.x.array, self._spin_nodes, self._spin_grad, self._spin_slots,
+                             self._spin_weight, out)
         return out
 
     def _apply_torque(self, torque: np.ndarray) -> None:
         """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated."""
-        s = self.solid
-        t = torque[self._spin_slots] * self._spin_weight * 0.5
-        g = s.grad[self._spin_cells]
-        f = np.zeros((s.n_nodes, 2))
-        nodes = s.cell_nodes[self._spin_cells]
-        np.add.at(f[:, 0], nodes.ravel(), (-t[:, None] * g[:, :, 1]).ravel())
-        np.add.at(f[:, 1], nodes.ravel(), (t[:, None] * g[:, :, 0]).ravel())
-        self._torque_force.x.array[:] = f.ravel()
+        buf = self._torque_force.x.array
+        buf[self._torque_dofs] = 0.0
+        kernels.torque_forces(torque, self._spin_nodes, self._spin_grad, self._spin_slots, self._spin_weight, buf)
         compat.scatter_add(self._torque_force.x)
-        s.force += self._torque_force.x.array
+        self.solid.force[self._torque_dofs] += buf[self._torque_dofs]
 
     def _halve_interface_pairs(self) -> None:
         sim = self.mca

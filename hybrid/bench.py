@@ -1,0 +1,57 @@
+"""Coupled-model performance for ``python -m hybrid bench`` (JSON, one run, ratios in-run).
+
+``hybrid_step_ms``: one coupled step on an FE block (>= 100k dofs) under an MCA block
+(>= 50k automata); ``coupling_overhead_fraction`` = (coupled step - FE step - MCA step) /
+coupled step, the FE and MCA steps timed alone on the same objects in the same run
+(three interleaved repetitions, the fastest of each kept).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from mpi4py import MPI
+
+from continuum.loads import Fixed, PrescribedVelocity, Ricker
+from continuum.solver import ExplicitSolid
+from continuum.verification import ROCK
+from discrete.packing import Packing, lattice_points
+from hybrid.coupling import CoupledModel
+from hybrid.verification import mca_material
+from meshes.builders import rectangle
+
+
+def _timed(fn, n: int, comm: MPI.Comm) -> float:
+    comm.Barrier()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fn()
+    comm.Barrier()
+    return (time.perf_counter() - t0) / n
+
+
+def run(quick: bool = False) -> dict:
+    comm = MPI.COMM_WORLD
+    d = 1.0
+    width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
+    n_steps = 10 if quick else 50
+    tm = rectangle(width, fe_height, d, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
+    wavelet = Ricker(ROCK.c_p / (20 * d))
+    solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
+                                         Fixed("left", 0), Fixed("right", 0)])
+    packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, mca_height), d, 0, "hex", period_x=width)
+    model = CoupledModel(solid, packing, [mca_material(ROCK)], "interface")
+    for _ in range(5):
+        model.step()
+    times = {"coupled": [], "fe": [], "mca": []}
+    for _ in range(3):
+        times["coupled"].append(_timed(model.step, n_steps, comm))
+        times["fe"].append(_timed(solid.step, n_steps, comm))
+        mca_t = _timed(model.mca.step, n_steps, MPI.COMM_SELF) if model.mca is not None else None
+        times["mca"].append(model.comm.bcast(mca_t, root=0))
+    coupled, fe, mca = (min(times[k]) for k in ("coupled", "fe", "mca"))
+    dofs = comm.allreduce(2 * solid.n_owned_nodes, MPI.SUM)
+    return {"hybrid_fe_dofs": dofs, "hybrid_automata": len(packing), "hybrid_interface_nodes": model.map.n_slots,
+            "hybrid_steps_timed": n_steps, "hybrid_ranks": comm.size,
+            "hybrid_step_ms": 1e3 * coupled, "hybrid_fe_step_ms": 1e3 * fe, "hybrid_mca_step_ms": 1e3 * mca,
+            "coupling_overhead_fraction": (coupled - fe - mca) / coupled}
