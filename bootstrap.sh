@@ -8,7 +8,8 @@ cd "$(dirname "$0")"
 
 DEBIAN_PACKAGES=(python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-numba
                  python3-meshio python3-pytest python3-matplotlib python3-scipy python3-venv
-                 python3-setuptools python3-wheel python3-pip openmpi-bin)
+                 python3-setuptools python3-wheel python3-pip python3-nbclient python3-nbformat
+                 python3-ipykernel openmpi-bin)
 SYS_PY=/usr/bin/python3
 VENV=.venv
 
@@ -40,7 +41,7 @@ export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 PY="$VENV/bin/python"
 
 case "${1:-}" in
-    demo) shift; exec "$PY" demos/lamb_continuum.py "$@" ;;
+    demo) shift; exec "$PY" demos/lamb_hybrid.py "$@" ;;
     test) shift; exec "$PY" -m pytest -q tests "$@" ;;
     *) echo "usage: $0 demo|test [args]" >&2; exit 2 ;;
 esac

@@ -458,18 +458,21 @@ class _Progress:
     def __init__(self, total: int, enabled: bool):
         import sys
         self.total, self.enabled, self.stream, self.last = max(total, 1), enabled, sys.stderr, -1
+        self.tty = self.stream.isatty()
 
     def update(self, k: int) -> None:
         if not self.enabled:
             return
-        pct = int(100 * k / self.total)
-        if pct != self.last:
-            self.last = pct
+        pct = min(int(100 * k / self.total), 100)
+        step = 1 if self.tty else 10
+        if pct // step != self.last:
+            self.last = pct // step
             bar = "#" * (pct // 4)
-            self.stream.write(f"\r[{bar:<25s}] {pct:3d}% step {k}/{self.total}")
+            end = "" if self.tty else "\n"
+            self.stream.write(f"\r[{bar:<25s}] {pct:3d}% step {k}/{self.total}{end}")
             self.stream.flush()
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and self.tty:
             self.stream.write("\n")
             self.stream.flush()

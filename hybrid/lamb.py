@@ -94,8 +94,10 @@ def build(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearE
 
 
 def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
-        amplitude: float = 1e6, snapshot_fraction: float | None = None, substeps: int | str = 1) -> dict:
-    """Run the hybrid Lamb problem; returns the seismograms of both sides (on every rank)."""
+        amplitude: float = 1e6, snapshot_fraction: float | None = None, substeps: int | str = 1,
+        callback=None, callback_every: int = 0, progress: bool = False) -> dict:
+    """Run the hybrid Lamb problem; returns the seismograms of both sides (on every rank),
+    ``callback(model)`` every ``callback_every`` steps (field output)."""
     model, setup, source, fe_points, surface = build(per_wavelength, offsets_in_wavelengths, mat, amplitude,
                                                       substeps)
     mca_u, mca_v, times = [], [], []
@@ -108,9 +110,15 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
         times.append(m.t)
         if snapshot_fraction is not None and not snap and m.t >= snapshot_fraction * setup.t_end:
             snap.update(snapshot(m))
+        if callback is not None and callback_every and m.step_count % callback_every == 0:
+            callback(m)
+        bar.update(m.step_count)
 
+    from continuum.solver import _Progress
+    bar = _Progress(int(math.ceil(setup.t_end / model.dt)), enabled=progress and model.comm.rank == 0)
     record(model)
     model.run(setup.t_end, energy_every=20, callback=record, callback_every=1)
+    bar.close()
     fe = model.solid.seismogram()
     n = len(fe["t"])
     mca_u = model.comm.bcast(np.array(mca_u) if mca_u else None, root=0)
@@ -124,7 +132,72 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
     return {"t": fe["t"], "points": points, "u": np.concatenate([fe["u"], u_mca]),
             "v": np.concatenate([fe["v"], v_mca]), "setup": setup, "source": source, "model": model,
             "snapshot": snap, "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
-            "n_fe": len(fe_points)}
+            "energy": energy, "n_fe": len(fe_points)}
+
+
+def evaluate(res: dict, mat: LinearElastic = ROCK) -> tuple[dict, dict]:
+    """Symmetry of the two sides, P / Rayleigh speeds per side (continuum.verification.lamb_picks)
+    and the relative L2 misfit of each side against the analytic solution (DESIGN.md 8)."""
+    from continuum import analysis
+    from continuum.analytic import lamb_surface_displacement, rayleigh_speed
+    from continuum.verification import lamb_picks
+
+    setup, nf, t, u = res["setup"], res["n_fe"], res["t"], res["u"]
+    offsets = np.array(setup.offsets)
+    fe_ux, fe_uy = -u[:nf, :, 0], u[:nf, :, 1]
+    mca_ux, mca_uy = u[nf:, :, 0], u[nf:, :, 1]
+    c_r = rayleigh_speed(mat.c_p, mat.c_s)
+    ux_a, uz_a = lamb_surface_displacement(offsets, t, rho=mat.rho, c_p=mat.c_p, c_s=mat.c_s,
+                                           amplitude=res["source"].amplitude, f0=setup.f0,
+                                           t0=res["source"].wavelet.delay)
+    metrics = {"symmetry_error_uy": float(np.max(np.abs(mca_uy - fe_uy)) / np.max(np.abs(fe_uy))),
+               "antisymmetry_error_ux": float(np.max(np.abs(mca_ux - fe_ux)) / np.max(np.abs(fe_ux))),
+               "energy_drift": res["energy_drift"], "c_p_analytic": mat.c_p, "c_r_analytic": c_r}
+    for side, ux, uy in (("fe", fe_ux, fe_uy), ("mca", mca_ux, mca_uy)):
+        picks = lamb_picks(t, offsets, ux, -uy, setup.f0, mat, c_r)
+        metrics[f"{side}_c_p"] = picks["c_p"]
+        metrics[f"{side}_c_p_rel_error"] = abs(picks["c_p"] - mat.c_p) / mat.c_p
+        metrics[f"{side}_c_r"] = picks["c_r"]
+        metrics[f"{side}_c_r_rel_error"] = abs(picks["c_r"] - c_r) / c_r
+        mis = [max(analysis.relative_l2(ux[r], ux_a[r]), analysis.relative_l2(uy[r], -uz_a[r]))
+               for r in range(len(offsets))]
+        metrics[f"{side}_misfit"] = mis
+        metrics[f"{side}_misfit_max"] = max(mis)
+    metrics["misfit_excess_mca_over_fe"] = metrics["mca_misfit_max"] - metrics["fe_misfit_max"]
+    traces = {"FE (x < 0, mirrored)": np.stack([fe_ux, fe_uy], axis=-1),
+              "MCA (x > 0)": np.stack([mca_ux, mca_uy], axis=-1),
+              "analytic": np.stack([ux_a, -uz_a], axis=-1)}
+    return metrics, traces
+
+
+def describe(res: dict, mat: LinearElastic = ROCK) -> dict:
+    """Every input of a run, for the JSON report."""
+    setup, model = res["setup"], res["model"]
+    return {"material": mat.as_dict(), "automaton_size": setup.d, "fe_mesh_step": setup.d,
+            "offsets": setup.offsets, "f0": setup.f0, "t_end": setup.t_end, "half_width": setup.half_width,
+            "depth": setup.depth, "source": res["source"].as_dict(), "receivers": res["points"].tolist(),
+            "automata": len(model.packing), "dt": model.dt, "substeps": model.substeps,
+            "fe_cells": model.comm.allreduce(model.solid.n_owned_cells, MPI.SUM), "ranks": model.comm.size,
+            "boundaries": "FE left/bottom absorbing; MCA right/bottom free (no reflection reaches the "
+                          "receivers in the window)"}
+
+
+def write_outputs(res: dict, traces: dict, out) -> None:
+    """seismograms.npz (t, points, u, v: FE receivers then MCA receivers), seismograms.png,
+    wavefield.png (if a snapshot was taken) and energy.csv (one ledger for both domains)."""
+    from pathlib import Path
+    from continuum.output import plot_seismograms
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / "seismograms.npz", t=res["t"], points=res["points"], u=res["u"], v=res["v"])
+    np.savetxt(out / "energy.csv", res["energy"], delimiter=",",
+               header="t,kinetic,elastic,dissipated,external_work,total", comments="")
+    plot_seismograms(res["t"], np.array(res["setup"].offsets), traces, out / "seismograms.png",
+                     "hybrid Lamb problem: surface displacement at mirrored offsets")
+    if res["snapshot"]:
+        plot_wavefield(res["snapshot"], out / "wavefield.png",
+                       f"v_y at t = {res['snapshot']['t']:.3f} s: FE (x < 0) | MCA (x > 0)")
 
 
 def snapshot(model: CoupledModel) -> dict:

@@ -223,62 +223,21 @@ def hybrid_lamb(quick: bool = False, out: Path | None = None) -> dict:
     """Lamb's problem with the vertical FE/MCA interface through the source (seed fig. 1.11):
     mirror symmetry <= 3%, P and Rayleigh speeds on both sides within 2%, MCA-side waveform
     misfit against the analytic solution within 2 points of the FE side's."""
-    from continuum import analysis
-    from continuum.analytic import lamb_surface_displacement, rayleigh_speed
-    from continuum.verification import lamb_picks
     from hybrid import lamb
 
     cfg = LAMB_HYBRID_QUICK if quick else LAMB_HYBRID_FULL
-    mat = ROCK
-    res = lamb.run(cfg["per_wavelength"], cfg["offsets"], mat, snapshot_fraction=0.6 if out is not None else None)
-    setup, nf = res["setup"], res["n_fe"]
-    t, u = res["t"], res["u"]
-    offsets = np.array(setup.offsets)
-    fe_ux, fe_uy = -u[:nf, :, 0], u[:nf, :, 1]
-    mca_ux, mca_uy = u[nf:, :, 0], u[nf:, :, 1]
-    sym_y = float(np.max(np.abs(mca_uy - fe_uy)) / np.max(np.abs(fe_uy)))
-    sym_x = float(np.max(np.abs(mca_ux - fe_ux)) / np.max(np.abs(fe_ux)))
-    c_r = rayleigh_speed(mat.c_p, mat.c_s)
-    ux_a, uz_a = lamb_surface_displacement(offsets, t, rho=mat.rho, c_p=mat.c_p, c_s=mat.c_s,
-                                           amplitude=res["source"].amplitude, f0=setup.f0, t0=res["source"].wavelet.delay)
-    metrics = {"symmetry_error_uy": sym_y, "antisymmetry_error_ux": sym_x, "energy_drift": res["energy_drift"]}
-    for side, ux, uy in (("fe", fe_ux, fe_uy), ("mca", mca_ux, mca_uy)):
-        picks = lamb_picks(t, offsets, ux, -uy, setup.f0, mat, c_r)
-        metrics[f"{side}_c_p"] = picks["c_p"]
-        metrics[f"{side}_c_p_rel_error"] = abs(picks["c_p"] - mat.c_p) / mat.c_p
-        metrics[f"{side}_c_r"] = picks["c_r"]
-        metrics[f"{side}_c_r_rel_error"] = abs(picks["c_r"] - c_r) / c_r
-        mis = [max(analysis.relative_l2(ux[r], ux_a[r]), analysis.relative_l2(uy[r], -uz_a[r]))
-               for r in range(len(offsets))]
-        metrics[f"{side}_misfit"] = mis
-        metrics[f"{side}_misfit_max"] = max(mis)
-    metrics["misfit_excess_mca_over_fe"] = metrics["mca_misfit_max"] - metrics["fe_misfit_max"]
+    res = lamb.run(cfg["per_wavelength"], cfg["offsets"], ROCK, snapshot_fraction=0.6 if out is not None else None)
+    metrics, traces = lamb.evaluate(res, ROCK)
     sym_tol = 0.12 if quick else 0.03
     tol = {"symmetry_error_uy": sym_tol, "antisymmetry_error_ux": sym_tol, "c_p_rel_error": 0.02,
            "c_r_rel_error": 0.02, "misfit_excess_mca_over_fe": 0.02}
-    passed = (sym_y <= sym_tol and sym_x <= sym_tol and metrics["misfit_excess_mca_over_fe"] <= 0.02
+    passed = (metrics["symmetry_error_uy"] <= sym_tol and metrics["antisymmetry_error_ux"] <= sym_tol
+              and metrics["misfit_excess_mca_over_fe"] <= 0.02
               and all(metrics[f"{s}_{c}_rel_error"] <= 0.02 for s in ("fe", "mca") for c in ("c_p", "c_r")))
-    params = {"material": mat.as_dict(), "automaton_size": setup.d, "fe_mesh_step": setup.d,
-              "per_s_wavelength": cfg["per_wavelength"], "offsets": setup.offsets, "f0": setup.f0,
-              "t_end": setup.t_end, "half_width": setup.half_width, "depth": setup.depth,
-              "source": res["source"].as_dict(), "receivers": res["points"].tolist(),
-              "automata": len(res["model"].packing), "dt": res["model"].dt,
-              "fe_cells": res["model"].comm.allreduce(res["model"].solid.n_owned_cells, MPI.SUM),
-              "ranks": res["model"].comm.size,
-              "boundaries": "FE left/bottom absorbing; MCA right/bottom free (no reflection reaches the receivers "
-                            "in the window)"}
+    params = lamb.describe(res, ROCK)
+    params["per_s_wavelength"] = cfg["per_wavelength"]
     if out is not None and MPI.COMM_WORLD.rank == 0:
-        from continuum.output import plot_seismograms
-        out.mkdir(parents=True, exist_ok=True)
-        np.savez(out / "seismograms.npz", t=t, points=res["points"], u=u, v=res["v"])
-        traces = {"FE (x < 0, mirrored)": np.stack([fe_ux, fe_uy], axis=-1),
-                  "MCA (x > 0)": np.stack([mca_ux, mca_uy], axis=-1),
-                  "analytic": np.stack([ux_a, -uz_a], axis=-1)}
-        plot_seismograms(t, offsets, traces, out / "seismograms.png",
-                         "hybrid Lamb problem: surface displacement at mirrored offsets")
-        if res["snapshot"]:
-            lamb.plot_wavefield(res["snapshot"], out / "wavefield.png",
-                                f"v_y at t = {res['snapshot']['t']:.3f} s: FE (x < 0) | MCA (x > 0)")
+        lamb.write_outputs(res, traces, out)
     return _report("hybrid-lamb", params, metrics, tol, passed)
 
 

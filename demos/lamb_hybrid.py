@@ -1,0 +1,68 @@
+"""Lamb's problem across the FE / MCA interface (seed fig. 1.11), end to end.
+
+A vertical Ricker line load at the surface; FE continuum on the left (x < 0), movable
+cellular automata on the right (x > 0), glued along the zig-zag column of automata through
+the source. Writes, in ``--out``: seismograms.npz (FE and MCA receivers at mirrored
+offsets), seismograms.png (both sides against the analytic solution), wavefield.png (both
+domains, automata as points, interface marked), energy.csv (one ledger for the whole
+model), fields.xdmf (FE fields for ParaView), mca.pvd + mca_*.vtu (automata point cloud with
+the same fields) and report.json (symmetry, speeds, misfits).
+
+Run: ``python demos/lamb_hybrid.py [--per-wavelength 30] [--out results/lamb_hybrid]``
+(also under ``mpirun -n 2``; the MCA runs on rank 0).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from mpi4py import MPI
+
+from continuum.output import FieldWriter
+from continuum.verification import ROCK
+from discrete.output import VTKSeries
+from hybrid import lamb
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--per-wavelength", type=int, default=30, help="automata (= FE elements) per S wavelength")
+    parser.add_argument("--offsets", type=float, nargs="+", default=[2.0, 3.0, 4.0],
+                        help="receiver offsets in S wavelengths (both sides)")
+    parser.add_argument("--frames", type=int, default=4, help="field output frames (XDMF + VTU)")
+    parser.add_argument("--out", default="results/lamb_hybrid")
+    args = parser.parse_args()
+    comm = MPI.COMM_WORLD
+    out = Path(args.out)
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+
+    setup = lamb.lamb_setup(args.per_wavelength, args.offsets, ROCK)
+    writers: dict = {}
+
+    def write_fields(model) -> None:
+        if "fe" not in writers:
+            writers["fe"] = FieldWriter(model.solid, out / "fields.xdmf")
+            writers["mca"] = VTKSeries(out, "mca") if model.mca is not None else None
+        writers["fe"].write(model.t)
+        if writers["mca"] is not None:
+            writers["mca"].write(model.mca)
+
+    n_steps_estimate = int(setup.t_end / (0.2 * setup.d / ROCK.c_s))
+    res = lamb.run(args.per_wavelength, args.offsets, ROCK, snapshot_fraction=0.6, callback=write_fields,
+                   callback_every=max(n_steps_estimate // args.frames, 1), progress=True)
+    writers["fe"].close()
+    metrics, traces = lamb.evaluate(res, ROCK)
+    if comm.rank == 0:
+        lamb.write_outputs(res, traces, out)
+        report = {"params": lamb.describe(res, ROCK), "metrics": metrics}
+        (out / "report.json").write_text(json.dumps(report, indent=2, default=float) + "\n")
+        keys = ("symmetry_error_uy", "antisymmetry_error_ux", "fe_c_r_rel_error", "mca_c_r_rel_error",
+                "fe_misfit_max", "mca_misfit_max", "energy_drift")
+        print(json.dumps({k: metrics[k] for k in keys}, indent=2))
+        print(f"wrote {out}/: seismograms.npz/png, wavefield.png, energy.csv, fields.xdmf, mca.pvd, report.json")
+
+
+if __name__ == "__main__":
+    main()
