@@ -168,46 +168,78 @@ def coupled_column(k: int = 1, n_columns: int = 4, height_d: float = 40.0, mat: 
     return CoupledModel(solid, packing, [mca_material(mat)], "interface", substeps=substeps)
 
 
+def _vibration_drift(k: int, substeps: int | str, n_steps: int) -> dict:
+    """Free vibration of the coupled column from a smooth initial displacement in both domains."""
+    model = coupled_column(k=k, substeps=substeps)
+    s = model.solid
+    height, width = 40.0, 4 * k * 1.0
+
+    def field(xy: np.ndarray) -> np.ndarray:
+        shape = np.sin(np.pi * (xy[:, 1] + height) / (4 * height))
+        return 1e-4 * np.stack([0.25 * np.sin(2 * np.pi * xy[:, 0] / width) * shape, shape], axis=1)
+
+    s.set_initial_displacement(field(s.node_xy))
+    if model.mca is not None:
+        a = model.mca.aut
+        free = np.setdiff1d(np.arange(len(a)), model.map.automata)
+        a.x[free] = model.packing.centres[free] + field(model.packing.centres[free])
+        model.mca._setup_pairs(full=False)
+    model.run(n_steps * model.dt, energy_every=10)
+    e = model.energy_array()
+    scale = np.max(e[:, 1] + e[:, 2])
+    return {"energy_drift": float(np.max(np.abs(e[:, -1] - e[0, -1])) / scale),
+            "kinetic_max_fraction": float(np.max(e[:, 1]) / scale), "dt": model.dt, "substeps": model.substeps,
+            "automata": len(model.packing), "fe_nodes": s.comm.allreduce(s.n_owned_nodes, MPI.SUM), "ledger": e}
+
+
+VIBRATION_IC = "u_y = A sin(pi (y + H) / (4 H)), u_x = A/4 sin(2 pi x / W) sin(pi (y + H) / (4 H)), A = 1e-4 m"
+
+
 def hybrid_energy(quick: bool = False, out: Path | None = None) -> dict:
-    """Undamped coupled vibration of an FE + MCA column: total energy drift at most 0.5%."""
+    """Undamped coupled vibration of an FE + MCA column (case b and case a, k = 2, common step):
+    total energy drift at most 0.5%."""
     n_steps = 1000 if quick else 4000
-    metrics, params = {}, {"steps": n_steps, "material": ROCK.as_dict(),
-                           "initial_displacement": "u_y = A sin(pi (y + H) / (4 H)), u_x = A/4 sin(2 pi x / W) "
-                                                   "sin(pi (y + H) / (4 H)), both domains", "A": 1e-4}
-    for k, substeps in ((1, 1), (2, 1), (2, "auto")):
-        model = coupled_column(k=k, substeps=substeps)
-        s = model.solid
-        height, width = 40.0, 4 * k * 1.0
-
-        def field(xy: np.ndarray) -> np.ndarray:
-            shape = np.sin(np.pi * (xy[:, 1] + height) / (4 * height))
-            return 1e-4 * np.stack([0.25 * np.sin(2 * np.pi * xy[:, 0] / width) * shape, shape], axis=1)
-
-        s.set_initial_displacement(field(s.node_xy))
-        if model.mca is not None:
-            a = model.mca.aut
-            free = np.setdiff1d(np.arange(len(a)), model.map.automata)
-            a.x[free] = model.packing.centres[free] + field(model.packing.centres[free])
-            model.mca._setup_pairs(full=False)
-        model.run(n_steps * model.dt, energy_every=10)
-        e = model.energy_array()
-        scale = np.max(e[:, 1] + e[:, 2])
-        name = f"k{k}_substeps{model.substeps}"
-        metrics[f"{name}_energy_drift"] = float(np.max(np.abs(e[:, -1] - e[0, -1])) / scale)
-        metrics[f"{name}_kinetic_max_fraction"] = float(np.max(e[:, 1]) / scale)
-        params[name] = {"dt": model.dt, "substeps": model.substeps, "automata": len(model.packing),
-                        "fe_nodes": s.comm.allreduce(s.n_owned_nodes, MPI.SUM)}
-        if out is not None and s.comm.rank == 0:
+    metrics, params = {}, {"steps": n_steps, "material": ROCK.as_dict(), "initial_displacement": VIBRATION_IC}
+    for k in (1, 2):
+        r = _vibration_drift(k, 1, n_steps)
+        metrics[f"k{k}_energy_drift"] = r["energy_drift"]
+        metrics[f"k{k}_kinetic_max_fraction"] = r["kinetic_max_fraction"]
+        params[f"k{k}"] = {key: r[key] for key in ("dt", "substeps", "automata", "fe_nodes")}
+        if out is not None and MPI.COMM_WORLD.rank == 0:
             out.mkdir(parents=True, exist_ok=True)
-            np.savetxt(out / f"energy_{name}.csv", e, delimiter=",",
+            np.savetxt(out / f"energy_k{k}.csv", r["ledger"], delimiter=",",
                        header="t,kinetic,elastic,dissipated,external_work,total", comments="")
     tol = {"energy_drift": 5e-3, "kinetic_max_fraction_min": 0.2}
-    drifts = [v for key, v in metrics.items() if key.endswith("energy_drift")]
-    kin = [v for key, v in metrics.items() if key.endswith("kinetic_max_fraction")]
-    passed = max(drifts) <= tol["energy_drift"] and min(kin) >= tol["kinetic_max_fraction_min"]
+    passed = (max(metrics["k1_energy_drift"], metrics["k2_energy_drift"]) <= tol["energy_drift"]
+              and min(metrics["k1_kinetic_max_fraction"], metrics["k2_kinetic_max_fraction"]) >= 0.2)
     return _report("hybrid-energy", params, metrics, tol, passed)
 
 
+def hybrid_subcycling(quick: bool = False, out: Path | None = None) -> dict:
+    """Case (a), k = 2 and 4, with MCA sub-cycling: plane P/S reflection <= 2%/3%, transmission
+    within 3%, and the undamped coupled vibration's energy drift at most 0.5%."""
+    ks = [2] if quick else [2, 4]
+    n_steps = 1000 if quick else 4000
+    metrics, params = {}, {"steps": n_steps, "initial_displacement": VIBRATION_IC, "material": ROCK.as_dict()}
+    for k in ks:
+        r = _vibration_drift(k, "auto", n_steps)
+        metrics[f"k{k}_energy_drift"] = r["energy_drift"]
+        params[f"k{k}"] = {key: r[key] for key in ("dt", "substeps", "automata", "fe_nodes")}
+        for pol in ("P", "S"):
+            w = plane_wave_run(pol, "fe-to-mca", k, substeps="auto")
+            metrics[f"k{k}_{pol}_reflected"] = w["reflected_over_incident"]
+            metrics[f"k{k}_{pol}_transmitted"] = w["transmitted_over_incident"]
+            params[f"k{k}_{pol}_substeps"] = w["substeps"]
+    tol = {"energy_drift": 5e-3, "reflected_P": 0.02, "reflected_S": 0.03, "transmitted_error": 0.03}
+    passed = all(metrics[f"k{k}_energy_drift"] <= tol["energy_drift"]
+                 and metrics[f"k{k}_P_reflected"] <= tol["reflected_P"]
+                 and metrics[f"k{k}_S_reflected"] <= tol["reflected_S"]
+                 and abs(metrics[f"k{k}_P_transmitted"] - 1) <= tol["transmitted_error"]
+                 and abs(metrics[f"k{k}_S_transmitted"] - 1) <= tol["transmitted_error"] for k in ks)
+    return _report("hybrid-subcycling", params, metrics, tol, passed)
+
+
+CASES["hybrid-subcycling"] = hybrid_subcycling
 CASES["hybrid-energy"] = hybrid_energy
 
 
