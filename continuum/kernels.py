@@ -42,6 +42,35 @@ def p1_geometry(cell_nodes, node_xy):
 
 
 @jit
+def cell_gradient(x, cell_nodes, grad, c):
+    """(dx_x/dx, dx_x/dy, dx_y/dx, dx_y/dy) of an interleaved nodal field over P1 cell c."""
+    gxx = 0.0
+    gxy = 0.0
+    gyx = 0.0
+    gyy = 0.0
+    for a in range(3):
+        n = cell_nodes[c, a]
+        gx = grad[c, a, 0]
+        gy = grad[c, a, 1]
+        gxx += x[2 * n] * gx
+        gxy += x[2 * n] * gy
+        gyx += x[2 * n + 1] * gx
+        gyy += x[2 * n + 1] * gy
+    return gxx, gxy, gyx, gyy
+
+
+@jit
+def scatter_stress(force, cell_nodes, grad, c, area, sxx, syy, sxy):
+    """force_a -= A_c sigma_c . grad N_a (seed eq. 1.26 for one cell)."""
+    for a in range(3):
+        n = cell_nodes[c, a]
+        gx = grad[c, a, 0]
+        gy = grad[c, a, 1]
+        force[2 * n] -= area * (sxx * gx + sxy * gy)
+        force[2 * n + 1] -= area * (sxy * gx + syy * gy)
+
+
+@jit
 def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
     """Linear elastic fast path: stress = C : eps(u); force = -f_int = -sum_c A_c sigma_c grad N_a.
 
@@ -51,18 +80,8 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
     force[:] = 0.0
     ok = True
     for c in range(cell_nodes.shape[0]):
-        exx = 0.0
-        eyy = 0.0
-        exy2 = 0.0
-        for a in range(3):
-            n = cell_nodes[c, a]
-            ux = u[2 * n]
-            uy = u[2 * n + 1]
-            gx = grad[c, a, 0]
-            gy = grad[c, a, 1]
-            exx += ux * gx
-            eyy += uy * gy
-            exy2 += ux * gy + uy * gx
+        exx, uxy, uyx, eyy = cell_gradient(u, cell_nodes, grad, c)
+        exy2 = uxy + uyx
         tr = exx + eyy
         sxx = lam * tr + 2.0 * mu * exx
         syy = lam * tr + 2.0 * mu * eyy
@@ -73,13 +92,7 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
         stress[c, 3] = sxy
         if not math.isfinite(sxx + syy + sxy):
             ok = False
-        A = area[c]
-        for a in range(3):
-            n = cell_nodes[c, a]
-            gx = grad[c, a, 0]
-            gy = grad[c, a, 1]
-            force[2 * n] -= A * (sxx * gx + sxy * gy)
-            force[2 * n + 1] -= A * (sxy * gx + syy * gy)
+        scatter_stress(force, cell_nodes, grad, c, area[c], sxx, syy, sxy)
     return ok
 
 
@@ -99,20 +112,7 @@ def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, har
     K = lam + 2.0 * mu / 3.0
     ok = True
     for c in range(cell_nodes.shape[0]):
-        lxx = 0.0
-        lxy = 0.0
-        lyx = 0.0
-        lyy = 0.0
-        for a in range(3):
-            n = cell_nodes[c, a]
-            vx = v[2 * n]
-            vy = v[2 * n + 1]
-            gx = grad[c, a, 0]
-            gy = grad[c, a, 1]
-            lxx += vx * gx
-            lxy += vx * gy
-            lyx += vy * gx
-            lyy += vy * gy
+        lxx, lxy, lyx, lyy = cell_gradient(v, cell_nodes, grad, c)
         trd = lxx + lyy
         dxy = 0.5 * (lxy + lyx)
         wxy = 0.5 * (lxy - lyx)
@@ -157,15 +157,7 @@ def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, har
             q = rho * (c_quad * c_quad * A * trd * trd - c_lin * c_p * math.sqrt(A) * trd)
             viscous_work[c] += -q * trd * dt * A
         if assemble:
-            A = area[c]
-            fxx = sxx - q
-            fyy = syy - q
-            for a in range(3):
-                n = cell_nodes[c, a]
-                gx = grad[c, a, 0]
-                gy = grad[c, a, 1]
-                force[2 * n] -= A * (fxx * gx + sxy * gy)
-                force[2 * n + 1] -= A * (sxy * gx + fyy * gy)
+            scatter_stress(force, cell_nodes, grad, c, area[c], sxx - q, syy - q, sxy)
     return ok
 
 

@@ -25,8 +25,8 @@ from numba import njit
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
 
 # ledger slots (accumulated by the kernels)
-L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP = range(8)
-N_LEDGER = 8
+L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
+N_LEDGER = 9
 
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)

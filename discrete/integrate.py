@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .forces import L_DAMP, L_MASSDAMP, L_WORK
+from .forces import L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
 FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
@@ -33,12 +33,15 @@ def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
 @njit(cache=True)
 def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
     """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
-    work of their reaction goes to the external-work slot, as does that of ``fext``.
+    work of their reaction goes to the external-work slot, as does that of ``fext``: the work
+    F^n (v^{n-1/2} + v^{n+1/2}) dt / 2, whose second half belongs after t_n and is kept in the
+    pending slot (the balance at t_n, with the leapfrog kinetic energy, excludes it).
     Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal)."""
     n = x.shape[0]
     k_t = 0.0
     k_r = 0.0
     work = 0.0
+    work_new = 0.0
     dmass = 0.0
     ca = 0.5 * alpha * dt
     for i in range(n):
@@ -51,19 +54,23 @@ def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, k
                 vn = vpres[i, c]
                 reaction = mi * (vn - vo) / dt - f[i, c]
                 work += reaction * 0.5 * (vo + vn) * dt
+                work_new += reaction * 0.5 * vn * dt
             else:
                 force = f[i, c] + fext[i, c]
                 vn = ((1.0 - ca) * vo + dt * force / mi) / (1.0 + ca)
                 vm = 0.5 * (vo + vn)
                 dmass += alpha * mi * vm * vm * dt
                 work += fext[i, c] * vm * dt
+                work_new += fext[i, c] * 0.5 * vn * dt
             k_t += 0.5 * mi * vo * vn
             v[i, c] = vn
             x[i, c] += dt * vn
         wo = omg[i]
         if cons[i, 2]:
             wn = vpres[i, 2]
-            work += (J[i] * (wn - wo) / dt - trq[i]) * 0.5 * (wo + wn) * dt
+            reaction_t = J[i] * (wn - wo) / dt - trq[i]
+            work += reaction_t * 0.5 * (wo + wn) * dt
+            work_new += reaction_t * 0.5 * wn * dt
         else:
             wn = ((1.0 - ca) * wo + dt * trq[i] / J[i]) / (1.0 + ca)
             wm = 0.5 * (wo + wn)
@@ -74,6 +81,7 @@ def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, k
     ke[0] = k_t
     ke[1] = k_r
     ledger[L_WORK] += work
+    ledger[L_WORK_PENDING] = work_new
     ledger[L_MASSDAMP] += dmass
 
 

@@ -400,7 +400,8 @@ class Simulation:
         total_d = sum(diss.values())
         return {"kinetic": kin, "kinetic_translational": float(self.ke[0]),
                 "kinetic_rotational": float(self.ke[1]), "elastic": el, "dissipated": diss,
-                "external_work": float(L[K.L_WORK]), "total": kin + el + total_d - float(L[K.L_WORK])}
+                "external_work": float(L[K.L_WORK] - L[K.L_WORK_PENDING]),
+                "total": kin + el + total_d - float(L[K.L_WORK] - L[K.L_WORK_PENDING])}
 
     def automaton_stress(self) -> np.ndarray:
         """Current stress (sxx, syy, sxy) of every automaton (fabric-corrected Love-Weber, Pa);
