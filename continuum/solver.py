@@ -347,8 +347,9 @@ class ExplicitSolid:
         del self._record[n_rec:]
 
     # time stepping -----------------------------------------------------------------------
-    def step(self, record_energy: bool = False) -> None:
-        """One leapfrog step t_n -> t_{n+1} (DESIGN.md 3); energy ledger row at t_n if asked."""
+    def step(self, record_energy: bool = False, after_drift=None) -> None:
+        """One leapfrog step t_n -> t_{n+1} (DESIGN.md 3); energy ledger row at t_n if asked.
+        ``after_drift(u, v)`` may overwrite nodal values before the forces of t_{n+1} (coupling)."""
         dt, t = self.dt, self.t
         v = self.v.x.array
         f = self.force
@@ -384,6 +385,8 @@ class ExplicitSolid:
         self._external_work += work_new
         self._absorbed += absorbed_new
         kernels.drift(self.u.x.array, v, dt)
+        if after_drift is not None:
+            after_drift(self.u.x.array, v)
         ok = self._internal_forces()
         self.t = t + dt
         self.step_count += 1

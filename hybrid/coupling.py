@@ -24,6 +24,15 @@ automata and the MCA interior are MCA material only and stay whole. With the eng
 half cells and half-width pairs (THEORY.md T12); (i) then takes the clipped mass as it is
 and (ii) is not applied again.
 
+Sub-cycling (``substeps = n > 1`` or ``"auto"``, the MCA step n times smaller): by default
+(``subcycling="respa"``) an impulse multiple-time-step scheme: the node-automata and the MCA
+take n leapfrog sub-steps under the MCA forces, the FE force on the nodes acting as one
+impulse per FE step; symplectic, no energy drift (plane-wave reflection as without
+sub-cycling). ``subcycling="interpolation"`` is the literal recipe: the interface automata
+move by interpolation in time through x^n (v^{n-1/2} before t_n, a predicted v^{n+1/2}
+after) and the FE gets the sub-step average of the MCA forces; it reflects as little but
+its energy drifts (about 1% per 1000 FE steps in hybrid-subcycling's vibration).
+
 MPI: the FE mesh is distributed by DOLFINx; the MCA domain is advanced on rank 0. Each step
 the owned interface nodes' state is gathered to rank 0 by interface slot (a rank-independent
 numbering) and the slot forces are broadcast, so results do not depend on the rank count.
@@ -178,13 +187,18 @@ class CoupledModel:
 
     ``mca_options`` are passed to :class:`discrete.simulation.Simulation` (built on rank 0,
     ``self.mca`` is None elsewhere). ``dt``: the common step, refused above the smaller of
-    the two stable steps (default: that minimum). ``half_interface_pairs`` applies rule (ii)
+    the stable steps (FE, n x MCA, interface nodes; default: that minimum). ``substeps``: MCA
+    steps per FE step (an integer or ``"auto"``), ``subcycling``: ``"respa"`` or
+    ``"interpolation"`` (module docstring). ``half_interface_pairs`` applies rule (ii)
     of the module docstring (kept switchable to measure its effect).
     """
 
     def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
-                 dt: float | None = None, substeps: int | str = 1, half_interface_pairs: bool = True,
-                 rotation: bool = True, mca_options: dict | None = None):
+                 dt: float | None = None, substeps: int | str = 1, subcycling: str = "respa",
+                 half_interface_pairs: bool = True, rotation: bool = True, mca_options: dict | None = None):
+        if subcycling not in ("respa", "interpolation"):
+            raise ValueError(f"subcycling must be 'respa' or 'interpolation', got {subcycling!r}")
+        self.subcycling = subcycling
         self.solid, self.packing, self.comm = solid, packing, solid.comm
         self.rotation = rotation
         self.root = 0
@@ -245,7 +259,46 @@ class CoupledModel:
         self.t, self.step_count = 0.0, 0
         self._slot_force = np.zeros((self.map.n_slots, 2))
         self._slot_torque = np.zeros(self.map.n_slots)
+        if substeps > 1 and subcycling == "respa":
+            self._check_subcycling_constraints()
+            self._setup_spin_matrix()
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+
+    def _check_subcycling_constraints(self) -> None:
+        """r-RESPA integrates the slots itself: interface nodes may only be held at zero velocity."""
+        on_interface = np.zeros(2 * self.solid.n_nodes, dtype=bool)
+        on_interface[2 * self.nodes] = on_interface[2 * self.nodes + 1] = True
+        for bc, dofs, _ in self.solid.prescribed:
+            if np.any(on_interface[dofs]) and (callable(bc.value) or bc.value != 0.0):
+                raise ValueError(f"sub-cycling holds interface nodes only at zero velocity; the prescribed "
+                                 f"velocity on {bc.group!r} reaches interface nodes (use substeps=1)")
+        if len(self.solid.damped_nodes) and np.any(on_interface[2 * self.solid.damped_nodes]):
+            raise ValueError("sub-cycling does not support absorbing boundaries on interface nodes (use substeps=1)")
+
+    def _setup_spin_matrix(self) -> None:
+        """Split the node-automata spin omega = G v into the slot part M v_slot (integrated in the
+        fast loop, torques back as M^T T) and the interior part (FE nodes off the interface)."""
+        s = self.solid
+        slot_of_node = np.full(s.n_nodes, -1, dtype=np.int64)
+        slot_of_node[self.nodes] = self.node_slots
+        corner_slot = slot_of_node[self._spin_nodes]
+        matrix = np.zeros((self.map.n_slots, self.map.n_slots, 2))
+        for a in range(3):
+            m = corner_slot[:, a] >= 0
+            w = 0.5 * self._spin_weight[m]
+            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 0), -w * self._spin_grad[m, a, 1])
+            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 1), w * self._spin_grad[m, a, 0])
+        self._spin_matrix = np.zeros_like(matrix)
+        self.comm.Allreduce(matrix, self._spin_matrix, op=MPI.SUM)
+        self._interior_corner = corner_slot < 0
+
+    def _interior_spin(self) -> np.ndarray:
+        v = self.solid.v.x.array.reshape(-1, 2)[self._spin_nodes]
+        g = self._spin_grad
+        term = 0.5 * (g[:, :, 0] * v[:, :, 1] - g[:, :, 1] * v[:, :, 0]) * self._interior_corner
+        out = np.zeros(self.map.n_slots)
+        np.add.at(out, self._spin_slots, self._spin_weight * term.sum(axis=1))
+        return out
 
     def _constrained_slots(self) -> np.ndarray:
         """(n_slots, 2) mask of slot components held by an FE prescribed velocity."""
@@ -357,6 +410,89 @@ class CoupledModel:
         self._slot_force /= n
         self._slot_torque /= n
 
+    def _fast_loop(self, u_slot: np.ndarray, v_slot: np.ndarray, w_interior: np.ndarray, f_slot: np.ndarray,
+                   record_energy: bool) -> tuple:
+        """Sub-cycled step (impulse r-RESPA): the node-automata (slot DOFs, FE + MCA mass) and the
+        MCA take n leapfrog sub-steps of dt/n under the MCA forces and torques (spin M v_slot +
+        interior part, torques back as M^T T); the slow FE force at t_n acts on the slots as one
+        impulse dt f / m at the first sub-step. The interface automata follow the slots'
+        interpolation at every sub-step. Symplectic: the coupled energy is conserved."""
+        sim, imap, n = self.mca, self.map, self.substeps
+        sub = self.dt / n
+        ref = self.packing.centres[imap.automata]
+        m = self.slot_total_mass[:, None]
+        held = self.slot_constrained
+        u, v = u_slot.copy(), v_slot.copy()
+        matrix = self._spin_matrix if self.rotation else None
+        torque_sum = np.zeros(imap.n_slots)
+        energy = None
+        for j in range(n):
+            sim.set_coupled_state(x=ref + imap.interpolate(u), v=imap.interpolate(v))
+            if matrix is not None:
+                sim.aut.omg[imap.automata] = imap.interpolate(w_interior + np.einsum("sjc,jc->s", matrix, v))
+            sim.step()
+            force = imap.restrict(sim.aut.force[imap.automata])
+            torque = imap.restrict(sim.aut.torque[imap.automata])
+            if matrix is not None:
+                force += np.einsum("s,sjc->jc", torque, matrix)
+            torque_sum += torque
+            v_old = v.copy()
+            v += sub * force / m
+            if j == 0:
+                v += self.dt * f_slot / m
+            v[held] = 0.0
+            u += sub * v
+            if j == 0 and record_energy:
+                e = sim.energy()
+                energy = (e["kinetic"] + float(np.sum(0.5 * m * v_old * v)), e["elastic"],
+                          sum(e["dissipated"].values()), e["external_work"])
+        return u, v, torque_sum / n, energy
+
+    def _step_respa(self, record_energy: bool) -> None:
+        """Coupled step with n MCA sub-steps (:meth:`_fast_loop`); the FE integrates all nodes
+        but the interface ones, which take the slots' state after the fast loop."""
+        import time
+        t0 = time.perf_counter()
+        state = self._gather_interface_state()
+        t1 = time.perf_counter()
+        packed = np.zeros((2, self.map.n_slots, 2))
+        mca_energy = None
+        if self.comm.rank == self.root:
+            u, v, torque, mca_energy = self._fast_loop(*state, record_energy)
+            packed[0], packed[1] = u, v
+            self._slot_torque[:] = torque
+        t2 = time.perf_counter()
+        self.comm.Bcast(packed, root=self.root)
+        s = self.solid
+        if self.rotation:
+            self.comm.Bcast(self._slot_torque, root=self.root)
+            self._apply_torque(self._slot_torque)
+        own_dofs = np.concatenate([2 * self.nodes[: self.n_owned], 2 * self.nodes[: self.n_owned] + 1])
+        v_old = s.v.x.array[own_dofs].copy()
+        fe_iface_ke = [0.0]
+
+        def place_interface(u_arr: np.ndarray, v_arr: np.ndarray) -> None:
+            fe_iface_ke[0] = float(np.sum(0.5 * s.mass[own_dofs] * v_old * v_arr[own_dofs]))
+            u_arr.reshape(-1, 2)[self.nodes] = packed[0][self.node_slots]
+            v_arr.reshape(-1, 2)[self.nodes] = packed[1][self.node_slots]
+
+        t3 = time.perf_counter()
+        s.step(record_energy=record_energy, after_drift=place_interface)
+        t4 = time.perf_counter()
+        if record_energy:
+            mca_energy = self.comm.bcast(mca_energy, root=self.root)
+            fe = s.ledger.rows[-1]
+            kin = fe[1] - self.comm.allreduce(fe_iface_ke[0], MPI.SUM) + mca_energy[0]
+            elastic = fe[2] + mca_energy[1]
+            dissipated = fe[3] + fe[4] + fe[5] + mca_energy[2]
+            work = fe[6] + mca_energy[3]
+            self.ledger.append((self.t, kin, elastic, dissipated, work, kin + elastic + dissipated - work))
+        self.timing["exchange"] += (t1 - t0) + (t3 - t2)
+        self.timing["mca"] += t2 - t1
+        self.timing["fe"] += t4 - t3
+        self.t += self.dt
+        self.step_count += 1
+
     def _gather_interface_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Displacement u^n and velocity v^{n-1/2} per slot (mean over the nodes sharing a slot
         across a periodic seam), on the root."""
@@ -367,9 +503,17 @@ class CoupledModel:
         local = np.zeros((4, self.map.n_slots, 2))
         np.add.at(local[0], slots, share * s.u.x.array.reshape(-1, 2)[own])
         np.add.at(local[1], slots, share * s.v.x.array.reshape(-1, 2)[own])
+        respa = self.substeps > 1 and self.subcycling == "respa"
         if self.rotation:
-            local[2, :, 0] = self._spin_partial()
-        if self.substeps > 1:
+            local[2, :, 0] = self._interior_spin() if respa else self._spin_partial()
+        if respa:
+            slow = s.force.reshape(-1, 2)[own].copy()
+            for dofs, vals, _ in s._external(self.t):
+                ext = np.zeros(2 * s.n_nodes)
+                ext[dofs] = vals
+                slow += ext.reshape(-1, 2)[own]
+            np.add.at(local[3], slots, slow)
+        elif self.substeps > 1:
             np.add.at(local[3], slots, s.force.reshape(-1, 2)[own])
         total = np.zeros_like(local) if self.comm.rank == self.root else None
         self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
@@ -377,6 +521,9 @@ class CoupledModel:
 
     def step(self, record_energy: bool = False) -> None:
         """One coupled step t_n -> t_{n+1} (algorithm steps 1-5 of the module docstring)."""
+        if self.substeps > 1 and self.subcycling == "respa":
+            self._step_respa(record_energy)
+            return
         import time
         t0 = time.perf_counter()
         state = self._gather_interface_state()

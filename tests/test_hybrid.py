@@ -115,11 +115,25 @@ def test_unstable_common_step_is_refused():
 
 
 @pytest.mark.parametrize("pol", ["P", "S"])
-def test_plane_wave_crosses_interface(pol):
-    r = hv.plane_wave_run(pol, "fe-to-mca", k=1)
+@pytest.mark.parametrize("direction", ["fe-to-mca", "mca-to-fe"])
+def test_plane_wave_crosses_interface(pol, direction):
+    r = hv.plane_wave_run(pol, direction, k=1)
     assert r["reflected_over_incident"] < (0.02 if pol == "P" else 0.03)
     assert abs(r["transmitted_over_incident"] - 1.0) < 0.03
     assert r["energy_drift"] < 1e-6
+
+
+@pytest.mark.parametrize("subcycling", ["respa", "interpolation"])
+def test_subcycled_case_a_plane_wave(subcycling, monkeypatch):
+    """k = 2 with 3 MCA sub-steps per FE step: reflection and transmission as without sub-cycling."""
+    import hybrid.coupling as hc
+    original = hc.CoupledModel.__init__
+    monkeypatch.setattr(hc.CoupledModel, "__init__",
+                        lambda self, *a, **kw: original(self, *a, **{**kw, "subcycling": subcycling}))
+    r = hv.plane_wave_run("P", "fe-to-mca", k=2, substeps="auto")
+    assert r["substeps"] > 1
+    assert r["reflected_over_incident"] < 0.02
+    assert abs(r["transmitted_over_incident"] - 1.0) < 0.03
 
 
 def test_hybrid_energy_quick():
