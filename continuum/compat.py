@@ -66,10 +66,6 @@ def scatter_forward(x) -> None:
     x.scatter_forward()
 
 
-def function_array(f) -> np.ndarray:
-    """Local (owned + ghost) values of a Function, writable view."""
-    return f.x.array
-
 
 def assemble_vector_petsc(form):
     """Assemble a linear form into a new ghosted PETSc vector, ghosts accumulated."""
@@ -131,12 +127,6 @@ def points_in_cells(mesh, points: np.ndarray) -> np.ndarray:
 def xdmf_file(comm, path: str, mode: str = "w"):
     from dolfinx.io import XDMFFile
     return XDMFFile(comm, str(path), mode)
-
-
-def interpolate_expression(f, expr) -> None:
-    """Interpolate a UFL expression into a Function."""
-    points = f.function_space.element.interpolation_points
-    f.interpolate(dolfinx.fem.Expression(expr, points() if callable(points) else points))
 
 
 __all__ = [name for name in dir() if not name.startswith("_")] + ["ufl"]

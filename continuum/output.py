@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from mpi4py import MPI
 
 from continuum import compat
 
@@ -122,6 +121,3 @@ def plot_energy(ledger, path: str | Path, title: str) -> None:
     fig.savefig(path)
     plt.close(fig)
 
-
-def rank0(comm: MPI.Comm) -> bool:
-    return comm.rank == 0

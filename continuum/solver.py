@@ -421,7 +421,7 @@ class ExplicitSolid:
             progress: bool = False) -> None:
         """Advance to ``t_end``; energy row every ``energy_every`` steps; ``callback(self)`` hook."""
         n_steps = int(math.ceil((t_end - self.t) / self.dt - 1e-9))
-        bar = _Progress(n_steps, enabled=progress and self.comm.rank == 0)
+        bar = ProgressBar(n_steps, enabled=progress and self.comm.rank == 0)
         for k in range(n_steps):
             self.step(record_energy=energy_every > 0 and self.step_count % energy_every == 0)
             if callback is not None and callback_every and self.step_count % callback_every == 0:
@@ -455,7 +455,7 @@ class ExplicitSolid:
         return math.sqrt(lam_max)
 
 
-class _Progress:
+class ProgressBar:
     """Minimal text progress bar on stderr (rank 0)."""
 
     def __init__(self, total: int, enabled: bool):

@@ -114,8 +114,8 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
             callback(m)
         bar.update(m.step_count)
 
-    from continuum.solver import _Progress
-    bar = _Progress(int(math.ceil(setup.t_end / model.dt)), enabled=progress and model.comm.rank == 0)
+    from continuum.solver import ProgressBar
+    bar = ProgressBar(int(math.ceil(setup.t_end / model.dt)), enabled=progress and model.comm.rank == 0)
     record(model)
     model.run(setup.t_end, energy_every=20, callback=record, callback_every=1)
     bar.close()
