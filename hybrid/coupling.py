@@ -254,7 +254,8 @@ class CoupledModel:
         solid.dt = self.dt
         if self.mca is not None:
             self.mca.set_time_step(self.dt / substeps)
-            self.mca.time = -0.5 * (substeps - 1) * self.dt / substeps
+            if subcycling == "interpolation":
+                self.mca.time = -0.5 * (substeps - 1) * self.dt / substeps
         self.ledger: list[tuple[float, ...]] = []
         self.t, self.step_count = 0.0, 0
         self._slot_force = np.zeros((self.map.n_slots, 2))
