@@ -459,7 +459,9 @@ class CoupledModel:
         packed = np.zeros((2, self.map.n_slots, 2))
         mca_energy = None
         if self.comm.rank == self.root:
+            self._record_mca_receivers(before=True)
             u, v, torque, mca_energy = self._fast_loop(*state, record_energy)
+            self._record_mca_receivers(before=False)
             packed[0], packed[1] = u, v
             self._slot_torque[:] = torque
         t2 = time.perf_counter()
@@ -531,7 +533,9 @@ class CoupledModel:
         t1 = time.perf_counter()
         mca_energy = None
         if self.comm.rank == self.root:
+            self._record_mca_receivers(before=True)
             self._mca_substeps(*state)
+            self._record_mca_receivers(before=False)
             if record_energy:
                 e = self.mca.energy()
                 mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
@@ -558,6 +562,52 @@ class CoupledModel:
         self.timing["fe"] += t4 - t3
         self.t += self.dt
         self.step_count += 1
+
+    def add_receivers(self, points) -> None:
+        """Receivers anywhere in the model: a point in an FE cell records the P1-interpolated FE
+        fields, any other point the automaton whose centre is within one automaton size of it.
+        Both record the displacement u^n and velocity (v^{n-1/2} + v^{n+1/2}) / 2 every step."""
+        pts = np.atleast_2d(np.asarray(points, dtype=float))[:, :2]
+        local = compat.points_in_cells(self.solid.tm.mesh, pts).astype(np.int32)
+        in_fe = np.zeros_like(local)
+        self.comm.Allreduce(local, in_fe, op=MPI.MAX)
+        fe_rows, mca_rows = np.flatnonzero(in_fe), np.flatnonzero(in_fe == 0)
+        dist, automata = cKDTree(self.packing.centres).query(pts[mca_rows]) if len(mca_rows) else ([], [])
+        far = [k for k, dd in zip(mca_rows, dist) if dd > float(np.min(self.packing.sizes))]
+        if far:
+            bad = ", ".join(f"({pts[k, 0]:g}, {pts[k, 1]:g})" for k in far)
+            raise ValueError(f"receiver point(s) in neither domain: {bad} (outside the FE mesh and farther "
+                             f"than one automaton size from any automaton)")
+        self.solid.add_receivers(pts[fe_rows])
+        self._receivers = {"points": pts, "fe_rows": fe_rows, "mca_rows": mca_rows,
+                           "automata": np.asarray(automata, dtype=np.int64), "record": []}
+
+    def _record_mca_receivers(self, before: bool) -> None:
+        rec = getattr(self, "_receivers", None)
+        if rec is None or self.mca is None or not len(rec["automata"]):
+            return
+        idx = rec["automata"]
+        if before:
+            rec["pending"] = (self.mca.displacement()[idx].copy(), self.mca.aut.v[idx].copy())
+        else:
+            u, v_old = rec.pop("pending")
+            rec["record"].append((u, 0.5 * (v_old + self.mca.aut.v[idx])))
+
+    def seismogram(self) -> dict[str, np.ndarray]:
+        """{'t', 'points', 'u' (nr, nt, 2), 'v' (nr, nt, 2)} of the receivers of both domains, in the
+        order given to :meth:`add_receivers`, on every rank."""
+        rec = self._receivers
+        fe = self.solid.seismogram()
+        nr, nt = len(rec["points"]), len(fe["t"])
+        u, v = np.zeros((nr, nt, 2)), np.zeros((nr, nt, 2))
+        u[rec["fe_rows"]], v[rec["fe_rows"]] = fe["u"], fe["v"]
+        mca = None
+        if self.mca is not None and rec["record"]:
+            mca = (np.stack([r[0] for r in rec["record"]], axis=1), np.stack([r[1] for r in rec["record"]], axis=1))
+        mca = self.comm.bcast(mca, root=self.root)
+        if mca is not None:
+            u[rec["mca_rows"]], v[rec["mca_rows"]] = mca[0][:, :nt], mca[1][:, :nt]
+        return {"t": fe["t"], "points": rec["points"].copy(), "u": u, "v": v}
 
     def run(self, t_end: float, *, energy_every: int = 0, callback=None, callback_every: int = 0) -> None:
         n = int(math.ceil((t_end - self.t) / self.dt - 1e-9))

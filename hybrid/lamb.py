@@ -80,17 +80,16 @@ def mca_packing(setup: LambSetup) -> Packing:
 
 def build(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
           amplitude: float = 1e6, substeps: int | str = 1, comm: MPI.Comm = MPI.COMM_WORLD):
-    """The coupled model, its setup, the FE-side receiver points and the MCA surface receivers."""
+    """The coupled model, its setup, source and surface receivers (FE side at -a, MCA side at +a)."""
     setup = lamb_setup(per_wavelength, offsets_in_wavelengths, mat)
     tm = fe_mesh(setup, comm)
     source = PointSource((0.0, 0.0), (0.0, -1.0), amplitude, Ricker(setup.f0))
     solid = ExplicitSolid(tm, mat, bcs=[Absorbing("left"), Absorbing("bottom")], sources=[source])
     packing = mca_packing(setup)
     model = CoupledModel(solid, packing, [mca_material(mat)], "interface", substeps=substeps)
-    fe_points = [(-a, 0.0) for a in setup.offsets]
-    solid.add_receivers(fe_points)
-    surface = [int(np.argmin(np.hypot(packing.centres[:, 0] - a, packing.centres[:, 1]))) for a in setup.offsets]
-    return model, setup, source, fe_points, np.asarray(surface)
+    points = [(-a, 0.0) for a in setup.offsets] + [(a, 0.0) for a in setup.offsets]
+    model.add_receivers(points)
+    return model, setup, source, points
 
 
 def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearElastic = ROCK,
@@ -98,16 +97,10 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
         callback=None, callback_every: int = 0, progress: bool = False) -> dict:
     """Run the hybrid Lamb problem; returns the seismograms of both sides (on every rank),
     ``callback(model)`` every ``callback_every`` steps (field output)."""
-    model, setup, source, fe_points, surface = build(per_wavelength, offsets_in_wavelengths, mat, amplitude,
-                                                      substeps)
-    mca_u, mca_v, times = [], [], []
+    model, setup, source, points = build(per_wavelength, offsets_in_wavelengths, mat, amplitude, substeps)
     snap: dict = {}
 
     def record(m: CoupledModel) -> None:
-        if m.mca is not None:
-            mca_u.append(m.mca.displacement()[surface].copy())
-            mca_v.append(m.mca.aut.v[surface].copy())
-        times.append(m.t)
         if snapshot_fraction is not None and not snap and m.t >= snapshot_fraction * setup.t_end:
             snap.update(snapshot(m))
         if callback is not None and callback_every and m.step_count % callback_every == 0:
@@ -116,23 +109,14 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
 
     from continuum.solver import ProgressBar
     bar = ProgressBar(int(math.ceil(setup.t_end / model.dt)), enabled=progress and model.comm.rank == 0)
-    record(model)
     model.run(setup.t_end, energy_every=20, callback=record, callback_every=1)
     bar.close()
-    fe = model.solid.seismogram()
-    n = len(fe["t"])
-    mca_u = model.comm.bcast(np.array(mca_u) if mca_u else None, root=0)
-    mca_v = model.comm.bcast(np.array(mca_v) if mca_v else None, root=0)
-    v_int = 0.5 * (mca_v[1:] + mca_v[:-1])
-    u_mca = np.transpose(mca_u[:n], (1, 0, 2))
-    v_mca = np.transpose(v_int[:n], (1, 0, 2))
-    points = np.array(fe_points + [tuple(model.packing.centres[k]) for k in surface])
+    seis = model.seismogram()
     energy = model.energy_array()
     scale = max(np.max(np.abs(energy[:, 4])), 1e-300)
-    return {"t": fe["t"], "points": points, "u": np.concatenate([fe["u"], u_mca]),
-            "v": np.concatenate([fe["v"], v_mca]), "setup": setup, "source": source, "model": model,
-            "snapshot": snap, "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
-            "energy": energy, "n_fe": len(fe_points)}
+    return {**seis, "setup": setup, "source": source, "model": model, "snapshot": snap,
+            "energy_drift": float(np.max(np.abs(energy[:, -1] - energy[0, -1])) / scale),
+            "energy": energy, "n_fe": len(setup.offsets)}
 
 
 def evaluate(res: dict, mat: LinearElastic = ROCK) -> tuple[dict, dict]:

@@ -153,3 +153,18 @@ def test_hybrid_lamb_quick(tmp_path):
 def test_hybrid_mpi_one_vs_two_ranks():
     r = hv.hybrid_mpi()
     assert r["passed"], r["metrics"]
+
+
+def test_receivers_in_either_domain():
+    """FE receivers interpolate, MCA receivers follow their automaton; a point in neither is refused."""
+    solid, packing, model = _column()
+    with pytest.raises(ValueError, match=r"in neither domain: \(3, 50\)"):
+        model.add_receivers([(3.0, -5.0), (3.0, 50.0)])
+    model.add_receivers([(3.0, -5.0), (3.0, 3 * math.sqrt(3.0)), (2.5, -0.5)])
+    solid.set_initial_displacement(np.tile([0.0, 1e-6], (solid.n_nodes, 1)))
+    sim = model.mca
+    sim.aut.x[:] = packing.centres + np.array([0.0, 1e-6])
+    model.run(3 * model.dt)
+    seis = model.seismogram()
+    assert seis["u"].shape == (3, 3, 2)
+    assert np.allclose(seis["u"][:, 0, 1], 1e-6, rtol=1e-9)
