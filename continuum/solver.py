@@ -438,7 +438,6 @@ class ExplicitSolid:
         x = compat.dolfinx.fem.Function(self.V)
         x.x.array[:] = rng.standard_normal(x.x.array.size)
         compat.scatter_forward(x.x)
-        out = np.zeros_like(self.force)
         stress = np.zeros_like(self.stress)
         lam_max = 0.0
         g = compat.dolfinx.fem.Function(self.V)

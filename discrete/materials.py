@@ -7,7 +7,7 @@ many-body coefficient is the plane-strain one, ``D = lambda / (lambda + G) = 2 n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 import numpy as np
 

@@ -72,7 +72,6 @@ def _fit_gradient(x: np.ndarray, u: np.ndarray):
 def _grip_block(mat: Material, nx: int, ny: int, alpha_factor: float = 1.0, grip: float = 0.75, **kw):
     pk = P.box(nx * D, ny * 0.5 * math.sqrt(3.0) * D + D, D)
     x = pk.centres
-    c = mat.c_p
     L = x[:, 0].max() - x[:, 0].min()
     alpha = alpha_factor * math.pi * mat.c_s / L
     sim = Simulation(pk, [mat], mass_damping=alpha, **kw)
@@ -587,7 +586,7 @@ def case_friction(quick: bool = False, out: Path | None = None) -> dict:
     sim.prescribe_velocity(top, vx=lambda t: -v_slide if t - t_start < 0.5 * t_slide else v_slide)
     n_back = int(0.5 * t_slide / sim.dt)
     sim.run(n_back)
-    ratios, fxs, fys = [], [], []
+    fxs, fys = [], []
     n_slide = int(t_slide / sim.dt)
     for s in range(n_slide):
         sim.step()

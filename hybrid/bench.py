@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
 from mpi4py import MPI
 
 from continuum.loads import Fixed, PrescribedVelocity, Ricker

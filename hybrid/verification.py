@@ -1,7 +1,6 @@
 """Verification cases of the FE + MCA coupling (DESIGN.md 6); each returns a JSON-able report."""
 from __future__ import annotations
 
-import math
 import os
 import tempfile
 from pathlib import Path
