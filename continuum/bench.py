@@ -45,7 +45,7 @@ def measure(h: float, n_steps: int) -> dict:
         kernels.wilkins_update(solver.v.x.array, solver.dt, solver.cell_nodes, solver.grad, solver.area,
                                mat.lam, mat.mu, mat.rho, mat.c_p, mat.yield_stress, mat.hardening, visc, visc,
                                solver.stress, solver.eps_p, solver.plastic_work, solver.viscous_work,
-                               solver.force, False)
+                               solver.force, False, solver.grad, solver.area)
         arr = sigma.x.array.reshape(-1, 4)
         arr[sig_dofs] = solver.stress[:, [0, 3, 3, 1]]
         compat.scatter_forward(sigma.x)

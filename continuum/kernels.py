@@ -98,14 +98,17 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
 
 @jit
 def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, hardening,
-                   c_quad, c_lin, stress, eps_p, plastic_work, viscous_work, force, assemble):
+                   c_quad, c_lin, stress, eps_p, plastic_work, viscous_work, force, assemble,
+                   grad_force, area_force):
     """Wilkins hypoelastic-plastic stress update per cell and nodal forces (DESIGN.md 3).
 
     L = grad v; D = sym L, W = skew L; p -= K tr(D) dt;
     s += 2G (D - tr(D)/3 I) dt + (W s - s W) dt (Jaumann); von Mises radial return with
     linear hardening: d_eps_p = (s_eq - Y)/(3G + H), s *= (Y + H d_eps_p)/s_eq;
     q = rho (c_quad^2 A tr(D)^2 + c_lin c_p sqrt(A) |tr(D)|) in compression;
-    force = -sum_c A_c (sigma_c - q I) grad N_a when ``assemble``.
+    force = -sum_c A_c (sigma_c - q I) grad N_a when ``assemble``. The rates use ``grad`` /
+    ``area``, the forces ``grad_force`` / ``area_force`` (the same arrays for small strain; the
+    mid-step and the new configuration for the updated-Lagrangian option).
     """
     if assemble:
         force[:] = 0.0
@@ -157,7 +160,7 @@ def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, har
             q = rho * (c_quad * c_quad * A * trd * trd - c_lin * c_p * math.sqrt(A) * trd)
             viscous_work[c] += -q * trd * dt * A
         if assemble:
-            scatter_stress(force, cell_nodes, grad, c, area[c], sxx - q, syy - q, sxy)
+            scatter_stress(force, cell_nodes, grad_force, c, area_force[c], sxx - q, syy - q, sxy)
     return ok
 
 

@@ -84,18 +84,25 @@ class ExplicitSolid:
     (PointSource), ``viscosity`` (ArtificialViscosity, Wilkins material only), ``dt`` (refused
     above the stable step ``cfl * min_cells(h) / c_p``, h the smallest triangle height).
     A :class:`LinearElastic` material uses the stiffness fast path ``sigma = C eps(u)``; a
-    :class:`WilkinsPlastic` one the incremental Wilkins update (Jaumann rate, radial return).
+    :class:`WilkinsPlastic` one the incremental Wilkins update (Jaumann rate, radial return),
+    on the fixed mesh (small strain) or, with ``large_deformation``, updated-Lagrangian: strain
+    rates on the mid-step configuration, forces on the new one (Wilkins 1964).
     """
 
     def __init__(self, tm: TaggedMesh, material: LinearElastic, *, bcs: Sequence = (),
                  sources: Sequence[PointSource] = (), viscosity: ArtificialViscosity | None = None,
-                 dt: float | None = None, cfl: float = 0.9, check_every: int = 50):
+                 dt: float | None = None, cfl: float = 0.9, check_every: int = 50,
+                 large_deformation: bool = False):
         if tm.mesh.topology.dim != 2 or tm.mesh.topology.cell_name() != "triangle":
             raise ValueError(f"ExplicitSolid needs a 2D triangle mesh, got {tm.mesh.topology.cell_name()}")
         if not 0 < cfl <= 1:
             raise ValueError(f"cfl must lie in (0, 1], got {cfl}")
         if viscosity is not None and not isinstance(material, WilkinsPlastic):
             raise ValueError("artificial viscosity needs the incremental Wilkins material (WilkinsPlastic)")
+        if large_deformation and not isinstance(material, WilkinsPlastic):
+            raise ValueError("large_deformation (updated Lagrangian) needs the incremental Wilkins material "
+                             "(WilkinsPlastic); LinearElastic is a small-strain model")
+        self.large_deformation = large_deformation
         self.tm, self.material, self.viscosity = tm, material, viscosity
         self.comm: MPI.Comm = tm.mesh.comm
         mesh = tm.mesh
@@ -313,10 +320,16 @@ class ExplicitSolid:
                                         self.stress, self.force)
         else:
             visc = self.viscosity or ArtificialViscosity(0.0, 0.0)
-            ok = kernels.wilkins_update(self.v.x.array, self.dt, self.cell_nodes, self.grad, self.area,
+            grad, area, grad_f, area_f = self.grad, self.area, self.grad, self.area
+            if self.large_deformation:
+                x_new = self.node_xy + self.u.x.array.reshape(-1, 2)
+                x_mid = x_new - 0.5 * self.dt * self.v.x.array.reshape(-1, 2)
+                area, grad, _ = kernels.p1_geometry(self.cell_nodes, x_mid)
+                area_f, grad_f, _ = kernels.p1_geometry(self.cell_nodes, x_new)
+            ok = kernels.wilkins_update(self.v.x.array, self.dt, self.cell_nodes, grad, area,
                                         mat.lam, mat.mu, mat.rho, mat.c_p, mat.yield_stress, mat.hardening,
                                         visc.c_quad, visc.c_lin, self.stress, self.eps_p, self.plastic_work,
-                                        self.viscous_work, self.force, True)
+                                        self.viscous_work, self.force, True, grad_f, area_f)
         compat.scatter_add(self._f.x)
         return ok
 

@@ -129,7 +129,7 @@ def test_rigid_rotation_keeps_wilkins_stress_objective():
         v = (pos @ np.array([[0.0, 1.0], [-1.0, 0.0]]) * omega).ravel()
         _, grad_k, _ = kernels.p1_geometry(cell, pos)
         kernels.wilkins_update(v, dt, cell, grad_k, area, 1e3, 1e3, 1.0, 1.0, 1e30, 0.0, 0.0, 0.0,
-                               stress, z, z.copy(), z.copy(), force, False)
+                               stress, z, z.copy(), z.copy(), force, False, grad_k, area)
     assert stress[0, 0] == pytest.approx(0.0, abs=0.02)
     assert stress[0, 1] == pytest.approx(100.0, rel=2e-4)
     assert stress[0, 3] == pytest.approx(0.0, abs=0.02)
@@ -151,3 +151,37 @@ def test_absorbing_boundary_takes_plane_p_wave_energy():
     assert a[-1, 5] > 0.95 * work
     assert left < 0.01 * work
     assert s.ledger.relative_drift() < 1e-10
+
+
+def test_updated_lagrangian_spins_a_free_block_rigidly():
+    """A free block given the velocity of a rigid spin and turned by 60 degrees. Updated
+    Lagrangian: the stress supplies the centripetal force, the corners stay on their circle
+    and turn by 60 degrees. Fixed mesh (small strain): the spin field has no strain rate on the
+    reference mesh, so nothing pulls the nodes inward and the corners fly off on tangents
+    (radius x sqrt(1 + (pi/3)^2) = 1.43, stress-free), the small-strain limitation."""
+    mat = WilkinsPlastic(E=200e9, nu=0.3, rho=7800.0, yield_stress=1e15)
+    tm = rectangle(1.0, 1.0, 0.1, origin=(-0.5, -0.5))
+    modulus = mat.lam + 2 * mat.mu
+    radius, turn, peak = {}, {}, {}
+    for large in (False, True):
+        s = ExplicitSolid(tm, mat, large_deformation=large)
+        omega = (math.pi / 3) / (1500 * s.dt)
+        x = s.node_xy
+        s.v.x.array[:] = (omega * np.stack([-x[:, 1], x[:, 0]], axis=1)).ravel()
+        s.run(1500 * s.dt, energy_every=0)
+        corner = int(np.argmax(np.hypot(x[:, 0], x[:, 1])))
+        now = x[corner] + s.u.x.array[2 * corner: 2 * corner + 2]
+        radius[large] = float(np.hypot(*now) / np.hypot(*x[corner]))
+        turn[large] = float(np.angle(complex(*now) / complex(*x[corner])))
+        peak[large] = float(np.abs(s.stress).max() / modulus)
+    centrifugal = mat.rho * (omega * 0.5 * math.sqrt(2)) ** 2 / modulus
+    assert radius[True] == pytest.approx(1.0, abs=0.01)
+    assert turn[True] == pytest.approx(math.pi / 3, abs=0.01)
+    assert peak[True] < 5 * centrifugal
+    assert radius[False] == pytest.approx(math.sqrt(1 + (math.pi / 3) ** 2), rel=1e-3)
+    assert peak[False] < 1e-12
+
+
+def test_large_deformation_needs_wilkins(block):
+    with pytest.raises(ValueError, match="large_deformation"):
+        ExplicitSolid(block, STEEL, large_deformation=True)
