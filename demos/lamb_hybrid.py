@@ -54,9 +54,10 @@ def main() -> None:
                    callback_every=max(n_steps_estimate // args.frames, 1), progress=True)
     writers["fe"].close()
     metrics, traces = lamb.evaluate(res, ROCK)
+    params = lamb.describe(res, ROCK)
     if comm.rank == 0:
         lamb.write_outputs(res, traces, out)
-        report = {"params": lamb.describe(res, ROCK), "metrics": metrics}
+        report = {"params": params, "metrics": metrics}
         (out / "report.json").write_text(json.dumps(report, indent=2, default=float) + "\n")
         keys = ("symmetry_error_uy", "antisymmetry_error_ux", "fe_c_r_rel_error", "mca_c_r_rel_error",
                 "fe_misfit_max", "mca_misfit_max", "energy_drift")

@@ -155,7 +155,7 @@ def evaluate(res: dict, mat: LinearElastic = ROCK) -> tuple[dict, dict]:
 
 
 def describe(res: dict, mat: LinearElastic = ROCK) -> dict:
-    """Every input of a run, for the JSON report."""
+    """Every input of a run, for the JSON report (collective: call on every rank)."""
     setup, model = res["setup"], res["model"]
     return {"material": mat.as_dict(), "automaton_size": setup.d, "fe_mesh_step": setup.d,
             "offsets": setup.offsets, "f0": setup.f0, "t_end": setup.t_end, "half_width": setup.half_width,

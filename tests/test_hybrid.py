@@ -1,5 +1,6 @@
 """Coupling layer: counted-once checks, bad input, quick physics cases."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -168,3 +169,16 @@ def test_receivers_in_either_domain():
     seis = model.seismogram()
     assert seis["u"].shape == (3, 3, 2)
     assert np.allclose(seis["u"][:, 0, 1], 1e-6, rtol=1e-9)
+
+
+@pytest.mark.mpi
+def test_main_demo_runs_on_two_ranks(tmp_path):
+    """demos/lamb_hybrid.py end to end under mpirun -n 2 (collective calls on every rank)."""
+    from continuum.verification import mpirun
+    demo = Path(__file__).resolve().parents[1] / "demos" / "lamb_hybrid.py"
+    code = (f"import sys, runpy; sys.argv = ['lamb_hybrid', '--per-wavelength', '10', '--frames', '1', "
+            f"'--out', {str(tmp_path)!r}]; runpy.run_path({str(demo)!r}, run_name='__main__')")
+    proc = mpirun(2, code, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("seismograms.npz", "wavefield.png", "energy.csv", "fields.xdmf", "mca.pvd", "report.json"):
+        assert (tmp_path / name).exists(), name
