@@ -482,19 +482,8 @@ class CoupledModel:
         t3 = time.perf_counter()
         s.step(record_energy=record_energy, after_drift=place_interface)
         t4 = time.perf_counter()
-        if record_energy:
-            mca_energy = self.comm.bcast(mca_energy, root=self.root)
-            fe = s.ledger.rows[-1]
-            kin = fe[1] - self.comm.allreduce(fe_iface_ke[0], MPI.SUM) + mca_energy[0]
-            elastic = fe[2] + mca_energy[1]
-            dissipated = fe[3] + fe[4] + fe[5] + mca_energy[2]
-            work = fe[6] + mca_energy[3]
-            self.ledger.append((self.t, kin, elastic, dissipated, work, kin + elastic + dissipated - work))
-        self.timing["exchange"] += (t1 - t0) + (t3 - t2)
-        self.timing["mca"] += t2 - t1
-        self.timing["fe"] += t4 - t3
-        self.t += self.dt
-        self.step_count += 1
+        kinetic_fix = -self.comm.allreduce(fe_iface_ke[0], MPI.SUM) if record_energy else 0.0
+        self._finish_step(record_energy, mca_energy, kinetic_fix, (t0, t1, t2, t3, t4))
 
     def _gather_interface_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Displacement u^n and velocity v^{n-1/2} per slot (mean over the nodes sharing a slot
@@ -549,10 +538,15 @@ class CoupledModel:
         t3 = time.perf_counter()
         self.solid.step(record_energy=record_energy)
         t4 = time.perf_counter()
+        self._finish_step(record_energy, mca_energy, 0.0, (t0, t1, t2, t3, t4))
+
+    def _finish_step(self, record_energy: bool, mca_energy, kinetic_fix: float, times: tuple) -> None:
+        """Ledger row of the whole model at t_n (FE row + MCA energies), timings, clock."""
+        t0, t1, t2, t3, t4 = times
         if record_energy:
             mca_energy = self.comm.bcast(mca_energy, root=self.root)
             fe = self.solid.ledger.rows[-1]
-            kin = fe[1] + mca_energy[0]
+            kin = fe[1] + kinetic_fix + mca_energy[0]
             elastic = fe[2] + mca_energy[1]
             dissipated = fe[3] + fe[4] + fe[5] + mca_energy[2]
             work = fe[6] + mca_energy[3]
