@@ -60,6 +60,13 @@ def cell_gradient(x, cell_nodes, grad, c):
 
 
 @jit
+def pressure_deviator(stress, c):
+    """p = -tr(sigma)/3 and the deviator (s_xx, s_yy, s_zz) of cell c's plane-strain stress."""
+    p = -(stress[c, 0] + stress[c, 1] + stress[c, 2]) / 3.0
+    return p, stress[c, 0] + p, stress[c, 1] + p, stress[c, 2] + p
+
+
+@jit
 def scatter_stress(force, cell_nodes, grad, c, area, sxx, syy, sxy):
     """force_a -= A_c sigma_c . grad N_a (seed eq. 1.26 for one cell)."""
     for a in range(3):
@@ -119,14 +126,8 @@ def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, har
         trd = lxx + lyy
         dxy = 0.5 * (lxy + lyx)
         wxy = 0.5 * (lxy - lyx)
-        sxx = stress[c, 0]
-        syy = stress[c, 1]
-        szz = stress[c, 2]
         sxy = stress[c, 3]
-        p = -(sxx + syy + szz) / 3.0
-        dxx = sxx + p
-        dyy = syy + p
-        dzz = szz + p
+        p, dxx, dyy, dzz = pressure_deviator(stress, c)
         p -= K * trd * dt
         rxx = 2.0 * wxy * sxy
         rxy = wxy * (dyy - dxx)
@@ -170,14 +171,8 @@ def strain_energy(stress, area, lam, mu, n_owned):
     K = lam + 2.0 * mu / 3.0
     e = 0.0
     for c in range(n_owned):
-        sxx = stress[c, 0]
-        syy = stress[c, 1]
-        szz = stress[c, 2]
         sxy = stress[c, 3]
-        p = -(sxx + syy + szz) / 3.0
-        dxx = sxx + p
-        dyy = syy + p
-        dzz = szz + p
+        p, dxx, dyy, dzz = pressure_deviator(stress, c)
         e += area[c] * (p * p / (2.0 * K) + (dxx * dxx + dyy * dyy + dzz * dzz + 2.0 * sxy * sxy) / (4.0 * mu))
     return e
 
