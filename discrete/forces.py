@@ -370,7 +370,7 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
         fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
         fdt = 0.0 if coulomb else Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
-        ledger[L_DAMP] += (fdn * vn + fdt * vt) * dt
+        ledger[L_DAMP] += 0.5 * (fdn * vn + fdt * vt) * dt
         fn += fdn
         fts = gr * ft + fdt
         fx = fn * ex - fts * ey

@@ -12,8 +12,9 @@ A sticking contact slips when the trial force exceeds ``mu_s F_n``; a slipping c
 sticks again when the trial force is below the kinetic limit and the slip velocity no longer
 has the sign of ``u_t`` (the slip stopped or reversed). With the displacement u_0 before the
 step, the trial ``u_0 + v_t dt`` and the returned u, the frictional dissipation (ledger
-channel ``friction``) is the work of the tangential force minus the change of the spring
-energy, ``kt u (u_trial - u_0) - kt (u^2 - u_0^2) / 2 = kt u (u_trial - u) + kt (u - u_0)^2 / 2``.
+channel ``friction``) is the leapfrog work of the tangential force minus the change of the
+spring energy, ``kt (u_0 + u)(u_trial - u_0)/2 - kt (u^2 - u_0^2)/2 = kt (u_0 + u)(u_trial - u)/2``
+(THEORY.md C3: zero while sticking, so a sticking contact is conservative in the ledger).
 
 Rate-and-state option (``ContactLaw(rate_state=RateState(...))``, eq. C10): the stick spring
 in series with a Dieterich-Ruina slider, regularised at V -> 0 (Rice and Ben-Zion),
@@ -189,7 +190,7 @@ def stick_slip(u0, ut, kt, fn, mus, muk, vw, vt, slip):
             return ut, 1, 0.0
     lim = kinetic_coefficient(mus, muk, vw, vt) * fn / kt
     u1 = lim if ut > 0.0 else -lim
-    return u1, 1, kt * u1 * (ut - u1) + 0.5 * kt * (u1 - u0) * (u1 - u0)
+    return u1, 1, 0.5 * kt * (u1 + u0) * (ut - u1)
 
 
 @njit(cache=True)
@@ -242,7 +243,7 @@ def rate_state_slip(u0, ut, kt, fn, dt, theta, mu0, a, b, dc, v0):
     else:
         th1 = theta + dt * (1.0 - 0.5 * x) - theta * x
     slip = 1 if 2.0 * delta > abs(ut - u0) and delta > 0.0 else 0
-    e = kt * u1 * (ut - u1) + 0.5 * kt * (u1 - u0) * (u1 - u0)
+    e = 0.5 * kt * (u1 + u0) * (ut - u1)
     return u1, slip, e, th1, sgn * delta / dt
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs, max_displacement
+from .dashpots import dashpot_power, has_dashpots
 from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         wall_forces)
@@ -102,6 +103,7 @@ class Simulation:
         self._velocity_sets: list = []
         self._force_sets: list = []
         self._events = np.zeros(16, np.int64)
+        self._dashpot_velocities = None
         self._break_log = None
         self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
         self.needs_stress = bool(np.any(self.table[:, M.CRIT] >= K.CRIT_INTENSITY))
@@ -311,6 +313,7 @@ class Simulation:
 
     def rebuild_contacts(self):
         """Rebuild the contact candidate list (cell list) keeping the state of listed pairs."""
+        self._book_dashpot_half()
         if True:
             a = self.aut
             pi, pj = candidate_pairs(a.x, a.size, self.skin_abs, self.period_x)
@@ -333,6 +336,7 @@ class Simulation:
             self.period_x = float(self._period_fn(self.time))
             # rate over the last step, consistent with the leapfrog velocities v^(n-1/2)
             self.period_rate = (self.period_x - float(self._period_fn(self.time - self.dt))) / self.dt
+        self._book_dashpot_half()
         self._maybe_rebuild()
         t1 = _time.perf_counter()
         p, a = self.pairs, self.aut
@@ -378,6 +382,7 @@ class Simulation:
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                      a.return_factor, False, self.ledger)
         self.energy_vol = K.mean_stress_energy(a.lam_eff, a.vol, a.damage, a.theta)
+        self._dashpot_velocities = (a.v.copy(), a.omg.copy(), self.period_rate, self.dt) if has_dashpots(p) else None
         if len(self.walls):
             self.energy_wall = wall_forces(self.walls, a.x, a.v, a.size, a.force, self.dt, self.ledger)
         for item in self.interactions:
@@ -386,6 +391,17 @@ class Simulation:
         self.timing["contact_search"] += t1 - t0
         self.timing["forces"] += t2 - t1
         return a.force, a.torque
+
+    def _book_dashpot_half(self):
+        """Second half of the last step's dashpot work, at the velocities v^{n+1/2} (THEORY.md T15)."""
+        if self._dashpot_velocities is None:
+            return
+        v_old, omg_old, rate_old, dt = self._dashpot_velocities
+        self._dashpot_velocities = None
+        p, a = self.pairs, self.aut
+        power = dashpot_power(v_old, omg_old, a.v, a.omg, rate_old, self.period_rate, p.pi, p.pj, p.linked, p.h,
+                              p.slip, p.S, p.eta1, p.eta2, p.zeta1, p.zeta2, p.nx, p.ny, p.qi, p.qj, p.wrap)
+        self.ledger[K.L_DAMP] += 0.5 * dt * power
 
     def enable_break_log(self, enabled: bool = True):
         """Log every bond break (linked -> unlinked) from now on (THEORY.md C14); ``False`` stops

@@ -65,9 +65,11 @@ def test_stick_slip_return_mapping():
     u, s, e = stick_slip(0.0, 0.2, kt, fn, 0.5, 0.3, 0.0, 1.0, 0)
     assert (u, s, e) == (0.2, 0, 0.0)                      # stick below mu_s
     u, s, e = stick_slip(0.2, 0.3, kt, fn, 0.5, 0.3, 0.0, 1.0, 0)
-    assert math.isclose(u, 0.15) and s == 1 and e > 0.0    # breaks loose at mu_s, slides at mu_k
-    u2, s2, _ = stick_slip(u, u + 0.01, kt, fn, 0.5, 0.3, 0.0, 1.0, s)
+    assert math.isclose(u, 0.15) and s == 1                # breaks loose at mu_s, slides at mu_k
+    assert math.isclose(e, 0.5 * kt * (0.2 + 0.15) * (0.3 - 0.15))  # mean spring force x slip (C3)
+    u2, s2, e2 = stick_slip(u, u + 0.01, kt, fn, 0.5, 0.3, 0.0, 1.0, s)
     assert math.isclose(u2, 0.15) and s2 == 1              # keeps sliding at mu_k
+    assert math.isclose(e2, 0.3 * fn * 0.01)               # steady slip: mu_k F_n times the slip
     u3, s3, e3 = stick_slip(u2, u2 - 0.01, kt, fn, 0.5, 0.3, 0.0, -1.0, s2)
     assert math.isclose(u3, 0.14) and s3 == 0 and e3 == 0.0  # reversal: sticks again
 

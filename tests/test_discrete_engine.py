@@ -221,3 +221,25 @@ def test_shear_displacement_is_a_function_of_the_configuration():
     assert np.abs(du).max() > 1e-7 * D
     assert np.abs(du - total[lk]).max() < 1e-9 * np.abs(du).max()
     assert abs(np.mean(a.rot)) > 1e-4
+
+
+def test_dashpot_work_booked_with_the_leapfrog_kinetic_energy():
+    """Damped free vibration of a block (pair dashpots normal and shear, small amplitude): the
+    ledger balance kinetic + elastic + dissipated stays constant to round-off when the dashpot
+    work is booked half with v^(n-1/2) and half with v^(n+1/2) (THEORY.md T15); booking it all
+    with v^(n-1/2) overstates the damping of this block by 4%."""
+    rho, young = 7800.0, 200e9
+    base = Material(density=rho, young=young, poisson=0.25)
+    mat = Material(density=rho, young=young, poisson=0.25, damping_normal=(0.05 * rho * base.c_p, 0.0),
+                   damping_shear=(0.05 * rho * base.c_s, 0.0))
+    sim = Simulation(P.box(0.008, 0.008, D), [mat])
+    rng = np.random.default_rng(3)
+    sim.aut.v[:] = 1e-3 * rng.standard_normal(sim.aut.v.shape)
+    sim.aut.omg[:] = rng.standard_normal(sim.aut.omg.shape)
+    sim.run(1)
+    e0 = sim.energy()
+    sim.run(4000)
+    e = sim.energy()
+    damping = e["dissipated"]["damping"]
+    assert damping > 0.9 * e0["kinetic"]                      # most of the motion is damped out
+    assert abs(e["total"] - e0["total"]) < 1e-6 * damping

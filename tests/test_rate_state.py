@@ -64,8 +64,10 @@ def test_return_kernel_consistent_with_the_law():
     assert math.isclose(th, theta + dt, rel_tol=1e-12)                            # aging at rest
     u, slip, e, th, V = rate_state_slip(1e-9, -1e-7, kt, fn, dt, theta, *args)    # reversal: odd in V
     assert u < 0.0 and V < 0.0 and e >= 0.0
-    u, slip, e, th, V = rate_state_slip(1e-9, 2e-9, kt, 0.0, dt, theta, *args)    # no normal force: free
-    assert u == 0.0 and math.isclose(V, 2e-9 / dt) and math.isclose(e, 0.5 * kt * 1e-18)
+    u, slip, e, th, V = rate_state_slip(1e-9, 2e-9, kt, 0.0, dt, theta, *args)
+    # no normal force: free; D = released spring energy kt u0^2/2 + leapfrog work of the mean force
+    # kt (u0 + u)/2 over the trial motion 1e-9 (THEORY.md C3)
+    assert u == 0.0 and math.isclose(V, 2e-9 / dt) and math.isclose(e, 0.5 * kt * 1e-18 + 0.5 * kt * 1e-9 * 1e-9)
 
 
 def test_rate_state_between_bodies_refused():
