@@ -1,6 +1,8 @@
-"""Output: ``.npz`` time series, point-cloud VTK (``.vtu`` + ``.pvd`` for ParaView), PNG snapshots."""
+"""Output: ``.npz`` time series, point-cloud VTK (``.vtu`` + ``.pvd`` for ParaView), binary
+HDF5 + XDMF series (:class:`XDMFSeries`, docs/OUTPUT.md), PNG snapshots."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +102,148 @@ class VTKSeries:
         write_vtu(self.dir / fname, sim.aut.x, fields, sim.aut.size)
         self.entries.append((sim.time, fname))
         write_pvd(self.dir / f"{self.name}.pvd", self.entries)
+
+
+STATE_INTACT, STATE_DAMAGED, STATE_FREE = 0, 1, 2
+
+
+def automaton_state(sim) -> np.ndarray:
+    """Per-automaton bond state (int32): 0 intact (no broken pair), 1 damaged (some pair broken,
+    still linked to a neighbour), 2 free (no linked pair: detached, debris or contact-only)."""
+    a, p = sim.aut, sim.pairs
+    n = len(a)
+    lk = p.linked == 1
+    linked = np.bincount(p.pi[lk], minlength=n) + np.bincount(p.pj[lk], minlength=n)
+    brk = (p.linked == 0) & (p.ever_linked == 1)
+    broken = np.bincount(p.pi[brk], minlength=n) + np.bincount(p.pj[brk], minlength=n)
+    state = np.where(broken > 0, STATE_DAMAGED, STATE_INTACT).astype(np.int32)
+    state[linked == 0] = STATE_FREE
+    return state
+
+
+def xdmf_fields(sim) -> dict:
+    """The fields :class:`XDMFSeries` writes per automaton: ``automaton_fields`` with the stress
+    split into ``stress_xx``, ``stress_yy``, ``stress_xy`` (Pa), plus ``body``, ``state``
+    (:func:`automaton_state`) and ``radius`` = d / 2 (m)."""
+    f = automaton_fields(sim)
+    s = f.pop("stress")
+    f.update({"stress_xx": s[:, 0].copy(), "stress_yy": s[:, 1].copy(), "stress_xy": s[:, 2].copy(),
+              "body": np.asarray(sim.aut.body, np.int32), "state": automaton_state(sim),
+              "radius": 0.5 * sim.aut.size})
+    return f
+
+
+_XDMF_TYPES = {"f": ("Float", 8), "i": ("Int", 4), "u": ("UInt", 4)}
+
+
+def _hdf_item(h5name: str, dset: str, shape: tuple, kind: str, precision: int) -> str:
+    dims = " ".join(str(int(s)) for s in shape)
+    return (f'<DataItem Dimensions="{dims}" NumberType="{kind}" Precision="{precision}" Format="HDF">'
+            f"{h5name}:{dset}</DataItem>")
+
+
+class XDMFSeries:
+    """Automata frames as binary HDF5 (``name.h5``) + one XDMF 3 file (``name.xdmf``) for ParaView.
+
+    Every :meth:`write` appends a group ``/step_<k>`` (``position`` (n, 2) and one dataset per
+    field), flushes and closes the ``.h5`` file, then atomically rewrites the small ``.xdmf``
+    text: a Temporal collection of Uniform grids, Polyvertex topology (``/topology/<n>``,
+    written once per automaton count), XY geometry, node-centred attributes. Both files are
+    valid after each frame, so the series can be opened while the run goes on; nothing is held
+    in memory but the list of (time, step name, shapes). 2-component vectors are padded to 3 as
+    ParaView's glyphs expect; the point positions are also an attribute ``position`` (meshio's
+    ``TimeSeriesReader`` takes the points of the first grid only). ``fields(sim) -> dict`` chooses
+    the fields (default :func:`xdmf_fields`); float arrays are stored as float64 unless
+    ``single=True`` (float32), optionally compressed (``compression="gzip"``)."""
+
+    def __init__(self, directory, name: str = "mca", fields=None, single: bool = False,
+                 compression: str | None = None):
+        if not name or "/" in name:
+            raise ValueError(f"XDMFSeries: name must be a non-empty file stem without '/', got {name!r}")
+        self.dir = Path(directory)
+        self.name = name
+        self.h5_path = self.dir / f"{name}.h5"
+        self.xdmf_path = self.dir / f"{name}.xdmf"
+        self.fields = fields or xdmf_fields
+        self.single = bool(single)
+        self.compression = compression
+        self.frames: list[tuple[float, str, int, list[tuple[str, tuple, str, int]]]] = []
+        self._topologies: set[int] = set()
+        self.dir.mkdir(parents=True, exist_ok=True)
+        import h5py
+
+        with h5py.File(self.h5_path, "w"):
+            pass
+
+    def write(self, sim) -> int:
+        """Append the current frame of Simulation ``sim``; returns its index."""
+        return self.write_frame(sim.time, sim.aut.x, self.fields(sim))
+
+    def write_frame(self, time: float, x: np.ndarray, fields: dict) -> int:
+        """Append one frame: positions ``x`` (n, 2) and per-automaton ``fields`` (n,) or (n, c)."""
+        import h5py
+
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 2:
+            raise ValueError(f"XDMFSeries.write_frame: positions must have shape (n, 2), got {x.shape}")
+        n = len(x)
+        k = len(self.frames)
+        step = f"step_{k:05d}"
+        items = []
+        opts = {"compression": self.compression} if self.compression else {}
+        with h5py.File(self.h5_path, "a") as h5:
+            if n not in self._topologies:
+                h5.create_dataset(f"topology/{n}", data=np.arange(n, dtype=np.int32).reshape(n, 1), **opts)
+                self._topologies.add(n)
+            g = h5.create_group(step)
+            g.create_dataset("position", data=x.astype(np.float32) if self.single else x, **opts)
+            for fname, val in fields.items():
+                val = np.asarray(val)
+                if val.shape[:1] != (n,) or val.ndim > 2:
+                    raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has shape {val.shape}, "
+                                     f"expected ({n},) or ({n}, c) for {n} automata")
+                if val.ndim == 2 and val.shape[1] == 2:
+                    val = np.column_stack([val, np.zeros(n, val.dtype)])
+                if val.dtype.kind == "b":
+                    val = val.astype(np.int8)
+                if val.dtype.kind == "f":
+                    val = val.astype(np.float32 if self.single else np.float64, copy=False)
+                elif val.dtype.kind in "iu" and val.dtype.itemsize > 4:
+                    val = val.astype(np.int32)
+                if val.dtype.kind not in _XDMF_TYPES:
+                    raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has dtype {val.dtype}; "
+                                     "numbers only (float, int, bool)")
+                g.create_dataset(fname, data=val, **opts)
+                items.append((fname, val.shape, _XDMF_TYPES[val.dtype.kind][0], val.dtype.itemsize))
+            h5.flush()
+        self.frames.append((float(time), step, n, items))
+        self._write_xdmf()
+        return k
+
+    def _write_xdmf(self) -> None:
+        h5name = self.h5_path.name
+        fprec = 4 if self.single else 8
+        grids = []
+        for time, step, n, items in self.frames:
+            rows = [f'<Grid Name="{step}" GridType="Uniform">', f'<Time Value="{time:.17g}"/>',
+                    f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">',
+                    _hdf_item(h5name, f"/topology/{n}", (n, 1), "Int", 4), "</Topology>",
+                    '<Geometry GeometryType="XY">', _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec),
+                    "</Geometry>",
+                    '<Attribute Name="position" AttributeType="Matrix" Center="Node">',
+                    _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec), "</Attribute>"]
+            for fname, shape, kind, prec in items:
+                atype = "Scalar" if len(shape) == 1 else ("Vector" if shape[1] == 3 else "Matrix")
+                rows += [f'<Attribute Name="{fname}" AttributeType="{atype}" Center="Node">',
+                         _hdf_item(h5name, f"/{step}/{fname}", shape, kind, prec), "</Attribute>"]
+            rows.append("</Grid>")
+            grids.append("\n".join(rows))
+        text = ('<?xml version="1.0"?>\n<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">\n'
+                f'<Domain>\n<Grid Name="{self.name}" GridType="Collection" CollectionType="Temporal">\n'
+                + "\n".join(grids) + "\n</Grid>\n</Domain>\n</Xdmf>\n")
+        tmp = self.xdmf_path.with_name(self.xdmf_path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, self.xdmf_path)
 
 
 def snapshot_png(path, sim, field: str = "stress_intensity", title: str | None = None, dpi=120):
