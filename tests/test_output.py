@@ -1,0 +1,135 @@
+"""Binary automata output (discrete.output.XDMFSeries, docs/OUTPUT.md): HDF5 values against the
+simulation's arrays, the XDMF text against the HDF5 file after every frame, meshio's reader."""
+from xml.etree import ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+
+from discrete import packing as P
+from discrete.materials import Material
+from discrete.output import (STATE_DAMAGED, STATE_FREE, STATE_INTACT, VTKSeries, XDMFSeries,
+                             automaton_state)
+from discrete.simulation import Simulation
+
+
+def _sim():
+    pk = P.box(12e-3, 8e-3, 1e-3)
+    sim = Simulation(pk, [Material(name="steel", density=7800.0, young=200e9, poisson=0.3)])
+    sim.aut.v[:] = np.random.default_rng(3).normal(0.0, 0.5, sim.aut.v.shape)
+    sim.aut.body[len(sim.aut) // 2:] = 1
+    return sim
+
+
+def _cut_free(sim, i: int) -> np.ndarray:
+    """Break every pair of automaton i; returns its former neighbours."""
+    p = sim.pairs
+    mine = (p.pi == i) | (p.pj == i)
+    assert np.all(p.linked[mine] == 1)
+    p.linked[mine] = 0
+    p.ever_linked[mine] = 1
+    return np.unique(np.concatenate([p.pj[mine & (p.pi == i)], p.pi[mine & (p.pj == i)]]))
+
+
+def _check_xdmf(xdmf_path, h5_path, n_frames: int) -> list[float]:
+    root = ET.parse(xdmf_path).getroot()
+    assert root.tag == "Xdmf" and root.get("Version") == "3.0"
+    coll = root.find("Domain/Grid")
+    assert coll.get("GridType") == "Collection" and coll.get("CollectionType") == "Temporal"
+    grids = coll.findall("Grid")
+    assert len(grids) == n_frames
+    times = []
+    with h5py.File(h5_path, "r") as h5:
+        for g in grids:
+            times.append(float(g.find("Time").get("Value")))
+            topo = g.find("Topology")
+            assert topo.get("TopologyType") == "Polyvertex"
+            items = g.findall(".//DataItem")
+            assert len(items) >= 10
+            for item in items:
+                fname, dset = item.text.split(":")
+                assert fname == h5_path.name
+                dims = tuple(int(s) for s in item.get("Dimensions").split())
+                assert h5[dset].shape == dims, dset
+                kind = {"f": "Float", "i": "Int", "u": "UInt"}[h5[dset].dtype.kind]
+                assert item.get("NumberType") == kind and int(item.get("Precision")) == h5[dset].dtype.itemsize
+            n = int(topo.get("NumberOfElements"))
+            assert h5[topo.find("DataItem").text.split(":")[1]][:, 0].tolist() == list(range(n))
+    return times
+
+
+def test_state_from_bonds():
+    sim = _sim()
+    neighbours = _cut_free(sim, 7)
+    state = automaton_state(sim)
+    assert state[7] == STATE_FREE
+    assert np.all(state[neighbours] == STATE_DAMAGED)
+    rest = np.setdiff1d(np.arange(len(sim.aut)), np.concatenate([[7], neighbours]))
+    assert np.all(state[rest] == STATE_INTACT)
+
+
+def test_hdf5_values_equal_simulation_arrays(tmp_path):
+    sim = _sim()
+    series = XDMFSeries(tmp_path, "mca")
+    snapshots = []
+    for k in range(3):
+        sim.run(4)
+        if k == 1:
+            _cut_free(sim, 5)
+        series.write(sim)
+        snapshots.append({"x": sim.aut.x.copy(), "v": sim.aut.v.copy(), "u": sim.displacement(),
+                          "stress": sim.automaton_stress().copy(), "sint": sim.aut.stress_intensity.copy(),
+                          "r": 0.5 * sim.aut.size, "body": sim.aut.body.copy(), "state": automaton_state(sim),
+                          "t": sim.time})
+        assert _check_xdmf(series.xdmf_path, series.h5_path, k + 1) == [s["t"] for s in snapshots]
+    with h5py.File(series.h5_path, "r") as h5:
+        for k, s in enumerate(snapshots):
+            g = h5[f"step_{k:05d}"]
+            assert np.array_equal(g["position"][:], s["x"])
+            assert np.array_equal(g["velocity"][:, :2], s["v"]) and not g["velocity"][:, 2].any()
+            assert np.array_equal(g["displacement"][:, :2], s["u"])
+            for c, name in enumerate(("stress_xx", "stress_yy", "stress_xy")):
+                assert np.array_equal(g[name][:], s["stress"][:, c])
+            assert np.array_equal(g["stress_intensity"][:], s["sint"])
+            assert np.array_equal(g["radius"][:], s["r"])
+            assert np.array_equal(g["body"][:], s["body"])
+            assert np.array_equal(g["state"][:], s["state"])
+        assert h5["step_00000/state"][5] == STATE_INTACT and h5["step_00001/state"][5] == STATE_FREE
+    assert len(np.unique(snapshots[2]["body"])) == 2 and np.abs(snapshots[2]["stress"]).max() > 0
+
+
+def test_meshio_reads_the_series(tmp_path):
+    meshio = pytest.importorskip("meshio")
+    sim = _sim()
+    series = XDMFSeries(tmp_path, "mca", single=True, compression="gzip")
+    for _ in range(2):
+        sim.run(3)
+        series.write(sim)
+    with meshio.xdmf.TimeSeriesReader(series.xdmf_path) as reader:
+        points, cells = reader.read_points_cells()
+        assert cells[0].type == "vertex" and len(cells[0].data) == len(sim.aut)
+        assert reader.num_steps == 2
+        t, point_data, _ = reader.read_data(1)
+    assert t == pytest.approx(sim.time, rel=1e-15)
+    assert np.array_equal(point_data["position"], sim.aut.x.astype(np.float32))
+    assert np.array_equal(point_data["velocity"][:, :2], sim.aut.v.astype(np.float32))
+    assert points.dtype == np.float32 and points.shape == (len(sim.aut), 2)
+
+
+def test_bad_field_named(tmp_path):
+    series = XDMFSeries(tmp_path)
+    with pytest.raises(ValueError, match="'damage'.*expected \\(4,\\)"):
+        series.write_frame(0.0, np.zeros((4, 2)), {"damage": np.zeros(3)})
+    with pytest.raises(ValueError, match="shape \\(n, 2\\)"):
+        series.write_frame(0.0, np.zeros((4, 3)), {})
+
+
+def test_vtk_series_still_written(tmp_path):
+    sim = _sim()
+    vtk = VTKSeries(tmp_path, "mca")
+    vtk.write(sim)
+    vtk.write(sim)
+    pvd = ET.parse(tmp_path / "mca.pvd").getroot()
+    assert [d.get("file") for d in pvd.iter("DataSet")] == ["mca_00000.vtu", "mca_00001.vtu"]
+    piece = ET.parse(tmp_path / "mca_00001.vtu").getroot().find(".//Piece")
+    assert int(piece.get("NumberOfPoints")) == len(sim.aut)
