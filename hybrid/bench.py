@@ -4,7 +4,8 @@
 (>= 50k automata); ``coupling_overhead_fraction`` = (coupled step - FE step - MCA step) /
 coupled step, the FE and MCA steps timed alone on the same objects in the same run
 (three interleaved repetitions, the fastest of each kept). ``subcycling_*``: sub-cycling
-against the common step; ``sliding_*``: two bodies in sliding contact (:func:`sliding_contact`).
+against the common step; ``sliding_*``: two bodies in sliding contact (:func:`sliding_contact`);
+``output_*`` (``--only output``): binary automata frame against the ASCII VTU writer (:func:`output`).
 """
 from __future__ import annotations
 
@@ -138,3 +139,60 @@ def sliding_contact(quick: bool = False, speed: float = 20.0, repeats: int = 3) 
             "sliding_contact_search_share_median": statistics.median(shares),
             "sliding_contact_search_share_range": [min(shares), max(shares)],
             "sliding_rebuilds_per_run": rebuilds}
+
+
+def output(quick: bool = False, repeats: int = 3) -> dict:
+    """One automata frame written by ``discrete.output.XDMFSeries`` (HDF5 + XDMF) against the ASCII
+    VTU writer it replaces (``write_vtu``, as ``VTKSeries``), on the 200k-automata block of
+    ``discrete.bench`` (20k with ``quick``): writer wall time per frame with the fields computed
+    once (``automaton_fields`` / ``xdmf_fields``, timed apart), bytes per frame (the .vtu file;
+    the .h5 growth plus the rewritten .xdmf), ``repeats`` interleaved repetitions, the ratio
+    ASCII / binary of each repetition (median and range); ``output_binary32_*`` the same with
+    ``XDMFSeries(single=True)`` (float32). Rank 0 only."""
+    import os
+    import statistics
+    import tempfile
+    from pathlib import Path
+
+    from discrete.bench import build_problem
+    from discrete.output import XDMFSeries, automaton_fields, write_vtu, xdmf_fields
+    comm = MPI.COMM_WORLD
+    result = None
+    if comm.rank == 0:
+        sim = build_problem(20_000 if quick else 200_000)
+        sim.run(3)
+        t0 = time.perf_counter()
+        fields = automaton_fields(sim)
+        t_fields = time.perf_counter() - t0
+        bin_fields = xdmf_fields(sim)
+        times = {"ascii": [], "binary": [], "binary32": []}
+        sizes = {"ascii": [], "binary": [], "binary32": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            series = {"binary": XDMFSeries(tmp, "mca"), "binary32": XDMFSeries(tmp, "mca32", single=True)}
+            for k in range(repeats):
+                vtu = Path(tmp) / f"mca_{k:05d}.vtu"
+                t0 = time.perf_counter()
+                write_vtu(vtu, sim.aut.x, fields, sim.aut.size)
+                times["ascii"].append(time.perf_counter() - t0)
+                sizes["ascii"].append(vtu.stat().st_size)
+                for key, ser in series.items():
+                    h5_before = ser.h5_path.stat().st_size
+                    t0 = time.perf_counter()
+                    ser.write_frame(sim.time, sim.aut.x, bin_fields)
+                    times[key].append(time.perf_counter() - t0)
+                    sizes[key].append(ser.h5_path.stat().st_size - h5_before + os.path.getsize(ser.xdmf_path))
+        result = {"output_automata": len(sim.aut), "output_repeats": repeats, "output_fields_s": t_fields,
+                  "output_ascii_frame_s_median": statistics.median(times["ascii"]),
+                  "output_ascii_frame_s_range": [min(times["ascii"]), max(times["ascii"])],
+                  "output_ascii_bytes_per_frame": statistics.median(sizes["ascii"])}
+        for key in ("binary", "binary32"):
+            ratios = [a / b for a, b in zip(times["ascii"], times[key])]
+            byte_ratios = [a / b for a, b in zip(sizes["ascii"], sizes[key])]
+            result.update({f"output_{key}_frame_s_median": statistics.median(times[key]),
+                           f"output_{key}_frame_s_range": [min(times[key]), max(times[key])],
+                           f"output_{key}_time_ratio_median": statistics.median(ratios),
+                           f"output_{key}_time_ratio_range": [min(ratios), max(ratios)],
+                           f"output_{key}_bytes_per_frame": statistics.median(sizes[key]),
+                           f"output_{key}_bytes_ratio_median": statistics.median(byte_ratios),
+                           f"output_{key}_bytes_ratio_range": [min(byte_ratios), max(byte_ratios)]})
+    return comm.bcast(result, root=0)

@@ -18,7 +18,7 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "hybrid.subcycling_cases", "hybrid.contact_cases", "hybrid.sliding",
                 "discrete.cattaneo", "discrete.rate_state_verification", "hybrid.rough_sliding",
                 "discrete.rough_verification")
-BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench"}
+BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output"}
 
 
 def _rank() -> int:
@@ -89,11 +89,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     results: dict = {}
     for key in which:
         try:
-            module = importlib.import_module(BENCH_MODULES[key])
+            module = importlib.import_module(BENCH_MODULES[key].partition(":")[0])
         except ModuleNotFoundError as err:
             results[key] = {"skipped": f"module not available: {err.name}"}
             continue
-        results.update(module.run(quick=args.quick))
+        results.update(getattr(module, BENCH_MODULES[key].partition(":")[2] or "run")(quick=args.quick))
     if _rank() == 0:
         print(json.dumps(results, indent=2, default=float))
         if args.json:
