@@ -1,8 +1,15 @@
 """Every DOLFINx call whose spelling differs between DOLFINx 0.5 (Debian 12) and 0.9+.
 
 The rest of the project imports these helpers instead of calling version-specific API.
+Importing it also quiets the FFCx/DOLFINx JIT build log (:func:`quiet_jit`, docs/OUTPUT.md):
+``HYBRID_VERBOSE=1`` in the environment shows it again.
 """
 from __future__ import annotations
+
+import contextlib
+import functools
+import logging
+import os
 
 import numpy as np
 import dolfinx
@@ -144,5 +151,54 @@ def xdmf_file(comm, path: str, mode: str = "w"):
     from dolfinx.io import XDMFFile
     return XDMFFile(comm, str(path), mode)
 
+
+def verbose() -> bool:
+    """True when the environment asks for the JIT build log: ``HYBRID_VERBOSE`` set to 1/true/yes/on."""
+    return os.environ.get("HYBRID_VERBOSE", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+class _BelowWarning(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.WARNING
+
+
+@contextlib.contextmanager
+def jit_log_scope():
+    """Scope of one JIT compile: records below WARNING logged on the root logger itself (cffi's
+    distutils log: "running build_ext", the gcc command lines) are dropped, and the root logger's
+    level, which that log raises to INFO, is restored afterwards. Named loggers (the user's,
+    ``ffcx``) and warnings are untouched. With ``HYBRID_VERBOSE=1`` nothing is changed."""
+    if verbose():
+        yield
+        return
+    root = logging.getLogger()
+    level, filt = root.level, _BelowWarning()
+    root.addFilter(filt)
+    try:
+        yield
+    finally:
+        root.removeFilter(filt)
+        root.setLevel(level)
+
+
+def quiet_jit() -> None:
+    """Run every ``dolfinx.jit.ffcx_jit`` call (forms, elements, expressions) inside
+    :func:`jit_log_scope`; idempotent."""
+    import dolfinx.jit as jit
+
+    if getattr(jit.ffcx_jit, "hybrid_quiet", False):
+        return
+    original = jit.ffcx_jit
+
+    @functools.wraps(original)
+    def ffcx_jit(*args, **kwargs):
+        with jit_log_scope():
+            return original(*args, **kwargs)
+
+    ffcx_jit.hybrid_quiet = True
+    jit.ffcx_jit = ffcx_jit
+
+
+quiet_jit()
 
 __all__ = [name for name in dir() if not name.startswith("_")] + ["ufl"]

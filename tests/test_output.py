@@ -133,3 +133,49 @@ def test_vtk_series_still_written(tmp_path):
     assert [d.get("file") for d in pvd.iter("DataSet")] == ["mca_00000.vtu", "mca_00001.vtu"]
     piece = ET.parse(tmp_path / "mca_00001.vtu").getroot().find(".//Piece")
     assert int(piece.get("NumberOfPoints")) == len(sim.aut)
+
+
+JIT_SCRIPT = """
+import logging
+from mpi4py import MPI
+import dolfinx.mesh, ufl
+from continuum import compat
+mine = logging.getLogger("user.study")
+mine.setLevel(logging.INFO)
+level = logging.getLogger().level
+mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, 2, 2)
+V = compat.vector_space(mesh)
+w = ufl.TestFunction(V)
+compat.compile_form(ufl.inner(ufl.as_vector((1.0, 2.0)), w) * ufl.dx)
+mine.info("user message after the compile")
+print("root level before/after:", level, logging.getLogger().level, flush=True)
+"""
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_jit_build_log_hidden_unless_verbose(tmp_path, verbose):
+    """A first JIT compile (fresh FFCx/DOLFINx cache: $XDG_CACHE_HOME/fenics) prints no
+    ``INFO:root`` lines, keeps the root logger's level and the user's own logger; with
+    ``HYBRID_VERBOSE=1`` the build log (gcc command lines) is shown."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache"), "PYTHONPATH": str(root)}
+    env.pop("HYBRID_VERBOSE", None)
+    if verbose:
+        env["HYBRID_VERBOSE"] = "1"
+    out = subprocess.run([sys.executable, "-c", JIT_SCRIPT], env=env, cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert any((tmp_path / "cache" / "fenics").glob("*.c")), "no JIT compile happened"
+    log = out.stdout + out.stderr
+    info_root = [line for line in log.splitlines() if line.startswith("INFO:root")]
+    assert "INFO:user.study:user message after the compile" in log
+    if verbose:
+        assert len(info_root) >= 4 and any("gcc" in line or "cc " in line for line in info_root)
+    else:
+        assert info_root == [], info_root
+        assert "root level before/after: 30 30" in log
