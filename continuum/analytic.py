@@ -1,4 +1,4 @@
-"""Semi-analytic surface seismograms of 2D Lamb's problem (plane strain), DESIGN.md section 8.
+"""Semi-analytic surface seismograms of 2D Lamb's problem (plane strain), docs/DESIGN.md section 8.
 
 Elastic half-space z > 0 (z into the solid), free surface z = 0, vertical line load
 P(t) = amplitude * s(t) per unit thickness at x = 0, positive along +z (pushing into the
@@ -55,7 +55,7 @@ def _check_speeds(c_p: float, c_s: float) -> None:
 
 def rayleigh_speed(c_p: float, c_s: float) -> float:
     """Rayleigh speed c_R: root x = (c_R/c_s)^2 in (0, 1) of
-    (2 - x)^2 = 4 sqrt(1 - x c_s^2/c_p^2) sqrt(1 - x)  (DESIGN.md section 8)."""
+    (2 - x)^2 = 4 sqrt(1 - x c_s^2/c_p^2) sqrt(1 - x)  (docs/DESIGN.md section 8)."""
     _check_speeds(c_p, c_s)
     g = (c_s / c_p) ** 2
 
@@ -221,7 +221,7 @@ def lamb_surface_displacement(
     length: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Surface displacement (u_x, u_z), each of shape (len(x), len(t)), by the discrete
-    wavenumber method (DESIGN.md section 8).
+    wavenumber method (docs/DESIGN.md section 8).
 
     P(t) = amplitude * s(t) with s = ``ricker`` or ``smooth_step`` (f0, t0).  With k_n = 2 pi n / L,
     w_m = 2 pi m / T_p - i eps and the kernel K of ``lamb_surface_kernel``:

@@ -1,4 +1,4 @@
-"""Numba kernels of the explicit plane-strain solver over flat arrays (DESIGN.md 3).
+"""Numba kernels of the explicit plane-strain solver over flat arrays (docs/DESIGN.md 3).
 
 The cell loops serve P1 triangles and Q1 quadrilaterals alike: ``grad[c, a]`` is the exact
 (P1) or mean (Q1, one-point) shape-function gradient, see continuum/THEORY.md.
@@ -73,7 +73,7 @@ def pressure_deviator(stress, c):
 
 @jit
 def scatter_stress(force, cell_nodes, grad, c, area, sxx, syy, sxy):
-    """force_a -= A_c sigma_c . grad N_a (seed eq. 1.26 for one cell; continuum/THEORY.md eq. T4)."""
+    """force_a -= A_c sigma_c . grad N_a (docs/METHOD.md eq. (1.26) for one cell; continuum/THEORY.md eq. T4)."""
     for a in range(3):
         n = cell_nodes[c, a]
         gx = grad[c, a, 0]
@@ -84,7 +84,7 @@ def scatter_stress(force, cell_nodes, grad, c, area, sxx, syy, sxy):
 
 @jit
 def stress_forces(stress, cell_nodes, grad, area, force):
-    """force = -sum_c A_c sigma_c . grad N_a for a given cellwise stress (seed eq. 1.26, THEORY.md T4)."""
+    """force = -sum_c A_c sigma_c . grad N_a for a given cellwise stress (docs/METHOD.md eq. (1.26), THEORY.md T4)."""
     force[:] = 0.0
     for c in range(cell_nodes.shape[0]):
         sxx, syy, sxy = stress[c, 0], stress[c, 1], stress[c, 3]
@@ -114,7 +114,7 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
     """Linear elastic fast path: stress = C : eps(u); force = -f_int = -sum_c A_c sigma_c grad N_a.
 
     This is the residual of ``inner(sigma, grad(w)) dx`` for P1 (constant sigma per cell),
-    i.e. the Wilkins nodal force sum of seed eq. 1.26. Returns False if a value is non-finite.
+    i.e. the Wilkins nodal force sum of docs/METHOD.md eq. (1.26). Returns False if a value is non-finite.
     """
     force[:] = 0.0
     ok = True
@@ -130,7 +130,7 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
 @inline
 def wilkins_cell(stress, eps_p, plastic_work, viscous_work, c, lxx, lxy, lyx, lyy, dt, A, lam, mu, rho, c_p,
                  yield0, hardening, c_quad, c_lin):
-    """One cell of the Wilkins update (seed eqs. 1.21-1.25) from its velocity gradient L; returns
+    """One cell of the Wilkins update (docs/METHOD.md eqs. (1.21)-(1.25)) from its velocity gradient L; returns
     (s_xx - q, s_yy - q, s_xy), the stress the nodal forces use (q: artificial viscosity)."""
     K = lam + 2.0 * mu / 3.0
     trd = lxx + lyy
@@ -174,7 +174,7 @@ def wilkins_cell(stress, eps_p, plastic_work, viscous_work, c, lxx, lxy, lyx, ly
 def wilkins_update(v, dt, cell_nodes, grad, area, lam, mu, rho, c_p, yield0, hardening,
                    c_quad, c_lin, stress, eps_p, plastic_work, viscous_work, force, assemble,
                    grad_force, area_force):
-    """Wilkins hypoelastic-plastic stress update per cell and nodal forces (DESIGN.md 3).
+    """Wilkins hypoelastic-plastic stress update per cell and nodal forces (docs/DESIGN.md 3).
 
     L = grad v; D = sym L, W = skew L; p -= K tr(D) dt;
     s += 2G (D - tr(D)/3 I) dt + (W s - s W) dt (Jaumann); von Mises radial return with
@@ -226,7 +226,7 @@ def drift(u, v, dt):
 
 @jit
 def dashpot_kick(v, v_old, force, mass, damping, nodes, n_owned, dt):
-    """Lysmer-Kuhlemeyer dashpots, central in time (DESIGN.md 3):
+    """Lysmer-Kuhlemeyer dashpots, central in time (docs/DESIGN.md 3):
     (M/dt + C/2) v^{n+1/2} = (M/dt - C/2) v^{n-1/2} + f^n for each 2x2 nodal C.
     Returns the energy absorbed by the first n_owned nodes, dt vbar . C vbar, split into the
     halves dt/2 vbar . C v^{n-1/2} and dt/2 vbar . C v^{n+1/2} (the energy ledger at t_n takes the first)."""

@@ -79,7 +79,7 @@ class WilkinsPlastic(LinearElastic):
 
 @dataclass(frozen=True)
 class ArtificialViscosity:
-    """Von Neumann-Richtmyer + linear bulk viscosity in compression (DESIGN.md 3):
+    """Von Neumann-Richtmyer + linear bulk viscosity in compression (docs/DESIGN.md 3):
     q = rho (c_quad^2 A (dV/V/dt)^2 + c_lin c_p sqrt(A) |dV/V/dt|)."""
 
     c_quad: float = 2.0

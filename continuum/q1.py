@@ -54,7 +54,7 @@ def q1_geometry(cell_nodes, node_xy):
 
 @jit
 def quarter_mass(cell_nodes, area, rho, mass):
-    """Wilkins nodal mass phi_O = (1/4) sum_k rho A_k (seed, below fig. 1.8; THEORY.md T5), both components."""
+    """Wilkins nodal mass phi_O = (1/4) sum_k rho A_k (docs/METHOD.md, below fig. 1.8; THEORY.md T5), both components."""
     mass[:] = 0.0
     for c in range(cell_nodes.shape[0]):
         m = 0.25 * rho * area[c]
@@ -116,7 +116,7 @@ def cell_gradient4(x, cell_nodes, grad, c):
 
 @jit
 def scatter4(force, cell_nodes, grad, gamma, c, area, sxx, syy, sxy, qx, qy):
-    """force_a -= A sigma . b_a + Q gamma_a: mean-stress force (T4, seed eq. 1.26) plus hourglass force (T8)."""
+    """force_a -= A sigma . b_a + Q gamma_a: mean-stress force (T4, docs/METHOD.md eq. (1.26)) plus hourglass force (T8)."""
     for a in range(4):
         n = cell_nodes[c, a]
         gx = grad[c, a, 0]
@@ -160,7 +160,7 @@ def q1_elastic_forces(u, cell_nodes, grad, area, gamma, kappa, lam, mu, stress, 
 def q1_wilkins_update(v, dt, cell_nodes, grad, area, gamma, kappa, lam, mu, rho, c_p, yield0, hardening,
                       c_quad, c_lin, stress, eps_p, plastic_work, viscous_work, hg, force,
                       grad_force, area_force, gamma_force):
-    """Wilkins update (seed eqs. 1.21-1.25) on the mean velocity gradient of each Q1 cell, the
+    """Wilkins update (docs/METHOD.md eqs. (1.21)-(1.25)) on the mean velocity gradient of each Q1 cell, the
     incremental hourglass force Q += kappa q(v) dt (T9) and the nodal forces (T4, T8). Rates use
     ``grad``/``area``/``gamma``, forces the ``*_force`` arrays (same arrays for small strain)."""
     force[:] = 0.0

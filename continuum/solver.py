@@ -2,7 +2,7 @@
 
 Vector P1 on triangles (lumped row-sum mass) or the Wilkins Q1 element on quadrilaterals
 (mean-strain one-point integration, quarter-share mass, stiffness hourglass control,
-continuum/THEORY.md), central-difference leapfrog (DESIGN.md 3):
+continuum/THEORY.md), central-difference leapfrog (docs/DESIGN.md 3):
 ``v^{n+1/2} = v^{n-1/2} + dt M^{-1} (f_ext - f_int)``, ``u^{n+1} = u^n + dt v^{n+1/2}``,
 with ``f_int`` the residual of ``inner(sigma, grad(w)) dx`` for a cellwise stress, evaluated
 by :mod:`continuum.kernels` over the owned cells and ghost-accumulated through DOLFINx.
@@ -491,7 +491,7 @@ class ExplicitSolid:
 
     def stress_force(self, stress: np.ndarray) -> np.ndarray:
         """Nodal force -sum_c A_c sigma_c . grad N_a of a cellwise stress (n_owned_cells, 4), ghosts
-        accumulated: the seed's eq. 1.26 node force (THEORY.md T4); no hourglass part."""
+        accumulated: the docs/METHOD.md eq. (1.26) node force (THEORY.md T4); no hourglass part."""
         f = compat.dolfinx.fem.Function(self.V)
         kernels.stress_forces(np.ascontiguousarray(stress, dtype=float), self.cell_nodes, self.grad, self.area,
                               f.x.array)
@@ -575,7 +575,7 @@ class ExplicitSolid:
 
     # time stepping -----------------------------------------------------------------------
     def step(self, record_energy: bool = False, after_drift=None) -> None:
-        """One leapfrog step t_n -> t_{n+1} (DESIGN.md 3); energy ledger row at t_n if asked.
+        """One leapfrog step t_n -> t_{n+1} (docs/DESIGN.md 3); energy ledger row at t_n if asked.
         f^n = internal (ghost-accumulated) + whatever the caller added to ``force`` + external loads +
         SpringDrive forces, then summed over each periodic class (THEORY.md 7) before the velocity update.
         ``after_drift(u, v)`` may overwrite nodal values before the forces of t_{n+1} (coupling); periodic

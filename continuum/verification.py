@@ -1,4 +1,4 @@
-"""Verification cases of the continuum solver (DESIGN.md 6); each returns a JSON-able report."""
+"""Verification cases of the continuum solver (docs/DESIGN.md 6); each returns a JSON-able report."""
 from __future__ import annotations
 
 import math

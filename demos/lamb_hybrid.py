@@ -1,4 +1,4 @@
-"""Lamb's problem across the FE / MCA interface (seed fig. 1.11), end to end.
+"""Lamb's problem across the FE / MCA interface (docs/METHOD.md fig. 1.11), end to end.
 
 A vertical Ricker line load at the surface; FE continuum on the left (x < 0), movable
 cellular automata on the right (x > 0), glued along the zig-zag column of automata through

@@ -1,4 +1,4 @@
-"""Numba kernels of the MCA pair interaction (DESIGN.md section 4, seed eqs 1.2-1.16).
+"""Numba kernels of the MCA pair interaction (docs/DESIGN.md section 4, docs/METHOD.md eqs. (1.2)-(1.16)).
 
 Conventions (2D, unit thickness, tension positive): pair k joins automata i = pi[k] and
 j = pj[k]; ``n`` points from i to j, ``t = (-n_y, n_x)``. The overlap is

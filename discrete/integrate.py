@@ -1,4 +1,4 @@
-"""Leapfrog (central difference) integration, walls and the stable step (DESIGN.md sections 3-4).
+"""Leapfrog (central difference) integration, walls and the stable step (docs/DESIGN.md sections 3-4).
 
 ``v^{n+1/2} = v^{n-1/2} + dt F^n / m``, ``x^{n+1} = x^n + dt v^{n+1/2}``; the same for the
 rotation with the moment of inertia. The kinetic energy at step n is the leapfrog one,

@@ -36,7 +36,7 @@ class Material:
     """Parameters of one automaton material (SI units, plane strain, unit thickness).
 
     density: kg/m^3; young: Pa; poisson: 3D Poisson ratio in [0, 0.5).
-    response: one of fig. 1.6 of the seed: ``elastic``, ``elastic-degradation``,
+    response: one of docs/METHOD.md fig. 1.6: ``elastic``, ``elastic-degradation``,
     ``elastic-plastic``, ``plastic-degradation``.
     yield_stress, hardening: von Mises yield of the automaton's stress intensity and the
     linear hardening modulus (Pa) d sigma_y / d eps_p.
@@ -145,7 +145,7 @@ class Material:
 
 
 def rayleigh_speed(c_p: float, c_s: float) -> float:
-    """Root x = (c_R/c_s)^2 in (0, 1) of (2 - x)^2 = 4 sqrt(1 - x c_s^2/c_p^2) sqrt(1 - x) (DESIGN.md 8)."""
+    """Root x = (c_R/c_s)^2 in (0, 1) of (2 - x)^2 = 4 sqrt(1 - x c_s^2/c_p^2) sqrt(1 - x) (docs/DESIGN.md 8)."""
     k2 = (c_s / c_p) ** 2
 
     def f(x):

@@ -2,7 +2,7 @@
 
 2D, unit thickness. Per automaton of size d the packing defines the cell area (the Voronoi
 cell: ``sqrt(3)/2 d^2`` hexagonal, ``d^2`` square) and the contact width
-(``S = d / sqrt(3)`` hexagonal, ``S = d`` square); DESIGN.md section 4.
+(``S = d / sqrt(3)`` hexagonal, ``S = d`` square); docs/DESIGN.md section 4.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Verification cases of the MCA engine (DESIGN.md section 6), run by ``python -m hybrid verify``.
+"""Verification cases of the MCA engine (docs/DESIGN.md section 6), run by ``python -m hybrid verify``.
 
 Every case returns ``{"case", "passed", "params", "metrics", "tolerances"}`` with plain
 JSON numbers; with ``out`` it also writes pictures / ``.npz`` there.

@@ -1,9 +1,9 @@
-"""The second interface approach: FE interface nodes carry automata (DESIGN.md 5, seed 1.3).
+"""The second interface approach: FE interface nodes carry automata (docs/DESIGN.md 5, docs/METHOD.md section 1.3).
 
 Every FE node of the interface group carries one *node-automaton*. Automata between two
 interface nodes (mesh step = k automaton sizes) follow the facet's linear interpolation of
 the nodes, ``x_a = sum_j P_aj x_j``, and their MCA forces go back with the same weights,
-``F_j = sum_a P_aj F_a`` (virtual work). One coupled step (seed, algorithm steps 1-5):
+``F_j = sum_a P_aj F_a`` (virtual work). One coupled step (docs/METHOD.md section 1.3, algorithm steps 1-5):
 
 1. the FE solid holds its internal force at t_n (stress of step n);
 2. the positions x^n and velocities v^{n-1/2} of the interface nodes go to the MCA;

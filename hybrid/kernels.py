@@ -8,7 +8,7 @@ jit = numba.njit(cache=True, nogil=True)
 
 @jit
 def spin_partial(v, cell_nodes, grad, slots, weight, out):
-    """out[slot] += w_c omega_c, omega_c = (1/2) sum_a (dN_a/dx v_a,y - dN_a/dy v_a,x) (DESIGN.md 5)."""
+    """out[slot] += w_c omega_c, omega_c = (1/2) sum_a (dN_a/dx v_a,y - dN_a/dy v_a,x) (docs/DESIGN.md 5)."""
     for k in range(cell_nodes.shape[0]):
         w = 0.0
         for a in range(cell_nodes.shape[1]):

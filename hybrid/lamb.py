@@ -1,4 +1,4 @@
-"""Lamb's problem across the FE / MCA interface (seed fig. 1.11).
+"""Lamb's problem across the FE / MCA interface (docs/METHOD.md fig. 1.11).
 
 A vertical Ricker line load at the surface point (0, 0) of a half-space y < 0. The FE
 continuum fills x < 0, the MCA packing (hexagonal, rows along the free surface) x > 0. The
@@ -61,7 +61,7 @@ def zigzag(setup: LambSetup) -> np.ndarray:
 def fe_mesh(setup: LambSetup, comm: MPI.Comm = MPI.COMM_WORLD, cell: str = "triangle"):
     """FE half x < zig-zag: groups ``interface`` (the zig-zag), ``top``, ``left``, ``bottom``;
     P1 triangles of size d, or (``cell="quadrilateral"``) the transfinite quadrilateral grid with
-    one cell row per automaton row (meshes.builders.zigzag_block: the seed's grid, its lines
+    one cell row per automaton row (meshes.builders.zigzag_block: the grid of docs/METHOD.md fig. 1.8, its lines
     blending from the straight left side to the zig-zag)."""
     zz = zigzag(setup)
     if cell == "quadrilateral":
@@ -129,7 +129,7 @@ def run(per_wavelength: int, offsets_in_wavelengths: list[float], mat: LinearEla
 
 def evaluate(res: dict, mat: LinearElastic = ROCK) -> tuple[dict, dict]:
     """Symmetry of the two sides, P / Rayleigh speeds per side (continuum.verification.lamb_picks)
-    and the relative L2 misfit of each side against the analytic solution (DESIGN.md 8)."""
+    and the relative L2 misfit of each side against the analytic solution (docs/DESIGN.md 8)."""
     from continuum import analysis
     from continuum.analytic import lamb_surface_displacement, rayleigh_speed
     from continuum.verification import lamb_picks

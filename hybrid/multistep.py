@@ -124,7 +124,7 @@ def build_band(solid, interface_nodes: np.ndarray, node_slots: np.ndarray, n_slo
     """The band (interface nodes and ``layers`` >= 0 cell layers around them), its ring, numbering,
     masses, held components, stiffness and spin matrix, identical on every rank count.
 
-    ``spin_weight`` = (cells, slots, weight) of the area-averaged node-automaton spin (DESIGN.md 5)
+    ``spin_weight`` = (cells, slots, weight) of the area-averaged node-automaton spin (docs/DESIGN.md 5)
     or None without rotation."""
     if not (isinstance(layers, int) and layers >= 0):
         raise SubcyclingError(f"band layers must be an integer >= 0, got {layers!r}")

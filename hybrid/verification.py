@@ -1,4 +1,4 @@
-"""Verification cases of the FE + MCA coupling (DESIGN.md 6); each returns a JSON-able report."""
+"""Verification cases of the FE + MCA coupling (docs/DESIGN.md 6); each returns a JSON-able report."""
 from __future__ import annotations
 
 import os
@@ -312,7 +312,7 @@ quick one 20: the same criteria, the discretisation-error bars scaled by lamb_to
 
 
 def hybrid_lamb(quick: bool = False, out: Path | None = None) -> dict:
-    """Lamb's problem with the vertical FE/MCA interface through the source (seed fig. 1.11):
+    """Lamb's problem with the vertical FE/MCA interface through the source (docs/METHOD.md fig. 1.11):
     mirror symmetry and both sides' misfit against the analytic solution within their
     discretisation-error law, P and Rayleigh speeds on both sides, energy balance."""
     from hybrid import lamb

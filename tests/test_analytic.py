@@ -1,4 +1,4 @@
-"""Physics checks of the 2D Lamb's problem reference solution (continuum/analytic.py, DESIGN.md section 8)."""
+"""Physics checks of the 2D Lamb's problem reference solution (continuum/analytic.py, docs/DESIGN.md section 8)."""
 from __future__ import annotations
 
 import math

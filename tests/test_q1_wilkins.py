@@ -1,4 +1,4 @@
-"""The Wilkins Q1 element (continuum/THEORY.md) against the seed's finite-difference node force
+"""The Wilkins Q1 element (continuum/THEORY.md) against the finite-difference node force of docs/METHOD.md
 (fig. 1.8, (2 phi x'')_O, eq. 1.26), DOLFINx assembly and the hourglass-control properties."""
 import math
 
@@ -37,7 +37,7 @@ def _grid(distorted: bool):
 
 
 def _seed_template(X: np.ndarray, Y: np.ndarray, S: np.ndarray, rho_area: np.ndarray):
-    """The seed's node force and mass on an (NX+1) x (NY+1) grid, cells (i, j) with nodes
+    """The node force and mass of docs/METHOD.md fig. 1.8 on an (NX+1) x (NY+1) grid, cells (i, j) with nodes
     1 = (i, j), 2 = (i+1, j), 3 = (i+1, j+1), 4 = (i, j+1) (fig. 1.8): around node O = (i, j) the
     cells I = (i, j), II = (i-1, j), III = (i-1, j-1), IV = (i, j-1), and
     (2 phi x'')_O = -(sxx^I y24^I + sxx^II y31^II + sxx^III y42^III + sxx^IV y13^IV)
@@ -68,13 +68,13 @@ def _seed_template(X: np.ndarray, Y: np.ndarray, S: np.ndarray, rho_area: np.nda
 
 @pytest.mark.parametrize("distorted", [False, True], ids=["structured", "distorted"])
 def test_q1_force_is_the_seed_finite_difference_node_force(distorted):
-    """2 f_a (Q1 mean-stress force) == (2 phi x'')_O of the seed and m_a == phi_O, so the
+    """2 f_a (Q1 mean-stress force) == (2 phi x'')_O of docs/METHOD.md fig. 1.8 and m_a == phi_O, so the
     accelerations agree to round-off, for a non-uniform cellwise stress (THEORY.md T4, T5).
 
-    The seed's factor 2: its right-hand side uses the full differences x_24, y_24 (twice the FE
+    The factor 2 of docs/METHOD.md fig. 1.8: its right-hand side uses the full differences x_24, y_24 (twice the FE
     force, whose mean gradient carries 1/2) and its left-hand side the mass 2 phi_O with
     phi_O = 1/4 sum_k (rho A)_k, the quarter share of the surrounding cells (the Q1 lumped
-    mass): the seed's equation is the FE equation m_a x''_a = f_a multiplied by 2."""
+    mass): the source's equation is the FE equation m_a x''_a = f_a multiplied by 2."""
     s, nij = _grid(distorted)
     X = np.zeros((NX + 1, NY + 1))
     Y = np.zeros((NX + 1, NY + 1))
