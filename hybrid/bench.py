@@ -32,7 +32,7 @@ def _timed(fn, n: int, comm: MPI.Comm) -> float:
 
 
 def run(quick: bool = False) -> dict:
-    return {**coupled_step(quick), **subcycling_speedup(quick), **sliding_contact(quick)}
+    return {**coupled_step(quick), **subcycling_speedup(quick), **sliding_contact(quick), **rough_sliding_rate(quick)}
 
 
 def coupled_step(quick: bool = False) -> dict:
@@ -196,3 +196,76 @@ def output(quick: bool = False, repeats: int = 3) -> dict:
                            f"output_{key}_bytes_ratio_median": statistics.median(byte_ratios),
                            f"output_{key}_bytes_ratio_range": [min(byte_ratios), max(byte_ratios)]})
     return comm.bcast(result, root=0)
+
+
+def rough_sliding_rate(quick: bool = False, repeats: int = 3) -> dict:
+    """Rough sliding (the rough-sliding model of hybrid/rough_sliding.py at bench size: two rough
+    breakable MCA layers on periodic FE blocks, the slider set moving at V = 0.002 c_s under the
+    pressure, interface series every 10 steps and the wear census every 200 as in the case) at
+    about 100k and 400k automata: automata-steps per second (median, range of ``repeats`` timed
+    runs), sliding distance per hour of wall time at V, and the cost per automaton of a rough step
+    over that of the plain MCA bench step (discrete/bench.py, same automata count, timed in the
+    same run, interleaved)."""
+    import statistics
+
+    from discrete import bench as mca_bench
+    from discrete.contact_output import InterfaceMonitor
+    from discrete.wear import WearMonitor, anchors
+    from hybrid.rough_sliding import rough_model, wear_material
+    comm = MPI.COMM_WORLD
+    speed = 0.002 * wear_material().c_s
+    sizes = {"100k": (400, 125, 126, 10), "400k": (800, 249, 250, 12)}
+    if quick:
+        sizes = {"10k": (100, 49, 50, 6)}
+    n_steps = 20 if quick else 100
+    out: dict = {"rough_speed": speed, "rough_steps_timed": n_steps, "rough_repeats": repeats}
+    for label, (columns, layer_rows, slider_rows, fe_d) in sizes.items():
+        t0 = time.perf_counter()
+        model, geom, _, _ = rough_model("full", columns=columns, layer_rows=layer_rows, slider_rows=slider_rows,
+                                        fe_d=fe_d, speed=speed, press_transits=0.5)
+        setup = time.perf_counter() - t0
+        s, sim = model.solid, model.mca
+        s.v.x.array.reshape(-1, 2)[s.node_xy[:, 1] > geom["slider_base"], 0] = speed
+        monitor = wear = None
+        if sim is not None:
+            sim.aut.v[sim.aut.body == 1, 0] = speed
+            monitor = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0))
+            wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
+                                     "slider": anchors(sim, body=1, flag="coupled")})
+        count = [0]
+
+        def rough_step():
+            model.step()
+            count[0] += 1
+            if monitor is not None and count[0] % 10 == 0:
+                row = monitor.record()
+                if count[0] % 200 == 0:
+                    wear.record(count[0] * model.dt * speed, row["N"])
+
+        for _ in range(20):
+            rough_step()
+        plain = mca_bench.build_problem(geom["automata"]) if comm.rank == 0 else None
+        if plain is not None:
+            plain.run(3)
+        rough_t, plain_t = [], []
+        for _ in range(repeats):
+            rough_t.append(_timed(rough_step, n_steps, comm))
+            pt = _timed(plain.step, n_steps, MPI.COMM_SELF) if plain is not None else None
+            plain_t.append(comm.bcast(pt, root=0))
+        n_plain = comm.bcast(len(plain.aut) if plain is not None else 0, root=0)
+        per_aut = [r / geom["automata"] / (p / n_plain) for r, p in zip(rough_t, plain_t)]
+        rates = [geom["automata"] / t for t in rough_t]
+        metres_per_hour = [speed * model.dt / t * 3600.0 for t in rough_t]
+        out.update({f"rough_{label}_automata": geom["automata"],
+                    f"rough_{label}_fe_dofs": comm.allreduce(2 * s.n_owned_nodes, MPI.SUM),
+                    f"rough_{label}_setup_s": setup, f"rough_{label}_dt": model.dt,
+                    f"rough_{label}_automata_steps_per_s_median": statistics.median(rates),
+                    f"rough_{label}_automata_steps_per_s_range": [min(rates), max(rates)],
+                    f"rough_{label}_sliding_m_per_hour_median": statistics.median(metres_per_hour),
+                    f"rough_{label}_sliding_m_per_hour_range": [min(metres_per_hour), max(metres_per_hour)],
+                    f"rough_{label}_step_per_automaton_over_plain_mca_median": statistics.median(per_aut),
+                    f"rough_{label}_step_per_automaton_over_plain_mca_range": [min(per_aut), max(per_aut)],
+                    f"rough_{label}_plain_mca_automata": n_plain,
+                    f"rough_{label}_rebuilds": comm.bcast(sim.rebuilds if sim is not None else 0, root=0)})
+        del model, plain
+    return out
