@@ -35,6 +35,9 @@ from .materials import G, HARD, HD, LAM, RESP, SD, SY
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
 N_LEDGER = 9
 
+FABRIC_MIN = 0.1
+"""Least eigenvalue of the contact fabric (1 for a complete automaton) below which an automaton
+has no stress estimate (T10: stress, intensity and plastic return zero; THEORY.md T16)."""
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
 
@@ -136,7 +139,8 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
     (free surface, broken bonds, coupling interface) and with ``corrected``: the weights are
     the least change of c0 with ``sum c r0 n n = I`` and the mean-stress volume ``V`` is the
     least-squares fit of ``V c = A c0`` on the pairs towards complete neighbours. Also
-    ``finv``: inverse of the contact fabric ``sum S q0 n n`` for the automaton stress.
+    ``finv``: inverse of the contact fabric ``sum S q0 n n`` for the automaton stress, zero when the
+    fabric's least eigenvalue (per unit area) is below ``FABRIC_MIN`` (T16).
     """
     for a in range(automata.shape[0]):
         i = automata[a]
@@ -153,7 +157,8 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
             m11 += c0 * ny[k] * ny[k]
             m01 += c0 * nx[k] * ny[k]
         det = m00 * m11 - m01 * m01
-        if det > 1e-12:
+        fabric_min = 0.5 * (m00 + m11) - math.sqrt(0.25 * (m00 - m11) ** 2 + m01 * m01)
+        if fabric_min > FABRIC_MIN:
             finv[i, 0] = m11 / det / A[i]
             finv[i, 1] = -m01 / det / A[i]
             finv[i, 2] = m00 / det / A[i]
