@@ -446,6 +446,11 @@ class ExplicitSolid:
         self._receivers = locate(np.asarray(points, dtype=float), self.cell_nodes, self.node_xy, self.comm)
         self._record = []
 
+    @property
+    def receiver_points(self) -> np.ndarray | None:
+        """The receiver points (nr, 2) given to :meth:`add_receivers`, None without receivers."""
+        return None if self._receivers is None else self._receivers.points
+
     def seismogram(self) -> dict[str, np.ndarray]:
         """{'t', 'points', 'u' (nr, nt, 2), 'v' (nr, nt, 2)} on every rank."""
         rec = self._receivers
@@ -465,6 +470,130 @@ class ExplicitSolid:
         data = self.seismogram()
         if self.comm.rank == 0:
             np.savez(path, **data)
+
+    # checkpoint state ---------------------------------------------------------------------
+    def input_node_index(self) -> np.ndarray:
+        """Index of every local node (owned, then ghosts) in the mesh's input node list
+        (``mesh.geometry.input_global_indices``): a numbering independent of the rank count."""
+        mesh = self.tm.mesh
+        geo = compat.geometry_dofmap(mesh)
+        geo_of_node = np.full(self.n_nodes, -1, dtype=np.int64)
+        geo_of_node[self._cell_nodes_all.ravel()] = geo[: len(self._cell_nodes_all)].ravel()
+        return np.asarray(mesh.geometry.input_global_indices, dtype=np.int64)[geo_of_node]
+
+    def input_cell_index(self) -> np.ndarray:
+        """Index of every owned cell in the mesh's input cell list (``topology.original_cell_index``)."""
+        return np.asarray(self.tm.mesh.topology.original_cell_index, dtype=np.int64)[: self.n_owned_cells]
+
+    def state(self) -> dict[str, np.ndarray] | None:
+        """Collective: the complete time-stepping state, rank-independent, on rank 0 (None elsewhere).
+
+        Nodal arrays (u^n, v^{n-1/2}, the force f^n of the next kick; rows in ascending input node
+        index ``node_index``), cell arrays (stress, eps_p, plastic and viscous work, Q1 hourglass
+        force; rows in ascending input cell index ``cell_index``), the energy ledger rows, the
+        accumulated absorbed / external / drive work, the SpringDrive state and histories, the
+        receiver records (u, v (nr, nt, 2)), ``t`` and ``step_count``."""
+        comm, n_own, n_cell = self.comm, self.n_owned_nodes, self.n_owned_cells
+        nodal = np.concatenate([self.u.x.array[: 2 * n_own].reshape(-1, 2), self.v.x.array[: 2 * n_own].reshape(-1, 2),
+                                self.force[: 2 * n_own].reshape(-1, 2), self.node_xy[:n_own]], axis=1)
+        cells = np.concatenate([self.stress, self.eps_p[:, None], self.plastic_work[:, None],
+                                self.viscous_work[:, None], self.hourglass_force], axis=1)
+        rec = self._receivers
+        rec_local = None
+        if rec is not None and len(rec.index) and self._record:
+            rec_local = (rec.index, np.stack([r[1] for r in self._record], axis=1),
+                         np.stack([r[2] for r in self._record], axis=1))
+        parts = comm.gather((self.input_node_index()[:n_own], nodal, self.input_cell_index(), cells, rec_local,
+                             self._absorbed, self._external_work), root=0)
+        if comm.rank != 0:
+            return None
+        node_index = np.concatenate([p[0] for p in parts])
+        order = np.argsort(node_index, kind="stable")
+        nodal = np.concatenate([p[1] for p in parts])[order]
+        cell_index = np.concatenate([p[2] for p in parts])
+        corder = np.argsort(cell_index, kind="stable")
+        cells = np.concatenate([p[3] for p in parts])[corder]
+        out = {"node_index": node_index[order], "node_xy": nodal[:, 6:8].copy(), "u": nodal[:, 0:2].copy(),
+               "v": nodal[:, 2:4].copy(), "force": nodal[:, 4:6].copy(), "cell_index": cell_index[corder],
+               "stress": cells[:, 0:4].copy(), "eps_p": cells[:, 4].copy(), "plastic_work": cells[:, 5].copy(),
+               "viscous_work": cells[:, 6].copy(), "hourglass_force": cells[:, 7:9].copy(),
+               "t": np.float64(self.t), "step_count": np.int64(self.step_count),
+               "dt": np.float64(self.dt), "absorbed": np.float64(sum(p[5] for p in parts)),
+               "external_work": np.float64(sum(p[6] for p in parts)),
+               "ledger": self.ledger.array(), "drive_work": np.float64(self._drive_work),
+               "drive_damping": np.float64(self._drive_damping), "drive_pending": self._drive_pending.copy(),
+               "drive_state": self._drive_state.copy(),
+               "drive_history": np.array([row for h in self._drive_history for row in h], dtype=float).reshape(-1, 4),
+               "drive_history_count": np.array([len(h) for h in self._drive_history], dtype=np.int64)}
+        if rec is not None:
+            nr, nt = len(rec.points), len(self._record)
+            u, v = np.zeros((nr, nt, 2)), np.zeros((nr, nt, 2))
+            for p in parts:
+                if p[4] is not None:
+                    u[p[4][0]], v[p[4][0]] = p[4][1], p[4][2]
+            out.update(receiver_points=rec.points.copy(), receiver_t=np.array([r[0] for r in self._record], dtype=float),
+                       receiver_u=u, receiver_v=v)
+        return out
+
+    def load_state(self, state: dict[str, np.ndarray] | None) -> None:
+        """Collective: restore a :meth:`state` (given on rank 0; ignored elsewhere) on a solid built
+        identically (same mesh, materials, loads, receivers), on any rank count; ValueError naming what
+        differs otherwise."""
+        comm = self.comm
+        if comm.rank == 0 and state is None:
+            raise ValueError("load_state: rank 0 needs the state dict")
+        state = comm.bcast(state if comm.rank == 0 else None, root=0)
+        node_index, cell_index = np.asarray(state["node_index"]), np.asarray(state["cell_index"])
+        local_nodes, local_cells = self.input_node_index(), self.input_cell_index()
+        n_glob = comm.allreduce(self.n_owned_nodes, MPI.SUM)
+        c_glob = comm.allreduce(self.n_owned_cells, MPI.SUM)
+        if len(node_index) != n_glob or len(cell_index) != c_glob:
+            raise ValueError(f"load_state: the state has {len(node_index)} nodes and {len(cell_index)} cells, this "
+                             f"solid {n_glob} nodes and {c_glob} cells")
+        pos = np.searchsorted(node_index, local_nodes)
+        cpos = np.searchsorted(cell_index, local_cells)
+        ok = bool(np.all(node_index[np.minimum(pos, len(node_index) - 1)] == local_nodes)
+                  and np.all(cell_index[np.minimum(cpos, max(len(cell_index) - 1, 0))] == local_cells))
+        if ok and len(pos):
+            ok = bool(np.allclose(np.asarray(state["node_xy"])[pos], self.node_xy, rtol=0.0,
+                                  atol=1e-9 * max(self.h_min, 1e-300)))
+        if not comm.allreduce(ok, MPI.LAND):
+            raise ValueError("load_state: the mesh differs (input node / cell numbering or node coordinates)")
+        n_drive = len(self.drives)
+        if len(state["drive_state"]) != n_drive:
+            raise ValueError(f"load_state: the state has {len(state['drive_state'])} SpringDrives, this solid {n_drive}")
+        if tuple(np.shape(state["ledger"])[1:]) not in ((len(self.ledger.columns),), (0,)) and len(state["ledger"]):
+            raise ValueError(f"load_state: ledger columns differ ({np.shape(state['ledger'])[1]} in the state, "
+                             f"{len(self.ledger.columns)} here)")
+        self.u.x.array[:] = np.asarray(state["u"])[pos].ravel()
+        self.v.x.array[:] = np.asarray(state["v"])[pos].ravel()
+        self.force[:] = np.asarray(state["force"])[pos].ravel()
+        self.stress[:] = np.asarray(state["stress"])[cpos]
+        self.eps_p[:] = np.asarray(state["eps_p"])[cpos]
+        self.plastic_work[:] = np.asarray(state["plastic_work"])[cpos]
+        self.viscous_work[:] = np.asarray(state["viscous_work"])[cpos]
+        self.hourglass_force[:] = np.asarray(state["hourglass_force"])[cpos]
+        self.t, self.step_count = float(state["t"]), int(state["step_count"])
+        root = comm.rank == 0
+        self._absorbed = float(state["absorbed"]) if root else 0.0
+        self._external_work = float(state["external_work"]) if root else 0.0
+        self.ledger.rows[:] = [tuple(float(x) for x in row) for row in np.asarray(state["ledger"])]
+        self._drive_work, self._drive_damping = float(state["drive_work"]), float(state["drive_damping"])
+        self._drive_pending[:] = state["drive_pending"]
+        self._drive_state[:] = state["drive_state"]
+        hist, counts = np.asarray(state["drive_history"]), np.asarray(state["drive_history_count"])
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        self._drive_history = [[tuple(float(x) for x in row) for row in hist[starts[k]:starts[k + 1]]]
+                               for k in range(n_drive)]
+        rec = self._receivers
+        has = "receiver_t" in state
+        if (rec is not None) != has or (has and len(state["receiver_points"]) != len(rec.points)):
+            raise ValueError("load_state: receivers differ (add the same receivers before load_state)")
+        if rec is not None:
+            t, u, v = np.asarray(state["receiver_t"]), np.asarray(state["receiver_u"]), np.asarray(state["receiver_v"])
+            self._record[:] = [(float(t[k]), u[rec.index, k].copy(), v[rec.index, k].copy()) for k in range(len(t))]
+        self._ok_local, self._bad_step = True, -1
+        self._checkpoint()
 
     # state --------------------------------------------------------------------------------
     @property

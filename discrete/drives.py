@@ -24,6 +24,7 @@ import numpy as np
 
 from .bodies import automata_of
 from .rigid import RigidSurface
+from .state import attribute_state, load_attribute_state
 
 
 def _fn(value, what):
@@ -72,7 +73,19 @@ class _Target:
             sim.aut.force[self.idx] += np.outer(self.share, force)
 
 
-class _ForceLike:
+class _Stateful:
+    """Checkpoint state of a drive: its numeric attributes (work, pending work, forces, spring point)."""
+
+    STATE_SKIP = ("direction", "stiffness", "damping", "length", "mask")
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        return attribute_state(self, self.STATE_SKIP)
+
+    def load_checkpoint_state(self, state: dict) -> None:
+        load_attribute_state(self, state, self.name)
+
+
+class _ForceLike(_Stateful):
     order = 1
 
     def _book(self, sim, force, v_old, v_new):
@@ -217,7 +230,7 @@ class SpringDrive(_ForceLike):
                 "drive_work": w}
 
 
-class VelocityDrive:
+class VelocityDrive(_Stateful):
     """Prescribed velocity ``(vx, vy)`` (floats or functions of time; ``None`` leaves a component
     free) of an automata set (body, group or automata); ``reaction`` is the force the
     constraint applies to the set (N/m). Its work is in the engine's external work."""

@@ -28,6 +28,7 @@ from numba import njit
 from .forces import L_DAMP, L_FRICTION
 from .friction import ContactLaw, rate_state_slip, stick_slip
 from .materials import G, KMOD
+from .state import attribute_state, load_attribute_state
 
 LINE, CIRCLE, POLYLINE = 0, 1, 2
 KIND_NAMES = {LINE: "line", CIRCLE: "circle", POLYLINE: "polyline"}
@@ -426,6 +427,18 @@ class RigidSurface:
     def energy(self) -> dict:
         w = self.work - self.work_pending
         return {"kinetic": self.kinetic, "elastic": self.e_contact, "work": w, "drive_work": w}
+
+    STATE_SKIP = ("kind", "geom", "kn_all", "kt_all", "_rs", "mass", "stiffness_scale", "contact_arm",
+                  "overlap_tolerance")
+
+    def checkpoint_state(self) -> dict[str, np.ndarray]:
+        """Motion (offset, velocity), forces, work, and the contact list with its tangential history
+        (candidates, u_t, stick/slip, rate-and-state theta ``state``, Verlet reference offset), as arrays."""
+        return attribute_state(self, self.STATE_SKIP)
+
+    def load_checkpoint_state(self, state: dict) -> None:
+        """Restore a :meth:`checkpoint_state` (the surface built and attached identically)."""
+        load_attribute_state(self, state, f"rigid surface {self.name!r}")
 
     def describe(self) -> dict:
         return {"name": self.name, "kind": KIND_NAMES[self.kind], "geometry": self.geom.tolist(),

@@ -20,7 +20,8 @@ from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         wall_forces)
 from .packing import Packing
-from .state import adjacency, build, clipped_cell_fractions, merge_pairs
+from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
+                    merge_pairs, pairs_from_state)
 
 FABRIC_TOL = 1e-6
 
@@ -462,6 +463,66 @@ class Simulation:
             self.step()
             if every and callback is not None and (s + 1) % every == 0:
                 callback(self)
+
+    # ---------------------------------------------------------------- checkpoint state
+    STATE_SKIP = ("table", "adj_start", "adj_pairs", "_events", "cell_fraction", "coupled")
+    """Numeric attributes left out of :meth:`state`: constants of the build and arrays derived from the pairs."""
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The complete state as flat arrays: ``aut/<field>`` and ``pairs/<field>`` (every automaton
+        and pair array: positions, velocities, rotations, links, plastic and many-body state,
+        tangential springs, stick/slip, break flags, the contact list), the engine's numbers (time,
+        step, ledger, kinetic energy, Verlet reference positions ``_x_build``, rebuild count, dt,
+        period), ``break_log/<key>`` (:meth:`break_log`, if on) and ``interaction/<k>/<name>`` (the
+        ``checkpoint_state()`` of every rigid surface and drive, in their order)."""
+        out = {f"aut/{k}": v for k, v in dataclass_state(self.aut).items()}
+        out.update({f"pairs/{k}": v for k, v in dataclass_state(self.pairs).items()})
+        out.update({f"sim/{k}": v for k, v in attribute_state(self, self.STATE_SKIP).items()})
+        out["sim/break_log_enabled"] = np.int8(self._break_log is not None)
+        if self._break_log is not None:
+            out.update({f"break_log/{k}": v for k, v in self.break_log().items()})
+        out["sim/interactions"] = np.array([type(it).__name__ for it in self.interactions], dtype="S")
+        for k, item in enumerate(self.interactions):
+            out.update({f"interaction/{k}/{name}": v for name, v in item.checkpoint_state().items()})
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Restore a :meth:`state` into a simulation built identically (same packing, materials,
+        boundary sets and interactions); ValueError naming what differs."""
+        n = int(np.shape(state["aut/x"])[0])
+        if n != len(self.aut):
+            raise ValueError(f"load_state: the state has {n} automata, this simulation {len(self.aut)}")
+        names = [s.decode() if isinstance(s, bytes) else str(s) for s in np.asarray(state["sim/interactions"]).tolist()]
+        have = [type(it).__name__ for it in self.interactions]
+        if names != have:
+            raise ValueError(f"load_state: the state has interactions {names}, this simulation {have}")
+        aut = {k[4:]: v for k, v in state.items() if k.startswith("aut/")}
+        for name, value in aut.items():
+            old = getattr(self.aut, name)
+            value = np.asarray(value)
+            if old.shape != value.shape:
+                raise ValueError(f"load_state: automaton array {name!r} has shape {value.shape} in the state, "
+                                 f"{old.shape} here")
+            np.copyto(old, value)
+        self.pairs = pairs_from_state({k[6:]: v for k, v in state.items() if k.startswith("pairs/")})
+        load_attribute_state(self, {k[4:]: v for k, v in state.items()
+                                    if k.startswith("sim/") and k not in ("sim/break_log_enabled", "sim/interactions")},
+                             "Simulation.load_state")
+        self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(self.aut))
+        if len(self._events) < len(self.pairs):
+            self._events = np.zeros(len(self.pairs), np.int64)
+        if int(state["sim/break_log_enabled"]):
+            log = {k[10:]: np.asarray(v) for k, v in state.items() if k.startswith("break_log/")}
+            events = [(log["time"], log["step"], log["i"], log["j"], log["x"], log["energy"], log["dh"], log["ut"])]
+            steps = [(float(a), int(b), float(c), int(d), int(e)) for a, b, c, d, e in
+                     zip(log["step_time"], log["step_index"], log["step_many_body"], log["step_breaks"],
+                         log["step_links"])]
+            self._break_log = {"events": events if len(log["time"]) else [], "steps": steps}
+        else:
+            self._break_log = None
+        for k, item in enumerate(self.interactions):
+            prefix = f"interaction/{k}/"
+            item.load_checkpoint_state({key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)})
 
     # ---------------------------------------------------------------- diagnostics
     def energy(self) -> dict:

@@ -385,3 +385,59 @@ def clipped_cell_fractions(x, pi, pj, linked, period_x=0.0, floor_area=1.0 / 6.0
     has = count > 0
     width[has] = side[has] / count[has]
     return np.maximum(frac, floor_area), np.maximum(width, floor_width)
+
+
+def _is_state_value(value) -> bool:
+    return isinstance(value, (np.ndarray, np.generic, float, int)) and not isinstance(value, bool)
+
+
+def attribute_state(obj, skip: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Every numeric attribute of ``obj`` (arrays, numbers; not callables, objects, None, bools)
+    as arrays, for checkpoints; ``skip`` names attributes left out (constants rebuilt identically)."""
+    return {name: np.array(value) for name, value in vars(obj).items()
+            if name not in skip and _is_state_value(value)}
+
+
+def load_attribute_state(obj, state: dict, what: str) -> None:
+    """Inverse of :func:`attribute_state`: arrays of an unchanged shape and dtype are copied in place
+    (views held elsewhere stay valid), others replaced, numbers restored with their Python type;
+    ValueError naming ``what`` and the attribute if ``obj`` has no such attribute."""
+    have = vars(obj)
+    for name, value in state.items():
+        if name not in have and not name.startswith("_"):
+            raise ValueError(f"{what}: the state has attribute {name!r}, this object has none")
+        old = have.get(name)
+        value = np.asarray(value)
+        if isinstance(old, np.ndarray):
+            if old.shape == value.shape and old.dtype == value.dtype:
+                np.copyto(old, value)
+            else:
+                setattr(obj, name, value.astype(old.dtype, copy=True))
+        elif isinstance(old, float) or (old is None and value.dtype.kind == "f" and value.ndim == 0):
+            setattr(obj, name, float(value))
+        elif isinstance(old, int) or (old is None and value.dtype.kind in "iu" and value.ndim == 0):
+            setattr(obj, name, int(value))
+        elif isinstance(old, np.generic):
+            setattr(obj, name, value.astype(old.dtype)[()])
+        else:
+            setattr(obj, name, value.copy())
+
+
+def dataclass_state(obj) -> dict[str, np.ndarray]:
+    """Every array field of an :class:`Automata` or :class:`Pairs` (copies)."""
+    from dataclasses import fields
+    return {f.name: np.array(getattr(obj, f.name)) for f in fields(obj)}
+
+
+def automata_from_state(state: dict) -> Automata:
+    from dataclasses import fields
+    return Automata(**{f.name: np.array(state[f.name]) for f in fields(Automata)})
+
+
+def pairs_from_state(state: dict) -> Pairs:
+    """Pairs with the arrays of a :func:`dataclass_state` (dtypes kept)."""
+    from dataclasses import fields
+    missing = [f.name for f in fields(Pairs) if f.name not in state]
+    if missing:
+        raise ValueError(f"pair state lacks the arrays {missing}")
+    return Pairs(**{f.name: np.array(state[f.name]) for f in fields(Pairs)})

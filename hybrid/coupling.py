@@ -682,6 +682,12 @@ class CoupledModel:
         self._receivers = {"points": pts, "fe_rows": fe_rows, "mca_rows": mca_rows,
                            "automata": np.asarray(automata, dtype=np.int64), "record": []}
 
+    @property
+    def receiver_points(self) -> np.ndarray | None:
+        """The receiver points (nr, 2) given to :meth:`add_receivers`, None without receivers."""
+        rec = getattr(self, "_receivers", None)
+        return None if rec is None else rec["points"]
+
     def _record_mca_receivers(self, before: bool) -> None:
         rec = getattr(self, "_receivers", None)
         if rec is None or self.mca is None or not len(rec["automata"]):
@@ -715,6 +721,69 @@ class CoupledModel:
             self.step(record_energy=bool(energy_every) and self.step_count % energy_every == 0)
             if callback is not None and callback_every and self.step_count % callback_every == 0:
                 callback(self)
+
+    def state(self) -> dict[str, np.ndarray] | None:
+        """Collective: the complete state on rank 0 (None elsewhere), rank-independent:
+        ``solid/<key>`` (:meth:`ExplicitSolid.state`), ``mca/<key>`` (:meth:`Simulation.state`),
+        ``coupling/<key>``: time, step, the model ledger, the slot forces and node-automata torques of
+        the last exchange, the band's sub-step velocity (band sub-cycling) and the MCA receiver records."""
+        solid = self.solid.state()
+        if self.comm.rank != self.root:
+            return None
+        out = {f"solid/{k}": v for k, v in solid.items()}
+        out.update({f"mca/{k}": v for k, v in self.mca.state().items()})
+        out.update({"coupling/t": np.float64(self.t), "coupling/step_count": np.int64(self.step_count),
+                    "coupling/dt": np.float64(self.dt), "coupling/substeps": np.int64(self.substeps),
+                    "coupling/ledger": self.energy_array(), "coupling/slot_force": self._slot_force.copy(),
+                    "coupling/slot_torque": self._slot_torque.copy()})
+        if self._band is not None:
+            out.update({f"coupling/band/{k}": v for k, v in self._band.state().items()})
+        rec = getattr(self, "_receivers", None)
+        if rec is not None:
+            n = len(rec["automata"])
+            u = np.stack([r[0] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
+            v = np.stack([r[1] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
+            out.update({"coupling/receiver_points": rec["points"].copy(), "coupling/receiver_u": u,
+                        "coupling/receiver_v": v})
+        return out
+
+    def load_state(self, state: dict[str, np.ndarray] | None) -> None:
+        """Collective: restore a :meth:`state` (given on rank 0, ignored elsewhere) into a model built
+        identically (same meshes, packing, materials, loads, interactions, receivers), on any rank
+        count; ValueError naming what differs."""
+        root = self.comm.rank == self.root
+        problem = None
+        if root:
+            if state is None:
+                problem = "rank 0 needs the state dict"
+            elif int(state["coupling/substeps"]) != self.substeps or float(state["coupling/dt"]) != self.dt:
+                problem = (f"the state has dt = {float(state['coupling/dt']):.17g} s with "
+                           f"{int(state['coupling/substeps'])} MCA sub-steps, this model dt = {self.dt:.17g} s with "
+                           f"{self.substeps}")
+            elif ("coupling/receiver_points" in state) != (getattr(self, "_receivers", None) is not None):
+                problem = "receivers differ (add the same receivers before load_state)"
+        problem = self.comm.bcast(problem, root=self.root)
+        if problem:
+            raise ValueError(f"CoupledModel.load_state: {problem}")
+        self.solid.load_state({k[6:]: v for k, v in state.items() if k.startswith("solid/")} if root else None)
+        if root:
+            self.mca.load_state({k[4:]: v for k, v in state.items() if k.startswith("mca/")})
+            if self._band is not None:
+                self._band.load_state({k[14:]: v for k, v in state.items() if k.startswith("coupling/band/")})
+        scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
+                                np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),
+                                np.asarray(state["coupling/slot_torque"])) if root else None, root=self.root)
+        self.t, self.step_count = scal[0], scal[1]
+        self.ledger[:] = [tuple(float(x) for x in row) for row in scal[2]]
+        self._slot_force[:] = scal[3]
+        self._slot_torque[:] = scal[4]
+        rec = getattr(self, "_receivers", None)
+        if rec is not None and root:
+            u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
+            if len(u) != len(rec["automata"]):
+                raise ValueError(f"CoupledModel.load_state: {len(u)} MCA receivers in the state, {len(rec['automata'])} here")
+            rec["record"][:] = [(u[:, k].copy(), v[:, k].copy()) for k in range(u.shape[1])]
+            rec.pop("pending", None)
 
     def energy_array(self) -> np.ndarray:
         """Rows (t, kinetic, elastic, dissipated, external work, total) of the whole model."""

@@ -262,6 +262,18 @@ class BandSubcycler:
         self._interp, self._restrict = interp, interp.T.tocsr()
         self._spin_t = b.spin.T.tocsr() if b.spin is not None else None
 
+    def state(self) -> dict[str, np.ndarray]:
+        """Root: the band nodes' sub-step velocity v^{j+1/2} carried between FE steps (band order,
+        rank-independent); empty before the first step."""
+        return {} if self._v_fine is None else {"v_fine": self._v_fine.copy()}
+
+    def load_state(self, state: dict) -> None:
+        """Root: restore a :meth:`state`."""
+        v = state.get("v_fine")
+        if v is not None and np.shape(v) != (self.band.n, 2):
+            raise ValueError(f"band state: v_fine has shape {np.shape(v)}, this band {(self.band.n, 2)}")
+        self._v_fine = None if v is None else np.array(v, dtype=float)
+
     def stable_substep(self) -> float:
         """The band nodes' bound on the sub-step (root value, broadcast)."""
         m = self.model

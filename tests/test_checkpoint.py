@@ -1,0 +1,352 @@
+"""Checkpoint / restart (hybrid/checkpoint.py, issue 12): 2N steps in one go against N steps,
+checkpoint, a freshly built model, restart, N steps; on one rank bitwise, on two ranks and across
+rank counts within 1e-12; a run killed by SIGKILL while it writes a checkpoint restarts from the
+previous one.
+
+Run as a script (``python tests/test_checkpoint.py MODE ...``) it is the driver of the mpirun and
+SIGKILL subprocesses."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).resolve()
+ROOT = HERE.parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from hybrid.checkpoint import (CheckpointError, Checkpointer, checkpoint_info, latest_checkpoint,  # noqa: E402
+                               list_checkpoints, read_checkpoint, write_checkpoint)
+
+N_STEPS = {"vibration": 60, "sliding": 200, "mca": 200}
+"""N: the checkpoint after N steps, the comparison after 2N. Sliding: the drive starts at step 93,
+bonds break from step ~180 to ~250, the contact list is rebuilt at ~300 (with a checkpoint at
+200: breaks, slips and a rebuild on both sides of it). MCA: bonds break from the start (random
+initial velocities) and from step ~150 to ~230 under the pressed block; 3 contact-list rebuilds."""
+
+
+# ---------------------------------------------------------------- the three models
+def vibration_model():
+    """(i) Coupled FE column + periodic MCA layer, k = 2, band sub-cycling ("auto": 2 sub-steps),
+    receivers in both domains, released from a smooth displacement (hybrid/subcycling_cases.py)."""
+    from continuum.verification import ROCK
+    from hybrid import subcycling_cases as sc
+    model = sc.layered_model(ROCK, 2, "small", substeps="auto")
+    g = sc.GEOMETRIES["small"]
+    width, fe_h, mca_h = g["n_columns"] * 2, g["fe_height_d"], g["mca_height_d"]
+    s = model.solid
+
+    def field(xy):
+        shape = np.sin(np.pi * (xy[:, 1] + fe_h) / (2 * (fe_h + mca_h)))
+        return 1e-4 * np.stack([0.25 * np.sin(2 * np.pi * xy[:, 0] / width) * shape, shape], axis=1)
+
+    s.set_initial_displacement(field(s.node_xy))
+    if model.mca is not None:
+        free = np.setdiff1d(np.arange(len(model.packing)), model.map.automata)
+        model.mca.aut.x[free] = model.packing.centres[free] + field(model.packing.centres[free])
+        model.mca.rebuild_contacts()
+    model.add_receivers([(0.3 * width, -0.5 * fe_h), (0.5 * width, -1.0), (0.5 * width, 0.5 * mca_h)])
+    return model
+
+
+def sliding_model():
+    """(ii) Slider pressed (100 MPa) on a flat layer and pulled by an FE SpringDrive (hybrid/sliding.py at
+    8 columns), bonds breaking at 0.8 GPa stress intensity (hybrid/rough_sliding.wear_material), Coulomb
+    friction between the bodies, the break log on."""
+    from hybrid.rough_sliding import wear_material
+    from hybrid.sliding import sliding_model as build
+    model, _ = build(8, 3, 4, 3, pressure=100e6, speed=50.0, material=wear_material(break_stress=0.8e9),
+                     press_transits=0.5)
+    if model.mca is not None:
+        model.mca.enable_break_log()
+    return model
+
+
+def mca_model(threshold: float = 150e6, speed: float = 5.0, agitation: float = 3.0):
+    """(iii) Pure MCA: a jittered hexagonal block (bottom fixed, random initial velocities of
+    ``agitation`` m/s rms, bonds breaking at 150 MPa normal stress) pressed by a rigid block at 5 m/s with rate-and-state friction, the block pulled along x by
+    a spring drive (its free x motion), the break log on."""
+    from discrete import packing as P
+    from discrete.drives import SpringDrive
+    from discrete.friction import ContactLaw, RateState
+    from discrete.materials import Material
+    from discrete.rigid import RigidSurface
+    from discrete.simulation import Simulation
+    d = 1e-3
+    mat = Material(name="m", density=7800.0, young=200e9, poisson=0.3, friction=0.3,
+                   damping_normal=(0.05 * 7800 * 5500, 0.0), damping_shear=(0.05 * 7800 * 3200, 0.0),
+                   break_criterion="normal-stress", break_threshold=threshold)
+    sim = Simulation(P.box(16 * d, 8 * d, d, jitter=0.01), [mat], skin=0.1)
+    sim.enable_break_log()
+    y = sim.aut.x[:, 1]
+    sim.fix(np.flatnonzero(y < y.min() + 0.25 * d))
+    free = np.flatnonzero(y >= y.min() + 0.25 * d)
+    sim.aut.v[free] = np.random.default_rng(1).normal(0.0, agitation, (len(free), 2))
+    law = RateState(mu0=0.6, a=0.01, b=0.015, d_c=1e-6, v0=1e-6, theta0=5e-6)
+    block = RigidSurface.line((0.0, float(y.max()) + 0.5 * d), (0.0, -1.0), ContactLaw(rate_state=law, damping_normal=1e7),
+                              velocity=(None, -speed), mass=1.0, name="block")
+    sim.add_interaction(block)
+    sim.add_interaction(SpringDrive(1e7, 2.0, (1.0, 0.0), surface=block))
+    return sim
+
+
+BUILDERS = {"vibration": vibration_model, "sliding": sliding_model, "mca": mca_model}
+
+
+def advance(model, n: int) -> None:
+    """n steps; a ledger row every 10th step (coupled models)."""
+    from discrete.simulation import Simulation
+    for _ in range(n):
+        if isinstance(model, Simulation):
+            model.step()
+        else:
+            model.step(record_energy=model.step_count % 10 == 0)
+
+
+def final_state(model) -> dict | None:
+    """Everything to compare (rank 0; None elsewhere): the full state and, for a coupled model with
+    receivers, the seismograms of both domains."""
+    from discrete.simulation import Simulation
+    state = model.state()
+    if not isinstance(model, Simulation) and model.receiver_points is not None:
+        seis = model.seismogram()
+        if state is not None:
+            state.update({"seismogram/u": seis["u"], "seismogram/v": seis["v"]})
+    return state
+
+
+def differences(a: dict, b: dict, rtol: float) -> list[str]:
+    """Keys whose arrays differ: bitwise (rtol 0) or max |a - b| > rtol max |a| (per key)."""
+    out = [f"{k}: missing" for k in set(a) ^ set(b)]
+    for k in sorted(set(a) & set(b)):
+        x, y = np.asarray(a[k]), np.asarray(b[k])
+        if x.shape != y.shape:
+            out.append(f"{k}: shape {x.shape} vs {y.shape}")
+        elif rtol == 0.0 or x.dtype.kind not in "fc":
+            if not np.array_equal(x, y):
+                out.append(f"{k}: not bitwise equal")
+        elif x.size:
+            scale = float(np.max(np.abs(x)))
+            err = float(np.max(np.abs(x - y)))
+            if err > rtol * scale:
+                out.append(f"{k}: max diff {err:.3g} vs scale {scale:.3g}")
+    return out
+
+
+def save_state(path: Path, state: dict) -> None:
+    np.savez(path, **{k.replace("/", "|"): v for k, v in state.items()})
+
+
+def load_saved(path: Path) -> dict:
+    with np.load(path) as f:
+        return {k.replace("|", "/"): f[k] for k in f.files}
+
+
+# ---------------------------------------------------------------- subprocess driver
+def _driver_mpi(out: str, ck1_dir: str) -> None:
+    """Under mpirun -n 2, for the vibration and sliding models: the uninterrupted 2N run; N steps,
+    checkpoint, a fresh model, restart, N steps (b); a fresh model restarted from the one-rank
+    checkpoint of ``ck1_dir`` (c, 1 -> 2). Rank 0 saves every final state; the two-rank
+    checkpoints stay in ``out`` for the 2 -> 1 restart."""
+    from mpi4py import MPI
+    out_p = Path(out)
+    for name in ("vibration", "sliding"):
+        n = N_STEPS[name]
+        ref = BUILDERS[name]()
+        advance(ref, 2 * n)
+        ref_state = final_state(ref)
+        first = BUILDERS[name]()
+        advance(first, n)
+        write_checkpoint(first, out_p / f"{name}_2ranks.h5", extra={"ranks": MPI.COMM_WORLD.size})
+        second = BUILDERS[name]()
+        read_checkpoint(second, out_p / f"{name}_2ranks.h5")
+        advance(second, n)
+        restarted = final_state(second)
+        third = BUILDERS[name]()
+        read_checkpoint(third, Path(ck1_dir) / f"{name}_1rank.h5")
+        advance(third, n)
+        cross = final_state(third)
+        if MPI.COMM_WORLD.rank == 0:
+            save_state(out_p / f"{name}_ref2.npz", ref_state)
+            save_state(out_p / f"{name}_restart2.npz", restarted)
+            save_state(out_p / f"{name}_from1.npz", cross)
+
+
+def _driver_kill(directory: str, every: int, total: int, hang_at: int) -> None:
+    """The vibration model run for ``total`` steps with a Checkpointer every ``every`` steps; while it
+    writes the checkpoint of step ``hang_at`` (inside h5py, the temporary file open and partly written)
+    it touches ``<directory>/writing`` and sleeps, to be killed there by the test."""
+    import h5py
+    model = vibration_model()
+    ck = Checkpointer(model, directory, every, keep=None)
+    original = h5py.Group.create_dataset
+
+    def create_dataset(self, name, *args, **kwargs):
+        ds = original(self, name, *args, **kwargs)
+        if model.step_count == hang_at and name.startswith("solid/"):
+            self.file.flush()
+            Path(directory, "writing").write_text(json.dumps({"step": model.step_count, "dataset": name,
+                                                             "file": self.file.filename}))
+            while True:
+                time.sleep(1.0)
+        return ds
+
+    h5py.Group.create_dataset = create_dataset
+    model.run(total * model.dt, energy_every=10, callback=ck, callback_every=every)
+
+
+if __name__ == "__main__":
+    mode = sys.argv[1]
+    if mode == "mpi":
+        _driver_mpi(sys.argv[2], sys.argv[3])
+    elif mode == "kill":
+        _driver_kill(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]))
+    else:
+        raise SystemExit(f"unknown mode {mode!r}")
+    sys.exit(0)
+
+
+# ---------------------------------------------------------------- tests
+def _clean_env() -> dict:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _restart_matches(name: str, tmp: Path, rtol: float = 0.0) -> tuple[dict, Path]:
+    n = N_STEPS[name]
+    ref = BUILDERS[name]()
+    advance(ref, 2 * n)
+    expected = final_state(ref)
+    first = BUILDERS[name]()
+    advance(first, n)
+    path = write_checkpoint(first, tmp / f"{name}_1rank.h5", extra={"note": "one rank", "n": n, "a": np.arange(3.0)})
+    second = BUILDERS[name]()
+    extra = read_checkpoint(second, path)
+    assert extra["note"] == "one rank" and extra["n"] == n and np.array_equal(extra["a"], np.arange(3.0))
+    advance(second, n)
+    got = final_state(second)
+    assert differences(expected, got, rtol) == []
+    info = checkpoint_info(path)
+    assert (info["step"], info["ranks"], info["format_version"]) == (n, 1, 1)
+    return expected, path
+
+
+@pytest.fixture(scope="module")
+def one_rank(tmp_path_factory):
+    """(a) on one rank for the three models; the references and checkpoints are reused by (b), (c)."""
+    tmp = tmp_path_factory.mktemp("ck1")
+    out = {}
+    for name in BUILDERS:
+        expected, path = _restart_matches(name, tmp)
+        out[name] = (expected, path)
+    return tmp, out
+
+
+def test_restart_is_bitwise_on_one_rank(one_rank):
+    """(a) i-iii: 2N steps == N + checkpoint + fresh model + restart + N, every state array bitwise
+    (ledgers, receiver records and seismograms included); the cases exercise what they claim."""
+    _, out = one_rank
+    vib, sliding, mca = (out[k][0] for k in ("vibration", "sliding", "mca"))
+    assert int(vib["coupling/substeps"]) == 2 and "coupling/band/v_fine" in vib
+    assert vib["seismogram/u"].shape == (3, 2 * N_STEPS["vibration"], 2) and np.abs(vib["seismogram/u"]).max() > 0
+    for state, n in ((sliding, "mca/"), (mca, "")):
+        broken = (state[f"{n}pairs/linked"] == 0) & (state[f"{n}pairs/ever_linked"] == 1)
+        assert broken.sum() >= 5 and len(state[f"{n}break_log/time"]) >= broken.sum()
+    assert np.any(sliding["mca/pairs/slip"] == 1) and np.abs(sliding["mca/pairs/ut"]).max() > 0
+    assert len(sliding["solid/drive_history"]) == 2 * N_STEPS["sliding"]
+    assert np.ptp(sliding["solid/drive_history"][:, 2]) > 0
+    assert int(sliding["mca/sim/rebuilds"]) >= 1
+    theta = mca["interaction/0/state"]
+    assert len(theta) and np.ptp(theta) > 0 and abs(float(mca["interaction/0/offset"][0])) > 0
+
+
+def test_two_ranks_and_across_rank_counts(one_rank, tmp_path):
+    """(b) the same on mpirun -n 2 within 1e-12; (c) a one-rank checkpoint restarted on two ranks and a
+    two-rank checkpoint restarted on one rank, both within 1e-12 of the uninterrupted one-rank run."""
+    ck1, out = one_rank
+    proc = subprocess.run(["mpirun", "-n", "2", sys.executable, str(HERE), "mpi", str(tmp_path), str(ck1)],
+                          env=_clean_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("vibration", "sliding"):
+        expected = out[name][0]
+        ref2 = load_saved(tmp_path / f"{name}_ref2.npz")
+        assert differences(ref2, load_saved(tmp_path / f"{name}_restart2.npz"), 1e-12) == []
+        assert differences(expected, load_saved(tmp_path / f"{name}_from1.npz"), 1e-12) == []
+        info = checkpoint_info(tmp_path / f"{name}_2ranks.h5")
+        assert info["ranks"] == 2
+        model = BUILDERS[name]()
+        assert read_checkpoint(model, tmp_path / f"{name}_2ranks.h5") == {"ranks": 2}
+        advance(model, N_STEPS[name])
+        assert differences(expected, final_state(model), 1e-12) == []
+
+
+def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(one_rank, tmp_path):
+    """(d) The driver hangs inside the write of the step-40 checkpoint, after creating the temporary
+    file and its first datasets (h5py's create_dataset wrapped to signal and sleep), and is SIGKILLed
+    there; the step-20 checkpoint is intact, no step-40 file exists, and restarting from step 20 and
+    running to 2N reproduces the uninterrupted run bitwise."""
+    every, hang_at, n = 20, 40, N_STEPS["vibration"]
+    proc = subprocess.Popen([sys.executable, str(HERE), "kill", str(tmp_path), str(every), str(2 * n), str(hang_at)],
+                            env=_clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    marker = tmp_path / "writing"
+    deadline = time.monotonic() + 300
+    while not marker.exists():
+        assert proc.poll() is None, proc.stderr.read()[-3000:]
+        assert time.monotonic() < deadline, "the driver never reached the checkpoint write"
+        time.sleep(0.05)
+    where = json.loads(marker.read_text())
+    tmp_file = Path(where["file"])
+    assert tmp_file.exists() and tmp_file.name.endswith(".tmp") and tmp_file.parent == tmp_path
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait(timeout=60) == -signal.SIGKILL
+    proc.stdout.close()
+    proc.stderr.close()
+    assert tmp_file.exists()
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["checkpoint_000000020.h5"]
+    last = latest_checkpoint(tmp_path)
+    model = vibration_model()
+    read_checkpoint(model, last)
+    assert model.step_count == every
+    advance(model, 2 * n - every)
+    assert differences(one_rank[1]["vibration"][0], final_state(model), 0.0) == []
+
+
+def test_a_model_built_differently_is_refused(one_rank, tmp_path):
+    """Reading into a model of another size, time step or kind names what differs; a half-written
+    file is refused with the reason."""
+    from continuum.verification import ROCK
+    from hybrid import subcycling_cases as sc
+    _, out = one_rank
+    path = out["vibration"][1]
+    other = sc.layered_model(ROCK, 2, {"n_columns": 3, "fe_height_d": 12.0, "mca_height_d": 12.0}, substeps="auto")
+    with pytest.raises(CheckpointError, match=r"fe_nodes: checkpoint \d+, model \d+.*automata"):
+        read_checkpoint(other, path)
+    slower = sc.layered_model(ROCK, 2, "small", substeps="auto", dt=0.9 * other.dt)
+    with pytest.raises(CheckpointError, match="dt"):
+        read_checkpoint(slower, path)
+    with pytest.raises(CheckpointError, match="kind: checkpoint 'coupled', model 'mca'"):
+        read_checkpoint(mca_model(), path)
+    bad = tmp_path / "truncated.h5"
+    bad.write_bytes(path.read_bytes()[:2000])
+    with pytest.raises(CheckpointError, match="cannot read"):
+        read_checkpoint(vibration_model(), bad)
+
+
+def test_checkpointer_keeps_the_newest(tmp_path):
+    sim = mca_model()
+    ck = Checkpointer(sim, tmp_path, 10, keep=2)
+    sim.run(35, every=1, callback=ck)
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["checkpoint_000000020.h5", "checkpoint_000000030.h5"]
+    assert not list(tmp_path.glob(".*.tmp"))
+    with pytest.raises(ValueError, match="every"):
+        Checkpointer(sim, tmp_path, 0)
