@@ -29,6 +29,10 @@ import numpy as np
 
 FORMAT_VERSION = 1
 TEMP_SUFFIX = ".tmp"
+DT_RTOL = 1e-12
+"""Relative tolerance of the time steps (and other real numbers) of the signature: the stable step
+is a minimum over the cells, whose round-off depends on the partition (a few ulp between 1 and 2
+ranks). The restarted model keeps its own dt."""
 
 
 class CheckpointError(ValueError):
@@ -108,7 +112,7 @@ def _differences(found: dict, expected: dict) -> list[str]:
             continue
         have = found[key]
         if isinstance(want, float):
-            same = float(have) == want
+            same = abs(float(have) - want) <= DT_RTOL * abs(want)
         elif isinstance(want, int):
             same = int(have) == want
         else:

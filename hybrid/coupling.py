@@ -756,7 +756,8 @@ class CoupledModel:
         if root:
             if state is None:
                 problem = "rank 0 needs the state dict"
-            elif int(state["coupling/substeps"]) != self.substeps or float(state["coupling/dt"]) != self.dt:
+            elif (int(state["coupling/substeps"]) != self.substeps
+                  or abs(float(state["coupling/dt"]) - self.dt) > 1e-12 * self.dt):
                 problem = (f"the state has dt = {float(state['coupling/dt']):.17g} s with "
                            f"{int(state['coupling/substeps'])} MCA sub-steps, this model dt = {self.dt:.17g} s with "
                            f"{self.substeps}")
