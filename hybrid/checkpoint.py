@@ -334,8 +334,10 @@ def checkpoint_bench(n_automata: int, steps: int = 5, directory=None) -> dict:
     """Write and read time and file size of a checkpoint of the MCA bench packing
     (discrete/bench.py) of about ``n_automata`` automata after ``steps`` steps, and the same per
     million automata (linear extrapolation: the state is a fixed number of arrays per automaton and
-    per pair). Read time excludes building the model."""
+    per pair). Read time excludes building the model; ``directory`` (default the system's temporary
+    directory) decides the file system measured (the write includes its fsync)."""
     import tempfile
+    import h5py  # noqa: F401 (imported before the clock starts)
     from discrete.bench import build_problem
     sim = build_problem(n_automata)
     for _ in range(steps):
@@ -352,7 +354,9 @@ def checkpoint_bench(n_automata: int, steps: int = 5, directory=None) -> dict:
         t_read = time.perf_counter() - t0
     n = len(sim.aut)
     scale = 1e6 / n
+    a, b = sim.state(), fresh.state()
+    same = a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     return {"automata": n, "pairs": len(sim.pairs), "write_s": t_write, "read_s": t_read, "bytes": size,
             "write_s_per_million": t_write * scale, "read_s_per_million": t_read * scale,
-            "bytes_per_million": size * scale, "bytes_per_automaton": size / n,
-            "bitwise_roundtrip": bool(np.array_equal(fresh.aut.x, sim.aut.x) and np.array_equal(fresh.pairs.ut, sim.pairs.ut))}
+            "bytes_per_million": size * scale, "bytes_per_automaton": size / n, "datasets": len(a),
+            "bitwise_roundtrip": bool(same)}

@@ -26,7 +26,7 @@ if str(ROOT) not in sys.path:
 from hybrid.checkpoint import (CheckpointError, Checkpointer, checkpoint_info, latest_checkpoint,  # noqa: E402
                                list_checkpoints, read_checkpoint, write_checkpoint)
 
-N_STEPS = {"vibration": 40, "sliding": 200, "mca": 200}
+N_STEPS = {"vibration": 40, "sliding": 200, "mca": 200, "q1": 150}
 """N: the checkpoint after N steps, the comparison after 2N. Sliding: the drive starts at step 93,
 bonds break from step ~180 to ~250, the contact list is rebuilt at ~300 (with a checkpoint at
 200: breaks, slips and a rebuild on both sides of it). MCA: bonds break from the start (random
@@ -106,7 +106,24 @@ def mca_model(threshold: float = 150e6, speed: float = 5.0, agitation: float = 3
     return sim
 
 
-BUILDERS = {"vibration": vibration_model, "sliding": sliding_model, "mca": mca_model}
+def q1_plastic_solid():
+    """An FE-only model: Wilkins plastic Q1 block (yield 50 MPa, hardening, artificial viscosity,
+    updated Lagrangian), bottom fixed, a ramped compressive traction on the top, a SpringDrive shearing
+    it, receivers inside cells."""
+    from continuum.loads import Fixed, SpringDrive, Traction
+    from continuum.materials import ArtificialViscosity, WilkinsPlastic
+    from continuum.solver import ExplicitSolid
+    from meshes.builders import rectangle
+    tm = rectangle(1.0, 0.6, 0.1, structured=True, cell="quadrilateral")
+    mat = WilkinsPlastic(E=70e9, nu=0.3, rho=2700.0, yield_stress=50e6, hardening=1e9)
+    solid = ExplicitSolid(tm, mat, bcs=[Fixed("bottom"), Traction("top", lambda t: (0.0, -2e8 * min(1.0, t / 5e-5))),
+                                        SpringDrive("top", 0, 1e9, 20.0, damping=1e4)],
+                          viscosity=ArtificialViscosity(), large_deformation=True)
+    solid.add_receivers([(0.33, 0.27), (0.71, 0.53)])
+    return solid
+
+
+BUILDERS = {"vibration": vibration_model, "sliding": sliding_model, "mca": mca_model, "q1": q1_plastic_solid}
 CONTINUED = ("vibration",)
 """Models whose two-rank runs are continued after the restart and compared (b, c). Not the sliding one:
 DOLFINx partitions its two-block periodic mesh differently from one build to the next (the vibration
@@ -280,8 +297,9 @@ def one_rank(tmp_path_factory):
 
 
 def test_restart_is_bitwise_on_one_rank(one_rank):
-    """(a) i-iii: 2N steps == N + checkpoint + fresh model + restart + N, every state array bitwise
-    (ledgers, receiver records and seismograms included); the cases exercise what they claim."""
+    """(a) i-iii and an FE-only plastic Q1 solid: 2N steps == N + checkpoint + fresh model + restart + N,
+    every state array bitwise (ledgers, receiver records and seismograms included); the cases exercise
+    what they claim."""
     _, out = one_rank
     vib, sliding, mca = (out[k][0] for k in ("vibration", "sliding", "mca"))
     assert int(vib["coupling/substeps"]) == 2 and "coupling/band/v_fine" in vib
@@ -293,6 +311,8 @@ def test_restart_is_bitwise_on_one_rank(one_rank):
     assert len(sliding["solid/drive_history"]) == 2 * N_STEPS["sliding"]
     assert np.ptp(sliding["solid/drive_history"][:, 2]) > 0
     assert int(sliding["mca/sim/rebuilds"]) >= 1
+    q1 = out["q1"][0]
+    assert q1["eps_p"].max() > 0 and np.abs(q1["hourglass_force"]).max() > 0 and q1["receiver_u"].shape == (2, 300, 2)
     theta = mca["interaction/0/state"]
     assert len(theta) and np.ptp(theta) > 0 and abs(float(mca["interaction/0/offset"][0])) > 0
 
