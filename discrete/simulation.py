@@ -483,6 +483,9 @@ class Simulation:
             out.update({f"break_log/{k}": v for k, v in self.break_log().items()})
         out["sim/interactions"] = np.array([type(it).__name__ for it in self.interactions], dtype="S")
         for k, item in enumerate(self.interactions):
+            if not hasattr(item, "checkpoint_state"):
+                raise TypeError(f"interaction {k} ({type(item).__name__}) has no checkpoint_state(): this "
+                                f"simulation cannot be checkpointed")
             out.update({f"interaction/{k}/{name}": v for name, v in item.checkpoint_state().items()})
         return out
 

@@ -130,6 +130,12 @@ def _attr(value):
     return value
 
 
+def _json_value(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} {value!r} is not JSON serialisable")
+
+
 def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dict | None) -> None:
     import h5py
     with h5py.File(tmp, "w") as f:
@@ -146,7 +152,7 @@ def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dic
                 g.create_dataset(str(key), data=value)
             else:
                 plain[str(key)] = value
-        g.attrs["json"] = json.dumps(plain)
+        g.attrs["json"] = json.dumps(plain, default=_json_value)
         f.flush()
     fd = os.open(tmp, os.O_RDONLY)
     try:
@@ -182,9 +188,12 @@ def write_checkpoint(model, path, extra: dict | None = None) -> Path:
     comm = _comm(model)
     rank = 0 if comm is None else comm.rank
     signature = model_signature(model)
-    state = model.state()
     problem = None
-    if rank == 0:
+    try:
+        state = model.state()
+    except (TypeError, ValueError) as err:
+        state, problem = None, f"{type(err).__name__}: {err}"
+    if rank == 0 and problem is None:
         step, t = _clock(model)
         attrs = {"format_version": FORMAT_VERSION, "step": step, "time": t,
                  "ranks": 1 if comm is None else comm.size, "package_version": package_version(), "kind": kind,
@@ -193,7 +202,7 @@ def write_checkpoint(model, path, extra: dict | None = None) -> Path:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             try:
-                json.dumps({k: v for k, v in (extra or {}).items() if not isinstance(v, np.ndarray)})
+                json.dumps({k: v for k, v in (extra or {}).items() if not isinstance(v, np.ndarray)}, default=_json_value)
             except TypeError as err:
                 raise CheckpointError(f"write_checkpoint: extra must hold arrays or JSON values: {err}") from None
             _write_file(tmp, state, attrs, signature, extra)
@@ -243,7 +252,10 @@ def read_checkpoint(model, path) -> dict:
         problem = comm.bcast(problem, root=0)
     if problem:
         raise CheckpointError(f"read_checkpoint({path}): {problem}")
-    model.load_state(state)
+    try:
+        model.load_state(state)
+    except ValueError as err:
+        raise CheckpointError(f"read_checkpoint({path}): {err}") from None
     if comm is not None:
         extra = comm.bcast(extra, root=0)
     return extra

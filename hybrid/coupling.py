@@ -768,9 +768,19 @@ class CoupledModel:
             raise ValueError(f"CoupledModel.load_state: {problem}")
         self.solid.load_state({k[6:]: v for k, v in state.items() if k.startswith("solid/")} if root else None)
         if root:
-            self.mca.load_state({k[4:]: v for k, v in state.items() if k.startswith("mca/")})
-            if self._band is not None:
-                self._band.load_state({k[14:]: v for k, v in state.items() if k.startswith("coupling/band/")})
+            try:
+                self.mca.load_state({k[4:]: v for k, v in state.items() if k.startswith("mca/")})
+                if self._band is not None:
+                    self._band.load_state({k[14:]: v for k, v in state.items() if k.startswith("coupling/band/")})
+                rec = getattr(self, "_receivers", None)
+                if rec is not None and len(state["coupling/receiver_u"]) != len(rec["automata"]):
+                    raise ValueError(f"{len(state['coupling/receiver_u'])} MCA receivers in the state, "
+                                     f"{len(rec['automata'])} here")
+            except (ValueError, KeyError) as err:
+                problem = f"{type(err).__name__}: {err}"
+        problem = self.comm.bcast(problem, root=self.root)
+        if problem:
+            raise ValueError(f"CoupledModel.load_state: {problem}")
         scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
                                 np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),
                                 np.asarray(state["coupling/slot_torque"])) if root else None, root=self.root)
@@ -781,8 +791,6 @@ class CoupledModel:
         rec = getattr(self, "_receivers", None)
         if rec is not None and root:
             u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
-            if len(u) != len(rec["automata"]):
-                raise ValueError(f"CoupledModel.load_state: {len(u)} MCA receivers in the state, {len(rec['automata'])} here")
             rec["record"][:] = [(u[:, k].copy(), v[:, k].copy()) for k in range(u.shape[1])]
             rec.pop("pending", None)
 

@@ -331,7 +331,7 @@ def test_two_ranks_and_across_rank_counts(one_rank, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("vibration", "sliding"):
         at_n2 = load_saved(tmp_path / f"{name}_at_n2.npz")
-        assert differences(at_n2, load_saved(tmp_path / f"{name}_reread2.npz"), 0.0) == []
+        assert differences(at_n2, load_saved(tmp_path / f"{name}_reread2.npz"), 0.0, BUILD_KEYS) == []
         assert checkpoint_info(tmp_path / f"{name}_2ranks.h5")["ranks"] == 2
         model = BUILDERS[name]()
         assert read_checkpoint(model, tmp_path / f"{name}_2ranks.h5") == {"ranks": 2}
