@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
@@ -425,18 +425,11 @@ def load_attribute_state(obj, state: dict, what: str) -> None:
 
 def dataclass_state(obj) -> dict[str, np.ndarray]:
     """Every array field of an :class:`Automata` or :class:`Pairs` (copies)."""
-    from dataclasses import fields
     return {f.name: np.array(getattr(obj, f.name)) for f in fields(obj)}
-
-
-def automata_from_state(state: dict) -> Automata:
-    from dataclasses import fields
-    return Automata(**{f.name: np.array(state[f.name]) for f in fields(Automata)})
 
 
 def pairs_from_state(state: dict) -> Pairs:
     """Pairs with the arrays of a :func:`dataclass_state` (dtypes kept)."""
-    from dataclasses import fields
     missing = [f.name for f in fields(Pairs) if f.name not in state]
     if missing:
         raise ValueError(f"pair state lacks the arrays {missing}")

@@ -19,7 +19,6 @@ uninterrupted one; on another rank count it differs by the round-off of the FE g
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import time
