@@ -135,7 +135,11 @@ def _json_value(value):
     raise TypeError(f"{type(value).__name__} {value!r} is not JSON serialisable")
 
 
-def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dict | None) -> None:
+COMPRESSIONS = (None, "gzip", "lzf")
+
+
+def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dict | None,
+                compression: str | None = None) -> None:
     import h5py
     with h5py.File(tmp, "w") as f:
         for key, value in attrs.items():
@@ -143,7 +147,9 @@ def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dic
         for key, value in signature.items():
             f.attrs[f"signature/{key}"] = value
         for key, value in state.items():
-            f.create_dataset(key, data=np.asarray(value))
+            value = np.asarray(value)
+            packed = {"compression": compression, "shuffle": True} if compression and value.size > 1024 else {}
+            f.create_dataset(key, data=value, **packed)
         g = f.create_group("extra")
         plain = {}
         for key, value in (extra or {}).items():
@@ -178,10 +184,14 @@ def temporary_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}{TEMP_SUFFIX}")
 
 
-def write_checkpoint(model, path, extra: dict | None = None) -> Path:
+def write_checkpoint(model, path, extra: dict | None = None, *, compression: str | None = None) -> Path:
     """Collective: write the complete state of ``model`` to ``path`` (HDF5), atomically (temporary
     file in the same directory, fsync, ``os.replace``). ``extra``: user data returned by
-    :func:`read_checkpoint` (arrays stored as datasets, other values JSON-encoded). Returns ``path``."""
+    :func:`read_checkpoint` (arrays stored as datasets, other values JSON-encoded). ``compression``:
+    None (default), ``"lzf"`` or ``"gzip"`` (byte shuffle; the bench state shrinks 2.5x, the write
+    takes 10-20x longer). Returns ``path``."""
+    if compression not in COMPRESSIONS:
+        raise ValueError(f"write_checkpoint: compression {compression!r} must be one of {COMPRESSIONS}")
     path = Path(path)
     kind = _kind(model)
     comm = _comm(model)
@@ -204,7 +214,7 @@ def write_checkpoint(model, path, extra: dict | None = None) -> Path:
                 json.dumps({k: v for k, v in (extra or {}).items() if not isinstance(v, np.ndarray)}, default=_json_value)
             except TypeError as err:
                 raise CheckpointError(f"write_checkpoint: extra must hold arrays or JSON values: {err}") from None
-            _write_file(tmp, state, attrs, signature, extra)
+            _write_file(tmp, state, attrs, signature, extra, compression)
             os.replace(tmp, path)
             _fsync_dir(path.parent)
         except Exception as err:  # every rank raises, not only the writer
@@ -312,7 +322,7 @@ class Checkpointer:
     model returning one) goes into each file. Collective under MPI."""
 
     def __init__(self, model, directory, every: int, *, keep: int | None = 2, prefix: str = "checkpoint",
-                 extra=None):
+                 extra=None, compression: str | None = None):
         if not (isinstance(every, int) and not isinstance(every, bool) and every >= 1):
             raise ValueError(f"Checkpointer: every = {every!r} must be an integer >= 1 (steps)")
         if keep is not None and not (isinstance(keep, int) and keep >= 1):
@@ -321,7 +331,9 @@ class Checkpointer:
             raise ValueError(f"Checkpointer: prefix {prefix!r} must be a plain file name stem")
         _kind(model)
         self.model, self.directory, self.every, self.keep, self.prefix = model, Path(directory), every, keep, prefix
-        self.extra = extra
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"Checkpointer: compression {compression!r} must be one of {COMPRESSIONS}")
+        self.extra, self.compression = extra, compression
         self.written: list[Path] = []
 
     def path(self, step: int) -> Path:
@@ -332,7 +344,7 @@ class Checkpointer:
         if step % self.every:
             return None
         extra = self.extra(self.model) if callable(self.extra) else self.extra
-        path = write_checkpoint(self.model, self.path(step), extra)
+        path = write_checkpoint(self.model, self.path(step), extra, compression=self.compression)
         self.written.append(path)
         comm = _comm(self.model)
         if self.keep is not None and (comm is None or comm.rank == 0):
@@ -341,7 +353,7 @@ class Checkpointer:
         return path
 
 
-def checkpoint_bench(n_automata: int, steps: int = 5, directory=None) -> dict:
+def checkpoint_bench(n_automata: int, steps: int = 5, directory=None, compression: str | None = None) -> dict:
     """Write and read time and file size of a checkpoint of the MCA bench packing
     (discrete/bench.py) of about ``n_automata`` automata after ``steps`` steps, and the same per
     million automata (linear extrapolation: the state is a fixed number of arrays per automaton and
@@ -356,7 +368,7 @@ def checkpoint_bench(n_automata: int, steps: int = 5, directory=None) -> dict:
     with tempfile.TemporaryDirectory(dir=directory) as tmp:
         path = Path(tmp) / "bench.h5"
         t0 = time.perf_counter()
-        write_checkpoint(sim, path)
+        write_checkpoint(sim, path, compression=compression)
         t_write = time.perf_counter() - t0
         size = path.stat().st_size
         fresh = build_problem(n_automata)
@@ -367,7 +379,7 @@ def checkpoint_bench(n_automata: int, steps: int = 5, directory=None) -> dict:
     scale = 1e6 / n
     a, b = sim.state(), fresh.state()
     same = a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
-    return {"automata": n, "pairs": len(sim.pairs), "write_s": t_write, "read_s": t_read, "bytes": size,
+    return {"automata": n, "pairs": len(sim.pairs), "compression": compression, "write_s": t_write, "read_s": t_read, "bytes": size,
             "write_s_per_million": t_write * scale, "read_s_per_million": t_read * scale,
             "bytes_per_million": size * scale, "bytes_per_automaton": size / n, "datasets": len(a),
             "bitwise_roundtrip": bool(same)}

@@ -402,10 +402,27 @@ def test_a_model_built_differently_is_refused(one_rank, tmp_path):
 
 
 def test_checkpointer_keeps_the_newest(tmp_path):
+    """Checkpointer with Simulation.run: a file every 10 steps, the newest two kept, no temporary left."""
     sim = mca_model()
-    ck = Checkpointer(sim, tmp_path, 10, keep=2)
+    ck = Checkpointer(sim, tmp_path, 10, keep=2, compression="lzf")
     sim.run(35, every=1, callback=ck)
     assert [p.name for p in list_checkpoints(tmp_path)] == ["checkpoint_000000020.h5", "checkpoint_000000030.h5"]
     assert not list(tmp_path.glob(".*.tmp"))
     with pytest.raises(ValueError, match="every"):
         Checkpointer(sim, tmp_path, 0)
+    with pytest.raises(ValueError, match="compression"):
+        Checkpointer(sim, tmp_path, 5, compression="zip")
+
+
+def test_compressed_checkpoint_is_smaller_and_exact(tmp_path):
+    """The bench packing (5000 automata, 3 steps): a gzip checkpoint is at most 0.7 of the plain one
+    and restores the state bitwise."""
+    from discrete.bench import build_problem
+    sim = build_problem(5000)
+    sim.run(3)
+    plain = write_checkpoint(sim, tmp_path / "plain.h5")
+    packed = write_checkpoint(sim, tmp_path / "packed.h5", compression="gzip")
+    assert packed.stat().st_size < 0.7 * plain.stat().st_size
+    fresh = build_problem(5000)
+    read_checkpoint(fresh, packed)
+    assert differences(sim.state(), fresh.state(), 0.0) == []
