@@ -13,8 +13,20 @@ a crash during the write leaves the previous checkpoint (and any file of the tar
 intact; a stale temporary ``.<name>.<pid>.tmp`` may remain and is never read.
 
 Restart: build the model exactly as for the first run (same study, any rank count), call
-:func:`read_checkpoint`, continue stepping. On one rank the continued run is bitwise the
-uninterrupted one; on another rank count it differs by the round-off of the FE ghost sums.
+:func:`read_checkpoint`, continue stepping::
+
+    ck = Checkpointer(model, "out/checkpoints", every=1000)
+    model.run(t_end, energy_every=10, callback=ck, callback_every=ck.every)
+    ...
+    model = build_the_same_model()
+    extra = read_checkpoint(model, latest_checkpoint("out/checkpoints"))
+    model.run(t_end, energy_every=10)
+
+On the same rank count the continued run is bitwise the uninterrupted one. On another rank
+count it carries the round-off of the other partition, as two uninterrupted runs on 1 and 2
+ranks do (tests/test_checkpoint.py: <= 9e-13 relative after 80 coupled steps); thresholds such as
+bond breaks can turn that round-off into O(1) differences later. Monitors outside the model
+(e.g. discrete.contact_output.InterfaceMonitor) are not part of the state.
 """
 from __future__ import annotations
 
