@@ -5,8 +5,8 @@ One HDF5 file per checkpoint (h5py), holding the model's ``state()`` (every laye
 own: FE nodal and cell arrays keyed by the mesh's input numbering, the MCA automaton and pair
 arrays, contact lists, interactions, the coupling's band and exchange state, ledgers and
 receiver records) as one dataset per key, ``extra`` under the group ``extra``, and the
-attributes ``format_version``, ``step``, ``time``, ``ranks``, ``package_version``, ``kind``
-plus the model's signature (``signature/*``: node, cell and automata counts, dt, ...) checked
+attributes ``format_version``, ``step``, ``time``, ``ranks``, ``package_version``, ``kind``,
+``complete`` (set last: a file without it is refused) plus the model's signature (``signature/*``: node, cell and automata counts, dt, ...) checked
 on reading. The state is gathered to rank 0, which writes the file serially to a temporary
 name in the target directory, flushes and fsyncs it, then ``os.replace``-s it onto the target:
 a crash during the write leaves the previous checkpoint (and any file of the target name)
@@ -170,6 +170,7 @@ def _write_file(tmp: Path, state: dict, attrs: dict, signature: dict, extra: dic
             else:
                 plain[str(key)] = value
         g.attrs["json"] = json.dumps(plain, default=_json_value)
+        f.attrs["complete"] = 1
         f.flush()
     fd = os.open(tmp, os.O_RDONLY)
     try:
@@ -259,6 +260,8 @@ def read_checkpoint(model, path) -> dict:
     if rank == 0:
         try:
             state, extra, found = _read_file(path)
+            if found.get("complete") != 1:
+                raise CheckpointError("incomplete file (its write did not finish)")
             if int(found.get("format_version", -1)) != FORMAT_VERSION:
                 raise CheckpointError(f"format version {found.get('format_version')!r}, this code reads "
                                       f"{FORMAT_VERSION}")
@@ -275,7 +278,7 @@ def read_checkpoint(model, path) -> dict:
         raise CheckpointError(f"read_checkpoint({path}): {problem}")
     try:
         model.load_state(state)
-    except ValueError as err:
+    except (ValueError, KeyError) as err:
         raise CheckpointError(f"read_checkpoint({path}): {err}") from None
     if comm is not None:
         extra = comm.bcast(extra, root=0)
@@ -288,6 +291,8 @@ def _read_file(path: Path) -> tuple[dict, dict, dict]:
     extra: dict = {}
     with h5py.File(path, "r") as f:
         attrs = {k: _attr(v) for k, v in f.attrs.items()}
+        if attrs.get("complete") != 1:
+            return state, extra, attrs
 
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):

@@ -352,8 +352,9 @@ def test_two_ranks_and_across_rank_counts(one_rank, tmp_path):
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(one_rank, tmp_path):
     """(d) The driver hangs inside the write of the step-40 checkpoint, after creating the temporary
     file and its first datasets (h5py's create_dataset wrapped to signal and sleep), and is SIGKILLed
-    there; the step-20 checkpoint is intact, no step-40 file exists, and restarting from step 20 and
-    running to 2N reproduces the uninterrupted run bitwise."""
+    there; the half-written temporary file is refused, the step-20 checkpoint is intact, no step-40
+    file exists, and restarting from step 20 and running to 2N reproduces the uninterrupted run
+    bitwise."""
     every, hang_at, n = 20, 40, N_STEPS["vibration"]
     proc = subprocess.Popen([sys.executable, str(HERE), "kill", str(tmp_path), str(every), str(2 * n), str(hang_at)],
                             env=_clean_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -372,6 +373,8 @@ def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(one_rank, tmp
     proc.stderr.close()
     assert tmp_file.exists()
     assert [p.name for p in list_checkpoints(tmp_path)] == ["checkpoint_000000020.h5"]
+    with pytest.raises(CheckpointError, match="incomplete|cannot read"):
+        read_checkpoint(vibration_model(), tmp_file)
     last = latest_checkpoint(tmp_path)
     model = vibration_model()
     read_checkpoint(model, last)
