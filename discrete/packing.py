@@ -184,3 +184,61 @@ def concatenate(*packings: Packing) -> Packing:
     return Packing(np.vstack([p.centres for p in packings]), np.concatenate([p.sizes for p in packings]),
                    np.concatenate([p.material for p in packings]), kinds.pop(), period_x=periods.pop(),
                    body=np.concatenate([p.body for p in packings]))
+
+
+def inside_loops(points: np.ndarray, loops: Sequence[np.ndarray], tol: float) -> np.ndarray:
+    """Points inside the region bounded by closed polylines (even-odd rule: holes are loops
+    inside loops) or within ``tol`` of a boundary segment."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    inside = np.zeros(len(pts), bool)
+    near = np.zeros(len(pts), bool)
+    for loop in loops:
+        a = np.asarray(loop, dtype=np.float64)
+        b = np.roll(a, -1, axis=0)
+        for s in range(0, len(pts), 4096):
+            p = pts[s:s + 4096, None, :]
+            ya, yb = a[None, :, 1], b[None, :, 1]
+            cross = (ya > p[..., 1]) != (yb > p[..., 1])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xc = a[None, :, 0] + (p[..., 1] - ya) * (b[None, :, 0] - a[None, :, 0]) / (yb - ya)
+            inside[s:s + 4096] ^= (np.sum(cross & (p[..., 0] < xc), axis=1) % 2).astype(bool)
+            ab = (b - a)[None]
+            t = np.clip(np.sum((p - a[None]) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+            dist = np.linalg.norm(p - (a[None] + t[..., None] * ab), axis=-1)
+            near[s:s + 4096] |= dist.min(axis=1) <= tol
+    return inside | near
+
+
+def carve(loops: Sequence[np.ndarray], d: float, kind: str = "hex", origin=(0.0, 0.0), angle: float = 0.0,
+          material: int = 0, periodic_x: bool = False, keep=None) -> Packing:
+    """Lattice sites (spacing d, a site at ``origin``, rotated by ``angle``) inside the region of
+    the closed polylines ``loops`` (e.g. a gmsh surface's boundary) or on its boundary (within
+    1e-6 d): the boundary passes through the centres of the surface automata, whose cells the
+    engine clips (THEORY.md T12). ``periodic_x``: the packing is periodic with the region's width
+    (its x extent, a whole number of d), the sites on its right edge dropped (they are the left
+    edge's images). ``keep(x, y)``: an extra mask (e.g. below a rough profile)."""
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"automaton size d = {d!r} must be a positive finite length (m)")
+    if not loops:
+        raise ValueError("carve needs at least one closed loop")
+    allpts = np.concatenate([np.asarray(lp, dtype=np.float64) for lp in loops])
+    xmin, ymin = allpts.min(axis=0)
+    xmax, ymax = allpts.max(axis=0)
+    _check_size(d, xmax - xmin + d, ymax - ymin + d)
+    tol = 1e-6 * d
+    pts = lattice_points(kind, d, xmin - tol, xmax + tol, ymin - tol, ymax + tol, angle=angle, origin=origin)
+    pts = pts[inside_loops(pts, loops, tol)]
+    period = 0.0
+    if periodic_x:
+        if angle != 0.0:
+            raise ValueError("a periodic packing needs lattice rows along x (angle = 0)")
+        period = float(xmax - xmin)
+        if abs(period / d - round(period / d)) > 1e-6:
+            raise ValueError(f"periodic_x: the region's width {period:.6g} m is not a whole number of automaton "
+                             f"sizes {d:.6g} m")
+        pts = pts[pts[:, 0] < xmax - 0.5 * tol - 1e-3 * d]
+    if keep is not None:
+        pts = pts[np.asarray(keep(pts[:, 0], pts[:, 1]), dtype=bool)]
+    if len(pts) == 0:
+        raise ValueError("the region holds no automaton of this size")
+    return Packing(pts, d, material, kind, period_x=period)
