@@ -1,4 +1,5 @@
-"""Command line: ``python -m hybrid verify ...`` and ``python -m hybrid bench ...``.
+"""Command line: ``python -m hybrid verify ...``, ``python -m hybrid bench ...`` and
+``python -m hybrid run STUDY.toml [--out DIR]`` (hybrid/study.py, hybrid/study_run.py).
 
 A verification case is a function ``case(quick: bool, out: Path | None) -> dict`` returning
 ``{"case", "passed", "params", "metrics", "tolerances"}``; packages list theirs in a
@@ -101,6 +102,31 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from hybrid import study
+    if args.print_defaults:
+        if _rank() == 0:
+            print(study.defaults_text(), end="")
+        return 0
+    if args.study is None:
+        print("run: give a STUDY.toml or --print-defaults", file=sys.stderr)
+        return 2
+    from hybrid import study_run
+    from meshes.gmsh_file import GeometryError
+    try:
+        s, base = study.load(args.study)
+        out = Path(args.out) if args.out else Path("results") / Path(args.study).stem
+        res = study_run.run(s, base, out, checkpoint_every=args.checkpoint_every, restart=args.restart)
+    except (study.StudyError, GeometryError) as exc:
+        if _rank() == 0:
+            print(f"run: {exc}", file=sys.stderr)
+        return 2
+    if _rank() == 0:
+        print(f"run {s.study.name}: {res['steps']} steps of {res['dt']:.4g} s to t = {res['t']:.6g} s in "
+              f"{res['wall']:.1f} s; outputs in {out}/")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hybrid",
                                      description="Hybrid FE + MCA framework: verification and benchmarks")
@@ -117,5 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES))
     bench.add_argument("--quick", action="store_true", help="smaller problems (smoke run)")
     bench.set_defaults(func=cmd_bench)
+    run = sub.add_parser("run", help="run a study file (TOML)")
+    run.add_argument("study", nargs="?", help="the study file")
+    run.add_argument("--out", help="output directory (default results/<study name>)")
+    run.add_argument("--print-defaults", action="store_true", help="print a complete commented study and exit")
+    run.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+                     help="write OUT/checkpoints/step_NNNNNNNN.h5 every N steps (hybrid.checkpoint)")
+    run.add_argument("--restart", metavar="FILE", help="continue from a checkpoint (the model is rebuilt first)")
+    run.set_defaults(func=cmd_run)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -255,10 +255,10 @@ class Source:
 class RateStateLaw:
     """discrete.friction.RateState."""
 
-    a: float = key(MISSING, "", "direct effect")
-    b: float = key(MISSING, "", "evolution effect")
-    d_c: float = key(MISSING, "m", "characteristic slip", sign="positive")
-    mu0: float = key(0.6, "", "reference friction", sign="positive")
+    mu0: float = key(0.6, "", "reference friction, (0, 10]", sign="positive")
+    a: float = key(0.01, "", "direct-effect coefficient, (0, 1]", sign="positive")
+    b: float = key(0.015, "", "evolution coefficient, [0, 1]", sign="nonnegative")
+    d_c: float = key(1e-5, "m", "state evolution distance", sign="positive")
     v0: float = key(1e-6, "m/s", "reference slip rate", sign="positive")
     theta0: Optional[float] = key(None, "s", "initial state", sign="positive")
 
@@ -461,7 +461,7 @@ def _build(cls, table: dict, path: str, err: _Errors):
             continue
         meta = f.metadata
         if meta.get("choices") and value not in meta["choices"]:
-            near = difflib.get_close_matches(str(value), [str(c) for c in meta["choices"]], n=1)
+            near = difflib.get_close_matches(str(value), [str(c) for c in meta["choices"]], n=1, cutoff=0.4)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             err.add(p, value, f"not allowed{hint}; allowed: {', '.join(repr(c) for c in meta['choices'])}")
         _check_sign(p, value, meta.get("sign", ""), meta.get("unit", ""), err)

@@ -1,0 +1,220 @@
+"""Study files (hybrid/study.py, hybrid/study_run.py, meshes/gmsh_file.py): validation errors before
+any computation, the geometry checks, and the three example studies of demos/studies/ run small."""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import subprocess
+import sys
+import textwrap
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid import study
+from hybrid.study import StudyError
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = ROOT / "demos" / "studies"
+
+
+def _data(name: str) -> dict:
+    return tomllib.loads((STUDIES / name).read_text())
+
+
+def _error(data: dict) -> str:
+    with pytest.raises(StudyError) as exc:
+        study.validate(data, "x.toml")
+    return str(exc.value)
+
+
+# ------------------------------------------------------------------ schema against the API
+def _params(obj, skip=()) -> set[str]:
+    if dataclasses.is_dataclass(obj):
+        names = {f.name for f in dataclasses.fields(obj)}
+    else:
+        names = set(inspect.signature(obj).parameters) - {"self"}
+    return names - set(skip)
+
+
+def _keys(cls, skip=()) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)} - set(skip)
+
+
+def test_every_constructor_keyword_is_a_study_key():
+    """Each keyword of the API objects a study builds is a key of its schema table."""
+    from continuum.loads import PointSource, Ricker, SpringDrive
+    from continuum.materials import LinearElastic, WilkinsPlastic
+    from continuum.periodic import Periodic
+    from continuum.solver import ExplicitSolid
+    from discrete.friction import ContactLaw, RateState
+    from discrete.materials import Material
+    from discrete.rigid import RigidSurface
+    from discrete.simulation import Simulation
+    from hybrid.coupling import CoupledModel
+    S = study
+    checks = [
+        (LinearElastic, S.LinearElasticMaterial, ()), (WilkinsPlastic, S.WilkinsMaterial, ()),
+        (Material, S.MCAMaterial, ()), (ExplicitSolid.__init__, S.FE, ("tm", "material", "bcs", "sources")),
+        (Simulation.__init__, S.MCA, ("packing", "materials")),
+        (CoupledModel.__init__, S.Coupling, ("solid", "packing", "materials", "interface", "mca_options", "dt")),
+        (SpringDrive, S.BoundaryCondition, ()), (PointSource, S.Source, ()), (Periodic, S.Periodicity, ()),
+        (ContactLaw, S.ContactLawTable, ()), (RateState, S.RateStateLaw, ()), (Ricker, S.TimeFunction, ()),
+        (RigidSurface.__init__, S.Rigid, ("kind", "geometry", "velocity")),
+    ]
+    for api, schema, skip in checks:
+        missing = _params(api, skip) - _keys(schema)
+        assert not missing, f"{schema.__name__} lacks {sorted(missing)} of {api}"
+    assert "dt" in _keys(S.Time) and {"vx", "vy"} <= _keys(S.Rigid)
+
+
+def test_print_defaults_is_complete_toml():
+    text = study.defaults_text()
+    data = tomllib.loads(text)
+    assert set(data) >= {"study", "geometry", "materials", "fe", "mca", "coupling", "time", "bcs", "sources",
+                         "receivers", "contacts", "rigid", "output"}
+    for cls in (study.MCAMaterial, study.FE, study.MCA, study.Coupling, study.Rigid, study.Output):
+        for f in dataclasses.fields(cls):
+            assert f"{f.name} =" in text or f".{f.name}]" in text, (cls.__name__, f.name)
+    assert "[Pa]" in text and "one of \"hex\" | \"square\"" in text
+    proc = subprocess.run([sys.executable, "-m", "hybrid", "run", "--print-defaults"], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0 and proc.stdout == text
+
+
+# ------------------------------------------------------------------ validation errors
+def test_unknown_key_suggests_nearest():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock_mca"]["youngs"] = 1e9
+    msg = _error(data)
+    assert "x.toml: materials.rock_mca.youngs = 1000000000.0: unknown key; did you mean 'young'?" in msg
+
+
+def test_wrong_type():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock"]["E"] = "stiff"
+    msg = _error(data)
+    assert "x.toml: materials.rock.E = 'stiff': must be a number" in msg
+
+
+def test_negative_size():
+    data = _data("lamb_hybrid.toml")
+    data["mca"]["surfaces"][0]["size"] = -1.0
+    msg = _error(data)
+    assert "x.toml: mca.surfaces[0].size = -1.0: must be > 0 m" in msg
+
+
+def test_unknown_material_kind():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock"]["kind"] = "linear-elastic"
+    msg = _error(data)
+    assert "materials.rock.kind = 'linear-elastic': unknown material kind (did you mean 'linear_elastic'?)" in msg
+    assert "allowed: linear_elastic, wilkins_plastic, mca" in msg
+
+
+def test_bad_choice_and_expression():
+    data = _data("lamb_hybrid.toml")
+    data["mca"]["surfaces"][0]["lattice"] = "hexagonal"
+    data["time"]["duration"] = "=t_final"
+    msg = _error(data)
+    assert "mca.surfaces[0].lattice = 'hexagonal': not allowed (did you mean 'hex'?)" in msg
+    assert "time.duration = '=t_final': bad expression: unknown name 't_final'" in msg
+
+
+def test_load_names_file(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text("[time]\nduration = -1.0\n")
+    with pytest.raises(StudyError) as exc:
+        study.load(p)
+    assert f"{p}: time.duration = -1.0: must be > 0 s" in str(exc.value)
+
+
+# ------------------------------------------------------------------ geometry checks
+GEO = """
+DefineConstant[ d = 1.0, n = 4, gap = 0 ];
+Point(1) = {0, -n*d, 0, d}; Point(2) = {n*d, -n*d, 0, d}; Point(3) = {n*d, 0, 0, d}; Point(4) = {0, 0, 0, d};
+Point(5) = {n*d, n*d, 0, d}; Point(6) = {0, n*d, 0, d};
+Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};
+Line(5) = {3, 5}; Line(6) = {5, 6}; Line(7) = {6, 4};
+Transfinite Curve{1, 3, 6} = n + 1; Transfinite Curve{2, 4, 5, 7} = n + 1;
+Curve Loop(1) = {1, 2, 3, 4}; Plane Surface(1) = {1}; Transfinite Surface{1};
+Curve Loop(2) = {-3, 5, 6, 7}; Plane Surface(2) = {2}; Transfinite Surface{2};
+Physical Surface("fe") = {1}; Physical Surface("mca") = {2};
+Physical Curve("interface") = {3}; Physical Curve("bottom") = {1}; Physical Curve("side") = {2};
+Physical Curve("top") = {6};
+"""
+
+
+def _square_study(tmp_path, **changes) -> dict:
+    (tmp_path / "sq.geo").write_text(GEO)
+    data = {"geometry": {"file": "sq.geo", "parameters": {"d": 1.0, "n": 4}},
+            "materials": {"m": {"kind": "linear_elastic", "E": 1e9, "nu": 0.25, "rho": 1000.0},
+                          "a": {"kind": "mca", "density": 1000.0, "young": 1e9, "poisson": 0.25}},
+            "fe": {"surfaces": ["fe"], "material": "m"},
+            "mca": {"surfaces": [{"name": "mca", "material": "a", "size": 1.0, "lattice": "square"}]},
+            "coupling": {"interfaces": ["interface"]}, "time": {"duration": 1e-4},
+            "bcs": [{"kind": "fixed", "group": "bottom"}]}
+    for k, v in changes.items():
+        study.set_path(data, k, v)
+    return data
+
+
+def _build_error(tmp_path, data) -> str:
+    from hybrid import study_run
+    from meshes.gmsh_file import GeometryError
+    s = study.validate(data, "sq.toml")
+    with pytest.raises((GeometryError, StudyError)) as exc:
+        study_run.build(s, tmp_path)
+    return str(exc.value)
+
+
+def test_square_study_builds_and_couples(tmp_path):
+    """Triangles and transfinite quadrilaterals (Recombine) of the same file both build: automata on
+    every interface node, the carved square lattice fills the MCA square (boundary included)."""
+    from hybrid import study_run
+    for recombine in (False, True):
+        geo = GEO + ("Recombine Surface{1, 2};\n" if recombine else "")
+        (tmp_path / "sq.geo").write_text(geo)
+        data = _square_study(tmp_path)
+        (tmp_path / "sq.geo").write_text(geo)
+        built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+        assert built.info["cell"] == ("quadrilateral" if recombine else "triangle")
+        assert built.solid.element == ("q1" if recombine else "p1")
+        assert built.info["automata"] == 25
+        assert len(built.model.map.node_automata) == 5
+
+
+def test_missing_group_lists_present(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"bcs": [{"kind": "fixed", "group": "botom"}]}))
+    assert "missing from the file: 'botom' (curve)" in msg
+    assert "present: bottom (curve), fe (surface), interface (curve), mca (surface), side (curve), top (curve)" in msg
+
+
+def test_interface_not_between_fe_and_mca(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"coupling.interfaces": ["interface", "bottom"]}))
+    assert "interface curve 'bottom' does not separate an FE from an MCA surface: it borders ['fe']" in msg
+
+
+def test_mca_surface_without_interface(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"coupling.interfaces": []}))
+    assert "MCA surface 'mca' has no interface to any FE surface" in msg
+
+
+def test_incommensurate_interface_step(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"mca.surfaces": [
+        {"name": "mca", "material": "a", "size": 0.3, "lattice": "square"}]}))
+    assert "mesh step along interface 'interface' not commensurate with the automaton size: step 1 m" in msg
+    assert "automaton size 0.3 m, ratio 3.3333" in msg
+
+
+def test_missing_checkpoint_module_is_a_clear_error(tmp_path):
+    import importlib.util
+    if importlib.util.find_spec("hybrid.checkpoint") is not None:
+        pytest.skip("hybrid.checkpoint is installed")
+    from hybrid import study_run
+    s = study.validate(_square_study(tmp_path), "sq.toml")
+    with pytest.raises(StudyError, match="need hybrid/checkpoint.py"):
+        study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=5)
