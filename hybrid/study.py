@@ -287,7 +287,7 @@ class Contact:
 @dataclass(kw_only=True)
 class Rigid:
     """discrete.rigid.RigidSurface: a ``circle`` (centre, radius) or a ``line`` (point, normal
-    towards the automata); ``velocity`` per component (unset: fixed, or free with ``mass``).
+    towards the automata); ``vx``, ``vy`` per component (unset: held at 0, or free when ``mass`` is set).
     ``gap`` (if set) moves a circle vertically until its clearance to the automata is ``gap``."""
 
     shape: str = key("circle", help="shape", choices=("circle", "line"))

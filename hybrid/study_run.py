@@ -252,7 +252,7 @@ def rigid_time_step(packing, materials, stiffness_scale: float, cfl: float, mca_
 
 def _rigid(r, sim):
     from discrete.rigid import RigidSurface
-    vel = tuple(time_function(v) if v is not None else None for v in (r.vx, r.vy))
+    vel = tuple(time_function(v) if v is not None else (None if r.mass is not None else 0.0) for v in (r.vx, r.vy))
     kw = dict(velocity=vel, mass=r.mass, name=r.name, overlap_tolerance=r.overlap_tolerance,
               stiffness_scale=r.stiffness_scale, contact_arm=r.contact_arm)
     law = contact_law(r.law)

@@ -218,3 +218,98 @@ def test_missing_checkpoint_module_is_a_clear_error(tmp_path):
     s = study.validate(_square_study(tmp_path), "sq.toml")
     with pytest.raises(StudyError, match="need hybrid/checkpoint.py"):
         study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=5)
+
+
+# ------------------------------------------------------------------ the example studies, small
+LAMB_SIZE = 8
+
+
+@pytest.fixture(scope="module")
+def lamb_one_rank(tmp_path_factory):
+    from hybrid import study_run
+    out = tmp_path_factory.mktemp("lamb1")
+    s, base = study.load(STUDIES / "lamb_hybrid.toml", {"study.variables.size": LAMB_SIZE})
+    res = study_run.run(s, base, out)
+    return s, res, out
+
+
+def test_lamb_study_p_arrival(lamb_one_rank):
+    """P onsets (10% of the P-window peak of u_x, continuum.verification.lamb_picks) at 2 and 3 S
+    wavelengths on each side fit a speed within 5% of c_p = sqrt(3) c_s (8 automata per S
+    wavelength: the pick and the lattice dispersion; measured -3.2% FE, -0.8% MCA), and the two
+    sides agree (the MCA half is the FE half mirrored) within 5% of the peak."""
+    from continuum.verification import ROCK, lamb_picks
+    s, res, out = lamb_one_rank
+    v = s.study.variables
+    seis = np.load(out / "seismograms.npz")
+    t, u = seis["t"], seis["u"]
+    offsets = np.array([2.0, 3.0]) * LAMB_SIZE * v["d"]
+    assert np.allclose(np.abs(seis["points"][:, 0]), np.tile(offsets, 2))
+    for rows, sign in (([0, 1], -1.0), ([2, 3], 1.0)):
+        picks = lamb_picks(t, offsets, sign * u[rows, :, 0], -u[rows, :, 1], v["f0"], ROCK, v["c_r"])
+        assert abs(picks["c_p"] / ROCK.c_p - 1.0) < 0.05, picks
+    peak = np.max(np.abs(u[:2, :, 1]))
+    assert np.max(np.abs(u[2:, :, 1] - u[:2, :, 1])) < 0.05 * peak
+    ledger = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(ledger)) and ledger[-1, 4] > 0
+
+
+@pytest.mark.mpi
+def test_lamb_study_two_ranks_equal_one(lamb_one_rank, tmp_path):
+    """``mpirun -n 2 python -m hybrid run`` of the Lamb study gives the 1-rank seismograms (both
+    domains) within 1e-12 of their peak."""
+    from continuum.verification import mpirun
+    s, res, out = lamb_one_rank
+    code = textwrap.dedent(f"""
+        from hybrid import study, study_run
+        s, base = study.load({str(STUDIES / 'lamb_hybrid.toml')!r}, {{"study.variables.size": {LAMB_SIZE}}})
+        study_run.run(s, base, __import__("pathlib").Path({str(tmp_path)!r}))
+    """)
+    proc = mpirun(2, code, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    one, two = np.load(out / "seismograms.npz"), np.load(tmp_path / "seismograms.npz")
+    assert one["u"].shape == two["u"].shape
+    scale = np.max(np.abs(one["u"]))
+    assert np.max(np.abs(one["u"] - two["u"])) <= 1e-12 * scale
+    assert '"ranks": 2' in (tmp_path / "summary.json").read_text()
+
+
+def test_hertz_study_half_width():
+    """Rigid cylinder on the MCA layer (size = a / d = 5): the contact half-width (half the span of
+    the automata in contact + d/2) within 10% of Hertz's a = sqrt(4 P R / (pi E*)) at the measured
+    final load P (bound: the count resolves the edge to about d/2 = 10% of a; measured -0.3%), and
+    P within 50% of the target load (the study presses at a fixed speed, no force control)."""
+    from hybrid import study_run
+    s, base = study.load(STUDIES / "hertz_contact.toml", {"study.variables.size": 5.0})
+    res = study_run.run(s, base, None)
+    v, built = s.study.variables, res["built"]
+    cyl, aut = built.rigid[0], built.sim.aut
+    load = float(cyl.contact_force[1])
+    a_hertz = math.sqrt(4.0 * load * v["R"] / (math.pi * v["E_star"]))
+    touching = cyl.cand[cyl.in_contact()]
+    x = aut.x[touching, 0] - (cyl.geom[0] + cyl.offset[0])
+    a_count = 0.5 * (np.ptp(x) + v["d"])
+    assert abs(a_count / a_hertz - 1.0) < 0.10, (a_count, a_hertz)
+    assert abs(load / v["P"] - 1.0) < 0.5, (load, v["P"])
+    assert 2.0 * a_hertz / v["d"] >= 8
+
+
+def test_rough_sliding_study_conserves_automata(tmp_path):
+    """Rough sliding at 16 columns: every automaton kept (count and mass exact), the drive pulls
+    (positive reaction once sliding), the ledger finite and balanced within 5% of the external work
+    over the short slide."""
+    from hybrid import study_run
+    s, base = study.load(STUDIES / "rough_sliding.toml", {"study.variables.size": 16, "study.variables.layer_rows": 5,
+                                                          "study.variables.slider_rows": 6, "study.variables.fe_d": 4})
+    built = study_run.build(s, base)
+    n0, m0 = len(built.sim.aut), float(built.sim.aut.mass.sum())
+    assert set(int(b) for b in built.sim.aut.body) == {0, 1}
+    res = study_run.run(s, base, tmp_path)
+    sim = res["built"].sim
+    assert len(sim.aut) == n0 and abs(float(sim.aut.mass.sum()) - m0) <= 1e-12 * m0
+    ledger = np.loadtxt(tmp_path / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(ledger))
+    work = ledger[-1, 4]
+    assert work > 0 and abs(ledger[-1, 5] - ledger[0, 5]) < 0.05 * work
+    drive = res["built"].solid.drive_history("top")
+    assert drive["force"][-1] > 0
