@@ -114,7 +114,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from hybrid import study_run
     from meshes.gmsh_file import GeometryError
     try:
-        s, base = study.load(args.study)
+        overrides = {}
+        for item in args.set or []:
+            name, sep, text = item.partition("=")
+            if not sep:
+                raise study.StudyError(f"--set {item!r}: expected KEY.PATH=VALUE (a TOML value)")
+            import tomllib
+            try:
+                overrides[name.strip()] = tomllib.loads(f"v = {text}")["v"]
+            except tomllib.TOMLDecodeError:
+                overrides[name.strip()] = text
+        s, base = study.load(args.study, overrides)
         out = Path(args.out) if args.out else Path("results") / Path(args.study).stem
         res = study_run.run(s, base, out, checkpoint_every=args.checkpoint_every, restart=args.restart)
     except (study.StudyError, GeometryError) as exc:
@@ -150,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
                      help="write OUT/checkpoints/step_NNNNNNNN.h5 every N steps (hybrid.checkpoint)")
     run.add_argument("--restart", metavar="FILE", help="continue from a checkpoint (the model is rebuilt first)")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a key before validation, e.g. --set study.variables.size=5")
     run.set_defaults(func=cmd_run)
     args = parser.parse_args(argv)
     return args.func(args)
