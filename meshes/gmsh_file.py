@@ -193,21 +193,23 @@ def _trim_to_fe(groups: dict, fe_surfaces: Sequence[str], edge_owner: dict) -> N
     drop = ([(2, int(t)) for _, t in gmsh.model.getEntities(2) if (2, int(t)) not in fe_ents]
             + [(1, int(t)) for _, t in gmsh.model.getEntities(1) if int(t) not in keep_curves]
             + [(0, int(t)) for _, t in gmsh.model.getEntities(0) if int(t) not in keep_points])
-    for name, (dim, tag) in list(groups.items()):
-        if dim == 2 and name not in fe:
-            gmsh.model.removePhysicalGroups([(2, tag)])
+    add_back = []
+    for name, (dim, tag) in groups.items():
+        ents = [int(e) for e in gmsh.model.getEntitiesForPhysicalGroup(dim, tag)]
+        if dim == 2 and name in fe:
+            add_back.append((2, ents, tag, name))
         elif dim == 1:
             keep = []
-            for ent in gmsh.model.getEntitiesForPhysicalGroup(1, tag):
-                etype, lines = _elements(1, int(ent))
+            for ent in ents:
+                etype, lines = _elements(1, ent)
                 if etype and any(fe & edge_owner.get((int(min(a, b)), int(max(a, b))), set()) for a, b in lines):
-                    keep.append(int(ent))
-            gmsh.model.removePhysicalGroups([(1, tag)])
+                    keep.append(ent)
             if keep:
-                gmsh.model.addPhysicalGroup(1, keep, tag)
-                gmsh.model.setPhysicalName(1, tag, name)
-        elif dim == 0:
-            gmsh.model.removePhysicalGroups([(0, tag)])
+                add_back.append((1, keep, tag, name))
+    gmsh.model.removePhysicalGroups()
+    for dim, ents, tag, name in add_back:
+        gmsh.model.addPhysicalGroup(dim, ents, tag)
+        gmsh.model.setPhysicalName(dim, tag, name)
     if drop:
         gmsh.model.mesh.clear(drop)
         gmsh.model.mesh.renumberNodes()

@@ -187,6 +187,20 @@ def test_square_study_builds_and_couples(tmp_path):
         assert len(built.model.map.node_automata) == 5
 
 
+def test_msh_file_builds_like_geo(tmp_path):
+    """The same square written as a .msh (meshed by gmsh in a subprocess) gives the same model."""
+    from hybrid import study_run
+    (tmp_path / "sq.geo").write_text(GEO)
+    code = (f"import gmsh; gmsh.initialize(); gmsh.option.setNumber('General.Terminal', 0); "
+            f"gmsh.open({str(tmp_path / 'sq.geo')!r}); gmsh.model.mesh.generate(2); "
+            f"gmsh.write({str(tmp_path / 'sq.msh')!r})")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    data = _square_study(tmp_path, **{"geometry.file": "sq.msh", "geometry.parameters": {}})
+    built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+    assert built.info["automata"] == 25 and len(built.model.map.node_automata) == 5
+    assert built.info["fe_cells"] == 32
+
+
 def test_missing_group_lists_present(tmp_path):
     msg = _build_error(tmp_path, _square_study(tmp_path, **{"bcs": [{"kind": "fixed", "group": "botom"}]}))
     assert "missing from the file: 'botom' (curve)" in msg
