@@ -193,7 +193,7 @@ class MCA:
     overlap_tolerance: float = key(0.02, "", "relative initial overlap accepted", sign="nonnegative")
     allow_disconnected: bool = key(False, help="accept automata without bonds")
     surface_cells: str = key("clipped", help="surface automata cells", choices=("clipped", "full"))
-    dt: Optional[float] = key(None, "s", "MCA step when running without FE", sign="positive")
+    dt: Optional[float] = key(None, "s", "Simulation's own step: refused in coupled runs (use time.dt)", sign="positive")
 
 
 @dataclass(kw_only=True)
@@ -215,7 +215,6 @@ class Time:
 
     duration: float = key(MISSING, "s", "simulated time", sign="positive")
     dt: Optional[float] = key(None, "s", "common step (default: the stable one)", sign="positive")
-    dt_fraction: float = key(1.0, "", "factor on the default step, (0, 1]", sign="positive")
     rigid_stiffness_step: bool = key(False, help="reduce the step for stiff rigid-surface contacts "
                                                  "(hybrid.contact_cases.cylinder_time_step)")
 
@@ -369,7 +368,7 @@ def _type_name(tp) -> str:
         return " or ".join(_type_name(a) for a in typing.get_args(tp) if a is not type(None))
     if origin is list:
         return f"a list of {_type_name(typing.get_args(tp)[0])}"
-    if origin is dict:
+    if origin is dict or tp is dict:
         return "a table"
     if is_dataclass(tp):
         return "a table"
@@ -511,8 +510,8 @@ def _cross_checks(study: Study, err: _Errors) -> None:
     s = study.coupling.substeps
     if isinstance(s, str) and s != "auto" or isinstance(s, int) and s < 1:
         err.add("coupling.substeps", s, "must be an integer >= 1 or \"auto\"")
-    if study.time.dt_fraction > 1.0:
-        err.add("time.dt_fraction", study.time.dt_fraction, "must lie in (0, 1]")
+    if study.mca.dt is not None:
+        err.add("mca.dt", study.mca.dt, "not used by a coupled run: set the common step time.dt")
     for k, bc in enumerate(study.bcs):
         if bc.component not in (None, 0, 1):
             err.add(f"bcs[{k}].component", bc.component, "must be 0 (x), 1 (y) or unset (both)")
@@ -689,7 +688,8 @@ def _section(cls, header: str, lines: list[str], array: bool = False) -> None:
     doc = " ".join((cls.__doc__ or "").split())
     lines.append("")
     if doc:
-        lines.extend("# " + doc[i:i + 96] for i in range(0, len(doc), 96))
+        import textwrap
+        lines.extend("# " + row for row in textwrap.wrap(doc, 96))
     lines.append(f"[[{header}]]" if array else f"[{header}]")
     hints = typing.get_type_hints(cls)
     sub = []
@@ -726,9 +726,10 @@ def defaults_text() -> str:
     lines = ["# hybrid-mca study file (TOML). Every key with its default; required keys are commented.",
              "# Lengths m, times s, stresses Pa, forces per unit thickness N/m. Run: python -m hybrid run FILE",
              "# Time functions (value, wavelet, vx, vy) are tables:",
-             "#   " + " ".join((TimeFunction.__doc__ or "").split())]
+             *("#   " + row for row in __import__("textwrap").wrap(" ".join((TimeFunction.__doc__ or "").split()), 94))]
     for f in fields(TimeFunction):
-        lines.append(f"#   {f.name} = {_fmt(f.default) if f.default is not MISSING else '[]'}{_comment(f, typing.get_type_hints(TimeFunction)[f.name])[1:]}")
+        shown = ("[]" if f.default is MISSING else "<unset>" if f.default is None else _fmt(f.default))
+        lines.append(f"#   {f.name} = {shown}{_comment(f, typing.get_type_hints(TimeFunction)[f.name])[1:]}")
     hints = typing.get_type_hints(Study)
     for f in fields(Study):
         if f.name == "materials":
