@@ -69,8 +69,10 @@ def _required_groups(study: Study) -> dict[str, int]:
     return req
 
 
-def _profile_mask(prof, d: float, loops, base_dir: Path):
-    """keep(x, y) of a rough profile: below (side top) or above (side bottom) base + scale h(x)."""
+def _profile_mask(prof, d: float, loops, base_dir: Path, periodic: bool):
+    """keep(x, y) of a rough profile: below (side top) or above (side bottom) base + scale h(x);
+    a profile file is interpolated linearly, periodically (period: the surface width) on a periodic
+    surface, else held beyond its ends."""
     pts = np.concatenate(loops)
     x0, x1 = float(pts[:, 0].min()), float(pts[:, 0].max())
     if prof.file:
@@ -80,7 +82,7 @@ def _profile_mask(prof, d: float, loops, base_dir: Path):
         xs, hs = data[:, 0], data[:, 1]
 
         def height(x):
-            return np.interp(x, xs, hs, period=(x1 - x0))
+            return np.interp(x, xs, hs, period=(x1 - x0)) if periodic else np.interp(x, xs, hs)
     else:
         from discrete.roughness import self_affine_profile
         p = self_affine_profile(x1 - x0, prof.hurst, prof.short_cutoff or 4.0 * d, rms_slope=prof.rms_slope,
@@ -120,7 +122,7 @@ def packing_of(study: Study, geo, base_dir: Path, interface_of: dict):
         if origin is None:
             mine = [c for c, (_, m) in interface_of.items() if m == s.name]
             origin = geo.curves[mine[0]][0, 0] if mine else loops[0][0]
-        keep = _profile_mask(s.profile, s.size, loops, base_dir) if s.profile is not None else None
+        keep = _profile_mask(s.profile, s.size, loops, base_dir, s.periodic_x) if s.profile is not None else None
         try:
             packs.append(carve(loops, s.size, s.lattice, tuple(origin), s.angle, names.index(s.material),
                                s.periodic_x, keep))
@@ -296,6 +298,9 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
     root = comm.rank == 0
     if out is not None and root:
         Path(out).mkdir(parents=True, exist_ok=True)
+        if checkpoint_every:
+            (Path(out) / "checkpoints").mkdir(exist_ok=True)
+    comm.Barrier()
     step0 = 0
     if restart is not None:
         extra = ck.read_checkpoint(model, Path(restart))

@@ -305,9 +305,16 @@ def check_commensurate(geo: GmshGeometry, interface: str, d: float, tol: float =
 
 def near_curve(points: np.ndarray, segs: np.ndarray, radius: float) -> np.ndarray:
     """Mask of the points within ``radius`` of the polyline segments (k, 2, 2)."""
-    p = np.asarray(points, float)[:, None, :]
+    pts = np.asarray(points, float).reshape(-1, 2)
+    out = np.zeros(len(pts), bool)
+    if not segs.size:
+        return out
     a, b = segs[None, :, 0], segs[None, :, 1]
     ab = b - a
-    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
-    dist = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-    return dist.min(axis=1) <= radius if segs.size else np.zeros(len(points), bool)
+    ab2 = np.maximum(np.sum(ab * ab, axis=-1), 1e-300)
+    chunk = max(1, 2 ** 22 // max(len(segs), 1))
+    for s in range(0, len(pts), chunk):
+        p = pts[s:s + chunk, None, :]
+        t = np.clip(np.sum((p - a) * ab, axis=-1) / ab2, 0.0, 1.0)
+        out[s:s + chunk] = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1).min(axis=1) <= radius
+    return out

@@ -331,3 +331,86 @@ def test_rough_sliding_study_conserves_automata(tmp_path):
     assert work > 0 and abs(ledger[-1, 5] - ledger[0, 5]) < 0.05 * work
     drive = res["built"].solid.drive_history("top")
     assert drive["force"][-1] > 0
+
+
+# ------------------------------------------------------------------ run loop features on the square
+def test_square_outputs_and_mca_conditions(tmp_path):
+    """Outputs at their intervals (ledger, seismograms of an FE and an MCA receiver, XDMF fields,
+    automata VTU/PVD, summary), an mca_fixed curve holding its automata at rest, sub-steps passed."""
+    import json
+    from hybrid import study_run
+    data = _square_study(tmp_path, **{
+        "bcs": [{"kind": "fixed", "group": "bottom"}, {"kind": "mca_fixed", "group": "top"},
+                {"kind": "velocity", "group": "side", "component": 0, "value": {"kind": "ramp", "value": 0.1,
+                                                                                 "ramp": 1e-3}}],
+        "receivers.points": [[2.0, -2.0], [2.0, 2.0]],
+        "output": {"ledger_every": 2, "fields_every": 3, "automata_every": 3}, "time.duration": 3e-3})
+    s = study.validate(data, "sq.toml")
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    out = tmp_path / "out"
+    n = res["steps"]
+    assert n == math.ceil(3e-3 / res["dt"] - 1e-9) and n >= 6
+    for name in ("ledger.csv", "seismograms.npz", "fields.xdmf", "fields.h5", "mca.pvd", "mca_00000.vtu",
+                 "summary.json"):
+        assert (out / name).exists(), name
+    assert len(list(out.glob("mca_*.vtu"))) == n // 3
+    ledger = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
+    assert len(ledger) == (n + 1) // 2
+    seis = np.load(out / "seismograms.npz")
+    assert seis["u"].shape == (2, n, 2) and np.abs(seis["u"]).max() > 0
+    sim = res["built"].sim
+    top = np.flatnonzero(np.isclose(sim.packing.centres[:, 1], 4.0))
+    assert len(top) == 5 and np.all(sim.aut.v[top] == 0.0) and np.allclose(sim.aut.x[top], sim.packing.centres[top])
+    assert json.loads((out / "summary.json").read_text())["automata"] == 25
+    s2 = study.validate(_square_study(tmp_path, **{"coupling.substeps": 2}), "sq.toml")
+    assert study_run.build(s2, tmp_path).model.substeps == 2
+
+
+def test_profile_file_carves(tmp_path):
+    """A two-column profile file h(x) = 1 + x/2 (side top) keeps the square sites with y <= h(x)."""
+    from hybrid import study_run
+    np.savetxt(tmp_path / "h.txt", np.array([[0.0, 1.0], [4.0, 3.0]]))
+    data = _square_study(tmp_path, **{"mca.surfaces": [
+        {"name": "mca", "material": "a", "size": 1.0, "lattice": "square",
+         "profile": {"side": "top", "file": "h.txt"}}]})
+    built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+    c = built.sim.packing.centres
+    assert len(c) == 2 + 2 + 3 + 3 + 4 and np.all(c[:, 1] <= 1.0 + c[:, 0] / 2 + 1e-9)
+
+
+class _StubCheckpoint:
+    """Stands in for hybrid/checkpoint.py (written by another helper): records the calls."""
+
+    def __init__(self):
+        self.written, self.read = [], []
+
+    def write_checkpoint(self, model, path, extra):
+        self.written.append((Path(path), dict(extra), model.t, model.step_count))
+        return Path(path)
+
+    def read_checkpoint(self, model, path):
+        self.read.append(Path(path))
+        step, t = self.written[-1][1]["step"], self.written[-1][1]["t"]
+        model.t, model.step_count = t, step
+        return {"step": step, "t": t}
+
+
+def test_checkpoint_flags_call_the_module(tmp_path, monkeypatch):
+    import types
+    from hybrid import study_run
+    stub = _StubCheckpoint()
+    module = types.ModuleType("hybrid.checkpoint")
+    module.write_checkpoint, module.read_checkpoint = stub.write_checkpoint, stub.read_checkpoint
+    monkeypatch.setitem(sys.modules, "hybrid.checkpoint", module)
+    s = study.validate(_square_study(tmp_path, **{"time.duration": 3e-3}), "sq.toml")
+    res = study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=3)
+    n = res["steps"]
+    steps = [e["step"] for _, e, _, _ in stub.written]
+    assert steps == list(range(3, n + 1, 3))
+    for path, extra, t, count in stub.written:
+        assert path == tmp_path / "out" / "checkpoints" / f"step_{extra['step']:08d}.h5"
+        assert count == extra["step"] and extra["t"] == t
+    last = stub.written[-1][0]
+    res2 = study_run.run(s, tmp_path, tmp_path / "out2", restart=last)
+    assert stub.read == [last] and res2["steps"] == n - steps[-1]
+    assert res2["t"] == pytest.approx(res["t"], rel=1e-12)
