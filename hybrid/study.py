@@ -138,7 +138,7 @@ class FE:
     surfaces: list[str] = key(factory=list, help="physical surfaces meshed by FE (one material)")
     material: str = key(MISSING, help="name of a [materials] entry (linear_elastic or wilkins_plastic)")
     cfl: float = key(0.9, "", "stable-step fraction, (0, 1]", sign="positive")
-    dt: Optional[float] = key(None, "s", "FE-only step (the coupled step is [time].dt)", sign="positive")
+    dt: Optional[float] = key(None, "s", "FE step (default [time].dt without MCA; a coupled run takes [time].dt)", sign="positive")
     check_every: int = key(50, "steps", "finite-state check interval", sign="positive")
     large_deformation: bool = key(False, help="updated Lagrangian (wilkins_plastic only)")
     hourglass: Optional[float] = key(None, "", "Q1 hourglass eps_hg (default 0.5)", sign="nonnegative")
@@ -430,7 +430,7 @@ def _matches(tp, value) -> bool:
         return isinstance(value, int) and not isinstance(value, bool)
     if tp in (str, bool):
         return isinstance(value, tp)
-    if is_dataclass(tp) or typing.get_origin(tp) is dict:
+    if is_dataclass(tp) or tp is dict or typing.get_origin(tp) is dict:
         return isinstance(value, dict)
     if typing.get_origin(tp) is list:
         return isinstance(value, list)

@@ -192,8 +192,9 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
     sources = [PointSource(tuple(s.point), tuple(s.direction), s.amplitude, time_function(s.wavelet))
                for s in study.sources]
     fe = study.fe
+    fe_dt = fe.dt if fe.dt is not None or mca_names else study.time.dt
     solid = ExplicitSolid(geo.tm, fe_material(study.materials[fe.material]), bcs=fe_groups, sources=sources,
-                          viscosity=ArtificialViscosity(*fe.viscosity) if fe.viscosity else None, dt=fe.dt,
+                          viscosity=ArtificialViscosity(*fe.viscosity) if fe.viscosity else None, dt=fe_dt,
                           cfl=fe.cfl, check_every=fe.check_every, large_deformation=fe.large_deformation,
                           hourglass=fe.hourglass,
                           periodic=[Periodic(p.master, p.slave, tuple(p.offset), p.tol) for p in fe.periodic] or None)

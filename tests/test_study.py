@@ -414,3 +414,31 @@ def test_checkpoint_flags_call_the_module(tmp_path, monkeypatch):
     res2 = study_run.run(s, tmp_path, tmp_path / "out2", restart=last)
     assert stub.read == [last] and res2["steps"] == n - steps[-1]
     assert res2["t"] == pytest.approx(res["t"], rel=1e-12)
+
+
+def test_builder_fe_only_study(tmp_path):
+    """A builder geometry (FE only): a block pressed on its top by a ramped traction over a fixed
+    bottom; [time].dt is the FE step and the ledger balances (total within 2% of the work)."""
+    from hybrid import study_run
+    data = {"geometry": {"builder": "rectangle", "arguments": {"lx": 1.0, "ly": 1.0, "h": 0.25}},
+            "materials": {"m": {"kind": "linear_elastic", "E": 1e9, "nu": 0.25, "rho": 1000.0}},
+            "fe": {"surfaces": ["domain"], "material": "m"}, "time": {"duration": 5e-3, "dt": 5e-5},
+            "bcs": [{"kind": "fixed", "group": "bottom"},
+                    {"kind": "traction", "group": "top", "vector": [0.0, -1e6],
+                     "value": {"kind": "ramp", "value": 1.0, "ramp": 2e-3}}],
+            "output": {"ledger_every": 1}}
+    res = study_run.run(study.validate(data, "fe.toml"), tmp_path, tmp_path / "out")
+    assert res["dt"] == 5e-5 and res["steps"] == 100 and res["built"].sim is None
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    work = led[-1, 6]
+    assert work > 0 and abs(led[-1, -1] - led[0, -1]) < 0.02 * work
+
+
+def test_cli_invalid_study_exit_code(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('[time]\nduration = 1.0\n[fe]\nmaterial = "m"\nsurfacs = ["a"]\n')
+    proc = subprocess.run([sys.executable, "-m", "hybrid", "run", str(p), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert f"{p}: fe.surfacs = ['a']: unknown key; did you mean 'surfaces'?" in proc.stderr
+    assert not (tmp_path / "o").exists()
