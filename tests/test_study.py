@@ -1,0 +1,444 @@
+"""Study files (hybrid/study.py, hybrid/study_run.py, meshes/gmsh_file.py): validation errors before
+any computation, the geometry checks, and the three example studies of demos/studies/ run small."""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+import subprocess
+import sys
+import textwrap
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid import study
+from hybrid.study import StudyError
+
+ROOT = Path(__file__).resolve().parents[1]
+STUDIES = ROOT / "demos" / "studies"
+
+
+def _data(name: str) -> dict:
+    return tomllib.loads((STUDIES / name).read_text())
+
+
+def _error(data: dict) -> str:
+    with pytest.raises(StudyError) as exc:
+        study.validate(data, "x.toml")
+    return str(exc.value)
+
+
+# ------------------------------------------------------------------ schema against the API
+def _params(obj, skip=()) -> set[str]:
+    if dataclasses.is_dataclass(obj):
+        names = {f.name for f in dataclasses.fields(obj)}
+    else:
+        names = set(inspect.signature(obj).parameters) - {"self"}
+    return names - set(skip)
+
+
+def _keys(cls, skip=()) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)} - set(skip)
+
+
+def test_every_constructor_keyword_is_a_study_key():
+    """Each keyword of the API objects a study builds is a key of its schema table."""
+    from continuum.loads import PointSource, Ricker, SpringDrive
+    from continuum.materials import LinearElastic, WilkinsPlastic
+    from continuum.periodic import Periodic
+    from continuum.solver import ExplicitSolid
+    from discrete.friction import ContactLaw, RateState
+    from discrete.materials import Material
+    from discrete.rigid import RigidSurface
+    from discrete.simulation import Simulation
+    from hybrid.coupling import CoupledModel
+    S = study
+    checks = [
+        (LinearElastic, S.LinearElasticMaterial, ()), (WilkinsPlastic, S.WilkinsMaterial, ()),
+        (Material, S.MCAMaterial, ()), (ExplicitSolid.__init__, S.FE, ("tm", "material", "bcs", "sources")),
+        (Simulation.__init__, S.MCA, ("packing", "materials")),
+        (CoupledModel.__init__, S.Coupling, ("solid", "packing", "materials", "interface", "mca_options", "dt")),
+        (SpringDrive, S.BoundaryCondition, ()), (PointSource, S.Source, ()), (Periodic, S.Periodicity, ()),
+        (ContactLaw, S.ContactLawTable, ()), (RateState, S.RateStateLaw, ()), (Ricker, S.TimeFunction, ()),
+        (RigidSurface.__init__, S.Rigid, ("kind", "geometry", "velocity")),
+    ]
+    for api, schema, skip in checks:
+        missing = _params(api, skip) - _keys(schema)
+        assert not missing, f"{schema.__name__} lacks {sorted(missing)} of {api}"
+    assert "dt" in _keys(S.Time) and {"vx", "vy"} <= _keys(S.Rigid)
+
+
+def test_print_defaults_is_complete_toml():
+    text = study.defaults_text()
+    data = tomllib.loads(text)
+    assert set(data) >= {"study", "geometry", "materials", "fe", "mca", "coupling", "time", "bcs", "sources",
+                         "receivers", "contacts", "rigid", "output"}
+    for cls in (study.MCAMaterial, study.FE, study.MCA, study.Coupling, study.Rigid, study.Output):
+        for f in dataclasses.fields(cls):
+            assert f"{f.name} =" in text or f".{f.name}]" in text, (cls.__name__, f.name)
+    assert "[Pa]" in text and "one of \"hex\" | \"square\"" in text
+    proc = subprocess.run([sys.executable, "-m", "hybrid", "run", "--print-defaults"], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0 and proc.stdout == text
+
+
+# ------------------------------------------------------------------ validation errors
+def test_unknown_key_suggests_nearest():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock_mca"]["youngs"] = 1e9
+    msg = _error(data)
+    assert "x.toml: materials.rock_mca.youngs = 1000000000.0: unknown key; did you mean 'young'?" in msg
+
+
+def test_wrong_type():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock"]["E"] = "stiff"
+    msg = _error(data)
+    assert "x.toml: materials.rock.E = 'stiff': must be a number" in msg
+
+
+def test_negative_size():
+    data = _data("lamb_hybrid.toml")
+    data["mca"]["surfaces"][0]["size"] = -1.0
+    msg = _error(data)
+    assert "x.toml: mca.surfaces[0].size = -1.0: must be > 0 m" in msg
+
+
+def test_unknown_material_kind():
+    data = _data("lamb_hybrid.toml")
+    data["materials"]["rock"]["kind"] = "linear-elastic"
+    msg = _error(data)
+    assert "materials.rock.kind = 'linear-elastic': unknown material kind (did you mean 'linear_elastic'?)" in msg
+    assert "allowed: linear_elastic, wilkins_plastic, mca" in msg
+
+
+def test_bad_choice_and_expression():
+    data = _data("lamb_hybrid.toml")
+    data["mca"]["surfaces"][0]["lattice"] = "hexagonal"
+    data["time"]["duration"] = "=t_final"
+    msg = _error(data)
+    assert "mca.surfaces[0].lattice = 'hexagonal': not allowed (did you mean 'hex'?)" in msg
+    assert "time.duration = '=t_final': bad expression: unknown name 't_final'" in msg
+
+
+def test_load_names_file(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text("[time]\nduration = -1.0\n")
+    with pytest.raises(StudyError) as exc:
+        study.load(p)
+    assert f"{p}: time.duration = -1.0: must be > 0 s" in str(exc.value)
+
+
+# ------------------------------------------------------------------ geometry checks
+GEO = """
+DefineConstant[ d = 1.0, n = 4, gap = 0 ];
+Point(1) = {0, -n*d, 0, d}; Point(2) = {n*d, -n*d, 0, d}; Point(3) = {n*d, 0, 0, d}; Point(4) = {0, 0, 0, d};
+Point(5) = {n*d, n*d, 0, d}; Point(6) = {0, n*d, 0, d};
+Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};
+Line(5) = {3, 5}; Line(6) = {5, 6}; Line(7) = {6, 4};
+Transfinite Curve{1, 3, 6} = n + 1; Transfinite Curve{2, 4, 5, 7} = n + 1;
+Curve Loop(1) = {1, 2, 3, 4}; Plane Surface(1) = {1}; Transfinite Surface{1};
+Curve Loop(2) = {-3, 5, 6, 7}; Plane Surface(2) = {2}; Transfinite Surface{2};
+Physical Surface("fe") = {1}; Physical Surface("mca") = {2};
+Physical Curve("interface") = {3}; Physical Curve("bottom") = {1}; Physical Curve("side") = {2};
+Physical Curve("top") = {6};
+"""
+
+
+def _square_study(tmp_path, **changes) -> dict:
+    (tmp_path / "sq.geo").write_text(GEO)
+    data = {"geometry": {"file": "sq.geo", "parameters": {"d": 1.0, "n": 4}},
+            "materials": {"m": {"kind": "linear_elastic", "E": 1e9, "nu": 0.25, "rho": 1000.0},
+                          "a": {"kind": "mca", "density": 1000.0, "young": 1e9, "poisson": 0.25}},
+            "fe": {"surfaces": ["fe"], "material": "m"},
+            "mca": {"surfaces": [{"name": "mca", "material": "a", "size": 1.0, "lattice": "square"}]},
+            "coupling": {"interfaces": ["interface"]}, "time": {"duration": 1e-4},
+            "bcs": [{"kind": "fixed", "group": "bottom"}]}
+    for k, v in changes.items():
+        study.set_path(data, k, v)
+    return data
+
+
+def _build_error(tmp_path, data) -> str:
+    from hybrid import study_run
+    from meshes.gmsh_file import GeometryError
+    s = study.validate(data, "sq.toml")
+    with pytest.raises((GeometryError, StudyError)) as exc:
+        study_run.build(s, tmp_path)
+    return str(exc.value)
+
+
+def test_square_study_builds_and_couples(tmp_path):
+    """Triangles and transfinite quadrilaterals (Recombine) of the same file both build: automata on
+    every interface node, the carved square lattice fills the MCA square (boundary included)."""
+    from hybrid import study_run
+    for recombine in (False, True):
+        geo = GEO + ("Recombine Surface{1, 2};\n" if recombine else "")
+        (tmp_path / "sq.geo").write_text(geo)
+        data = _square_study(tmp_path)
+        (tmp_path / "sq.geo").write_text(geo)
+        built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+        assert built.info["cell"] == ("quadrilateral" if recombine else "triangle")
+        assert built.solid.element == ("q1" if recombine else "p1")
+        assert built.info["automata"] == 25
+        assert len(built.model.map.node_automata) == 5
+
+
+def test_msh_file_builds_like_geo(tmp_path):
+    """The same square written as a .msh (meshed by gmsh in a subprocess) gives the same model."""
+    from hybrid import study_run
+    (tmp_path / "sq.geo").write_text(GEO)
+    code = (f"import gmsh; gmsh.initialize(); gmsh.option.setNumber('General.Terminal', 0); "
+            f"gmsh.open({str(tmp_path / 'sq.geo')!r}); gmsh.model.mesh.generate(2); "
+            f"gmsh.write({str(tmp_path / 'sq.msh')!r})")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    data = _square_study(tmp_path, **{"geometry.file": "sq.msh", "geometry.parameters": {}})
+    built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+    assert built.info["automata"] == 25 and len(built.model.map.node_automata) == 5
+    assert built.info["fe_cells"] == 32
+
+
+def test_missing_group_lists_present(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"bcs": [{"kind": "fixed", "group": "botom"}]}))
+    assert "missing from the file: 'botom' (curve)" in msg
+    assert "present: bottom (curve), fe (surface), interface (curve), mca (surface), side (curve), top (curve)" in msg
+
+
+def test_interface_not_between_fe_and_mca(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"coupling.interfaces": ["interface", "bottom"]}))
+    assert "interface curve 'bottom' does not separate an FE from an MCA surface: it borders ['fe']" in msg
+
+
+def test_mca_surface_without_interface(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"coupling.interfaces": []}))
+    assert "MCA surface 'mca' has no interface to any FE surface" in msg
+
+
+def test_incommensurate_interface_step(tmp_path):
+    msg = _build_error(tmp_path, _square_study(tmp_path, **{"mca.surfaces": [
+        {"name": "mca", "material": "a", "size": 0.3, "lattice": "square"}]}))
+    assert "mesh step along interface 'interface' not commensurate with the automaton size: step 1 m" in msg
+    assert "automaton size 0.3 m, ratio 3.3333" in msg
+
+
+def test_missing_checkpoint_module_is_a_clear_error(tmp_path):
+    import importlib.util
+    if importlib.util.find_spec("hybrid.checkpoint") is not None:
+        pytest.skip("hybrid.checkpoint is installed")
+    from hybrid import study_run
+    s = study.validate(_square_study(tmp_path), "sq.toml")
+    with pytest.raises(StudyError, match="need hybrid/checkpoint.py"):
+        study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=5)
+
+
+# ------------------------------------------------------------------ the example studies, small
+LAMB_SIZE = 8
+
+
+@pytest.fixture(scope="module")
+def lamb_one_rank(tmp_path_factory):
+    from hybrid import study_run
+    out = tmp_path_factory.mktemp("lamb1")
+    s, base = study.load(STUDIES / "lamb_hybrid.toml", {"study.variables.size": LAMB_SIZE})
+    res = study_run.run(s, base, out)
+    return s, res, out
+
+
+def test_lamb_study_p_arrival(lamb_one_rank):
+    """P onsets (10% of the P-window peak of u_x, continuum.verification.lamb_picks) at 2 and 3 S
+    wavelengths on each side fit a speed within 5% of c_p = sqrt(3) c_s (8 automata per S
+    wavelength: the pick and the lattice dispersion; measured -3.2% FE, -0.8% MCA); the ledger is
+    finite and the source did work."""
+    from continuum.verification import ROCK, lamb_picks
+    s, res, out = lamb_one_rank
+    v = s.study.variables
+    seis = np.load(out / "seismograms.npz")
+    t, u = seis["t"], seis["u"]
+    offsets = np.array([2.0, 3.0]) * LAMB_SIZE * v["d"]
+    assert np.allclose(np.abs(seis["points"][:, 0]), np.tile(offsets, 2))
+    for rows, sign in (([0, 1], -1.0), ([2, 3], 1.0)):
+        picks = lamb_picks(t, offsets, sign * u[rows, :, 0], -u[rows, :, 1], v["f0"], ROCK, v["c_r"])
+        assert abs(picks["c_p"] / ROCK.c_p - 1.0) < 0.05, picks
+    ledger = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(ledger)) and ledger[-1, 4] > 0
+
+
+@pytest.mark.mpi
+def test_lamb_study_two_ranks_equal_one(lamb_one_rank, tmp_path):
+    """The Lamb study on 2 ranks gives the 1-rank seismograms (both domains) up to the round-off of
+    the absolute automaton coordinates, as tests/test_hybrid.py's main-demo check: 8 ulp of the
+    model's extent in u (1.1e-13 m here, about 1.6e-9 of the peak; measured 1.1e-14 m), 8 ulp / dt in v."""
+    from continuum.verification import mpirun
+    s, res, out = lamb_one_rank
+    code = textwrap.dedent(f"""
+        from hybrid import study, study_run
+        s, base = study.load({str(STUDIES / 'lamb_hybrid.toml')!r}, {{"study.variables.size": {LAMB_SIZE}}})
+        study_run.run(s, base, __import__("pathlib").Path({str(tmp_path)!r}))
+    """)
+    proc = mpirun(2, code, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    one, two = np.load(out / "seismograms.npz"), np.load(tmp_path / "seismograms.npz")
+    assert one["u"].shape == two["u"].shape
+    v = s.study.variables
+    ulp = np.spacing(math.hypot(v["half_width"], (v["rows"] - 1) * 0.8660254037844386 * v["d"]))
+    dt = one["t"][1] - one["t"][0]
+    np.testing.assert_array_equal(one["t"], two["t"])
+    assert np.abs(one["u"]).max() > 1e6 * ulp
+    assert np.max(np.abs(one["u"] - two["u"])) <= 8 * ulp
+    assert np.max(np.abs(one["v"] - two["v"])) <= 8 * ulp / dt
+    assert '"ranks": 2' in (tmp_path / "summary.json").read_text()
+
+
+def test_hertz_study_half_width():
+    """Rigid cylinder on the MCA layer (size = a / d = 5): the contact half-width (half the span of
+    the automata in contact + d/2) within 10% of Hertz's a = sqrt(4 P R / (pi E*)) at the measured
+    final load P (bound: the count resolves the edge to about d/2 = 10% of a; measured -0.3%), and
+    P within 50% of the target load (the study presses at a fixed speed, no force control)."""
+    from hybrid import study_run
+    s, base = study.load(STUDIES / "hertz_contact.toml", {"study.variables.size": 5.0})
+    res = study_run.run(s, base, None)
+    v, built = s.study.variables, res["built"]
+    cyl, aut = built.rigid[0], built.sim.aut
+    load = float(cyl.contact_force[1])
+    a_hertz = math.sqrt(4.0 * load * v["R"] / (math.pi * v["E_star"]))
+    touching = cyl.cand[cyl.in_contact()]
+    x = aut.x[touching, 0] - (cyl.geom[0] + cyl.offset[0])
+    a_count = 0.5 * (np.ptp(x) + v["d"])
+    assert abs(a_count / a_hertz - 1.0) < 0.10, (a_count, a_hertz)
+    assert abs(load / v["P"] - 1.0) < 0.5, (load, v["P"])
+    assert 2.0 * a_hertz / v["d"] >= 8
+
+
+def test_rough_sliding_study_conserves_automata(tmp_path):
+    """Rough sliding at 16 columns: every automaton kept (count and mass exact), the drive pulls
+    (positive reaction once sliding), the ledger finite and balanced within 5% of the external work
+    over the short slide."""
+    from hybrid import study_run
+    s, base = study.load(STUDIES / "rough_sliding.toml", {"study.variables.size": 16, "study.variables.layer_rows": 5,
+                                                          "study.variables.slider_rows": 6, "study.variables.fe_d": 4})
+    built = study_run.build(s, base)
+    n0, m0 = len(built.sim.aut), float(built.sim.aut.mass.sum())
+    assert set(int(b) for b in built.sim.aut.body) == {0, 1}
+    res = study_run.run(s, base, tmp_path)
+    sim = res["built"].sim
+    assert len(sim.aut) == n0 and abs(float(sim.aut.mass.sum()) - m0) <= 1e-12 * m0
+    ledger = np.loadtxt(tmp_path / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(ledger))
+    work = ledger[-1, 4]
+    assert work > 0 and abs(ledger[-1, 5] - ledger[0, 5]) < 0.05 * work
+    drive = res["built"].solid.drive_history("top")
+    assert drive["force"][-1] > 0
+
+
+# ------------------------------------------------------------------ run loop features on the square
+def test_square_outputs_and_mca_conditions(tmp_path):
+    """Outputs at their intervals (ledger, seismograms of an FE and an MCA receiver, XDMF fields,
+    automata VTU/PVD, summary), an mca_fixed curve holding its automata at rest, sub-steps passed."""
+    import json
+    from hybrid import study_run
+    data = _square_study(tmp_path, **{
+        "bcs": [{"kind": "fixed", "group": "bottom"}, {"kind": "mca_fixed", "group": "top"},
+                {"kind": "velocity", "group": "side", "component": 0, "value": {"kind": "ramp", "value": 0.1,
+                                                                                 "ramp": 1e-3}}],
+        "receivers.points": [[2.0, -2.0], [2.0, 2.0]],
+        "output": {"ledger_every": 2, "fields_every": 3, "automata_every": 3}, "time.duration": 3e-3})
+    s = study.validate(data, "sq.toml")
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    out = tmp_path / "out"
+    n = res["steps"]
+    assert n == math.ceil(3e-3 / res["dt"] - 1e-9) and n >= 6
+    for name in ("ledger.csv", "seismograms.npz", "fields.xdmf", "fields.h5", "mca.pvd", "mca_00000.vtu",
+                 "summary.json"):
+        assert (out / name).exists(), name
+    assert len(list(out.glob("mca_*.vtu"))) == n // 3
+    ledger = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
+    assert len(ledger) == (n + 1) // 2
+    seis = np.load(out / "seismograms.npz")
+    assert seis["u"].shape == (2, n, 2) and np.abs(seis["u"]).max() > 0
+    sim = res["built"].sim
+    top = np.flatnonzero(np.isclose(sim.packing.centres[:, 1], 4.0))
+    assert len(top) == 5 and np.all(sim.aut.v[top] == 0.0) and np.allclose(sim.aut.x[top], sim.packing.centres[top])
+    assert json.loads((out / "summary.json").read_text())["automata"] == 25
+    s2 = study.validate(_square_study(tmp_path, **{"coupling.substeps": 2}), "sq.toml")
+    assert study_run.build(s2, tmp_path).model.substeps == 2
+
+
+def test_profile_file_carves(tmp_path):
+    """A two-column profile file h(x) = 1 + x/2 (side top) keeps the square sites with y <= h(x)."""
+    from hybrid import study_run
+    np.savetxt(tmp_path / "h.txt", np.array([[0.0, 1.0], [4.0, 3.0]]))
+    data = _square_study(tmp_path, **{"mca.surfaces": [
+        {"name": "mca", "material": "a", "size": 1.0, "lattice": "square",
+         "profile": {"side": "top", "file": "h.txt"}}]})
+    built = study_run.build(study.validate(data, "sq.toml"), tmp_path)
+    c = built.sim.packing.centres
+    assert len(c) == 2 + 2 + 3 + 3 + 4 and np.all(c[:, 1] <= 1.0 + c[:, 0] / 2 + 1e-9)
+
+
+class _StubCheckpoint:
+    """Stands in for hybrid/checkpoint.py (written by another helper): records the calls."""
+
+    def __init__(self):
+        self.written, self.read = [], []
+
+    def write_checkpoint(self, model, path, extra):
+        self.written.append((Path(path), dict(extra), model.t, model.step_count))
+        return Path(path)
+
+    def read_checkpoint(self, model, path):
+        self.read.append(Path(path))
+        step, t = self.written[-1][1]["step"], self.written[-1][1]["t"]
+        model.t, model.step_count = t, step
+        return {"step": step, "t": t}
+
+
+def test_checkpoint_flags_call_the_module(tmp_path, monkeypatch):
+    import types
+    from hybrid import study_run
+    stub = _StubCheckpoint()
+    module = types.ModuleType("hybrid.checkpoint")
+    module.write_checkpoint, module.read_checkpoint = stub.write_checkpoint, stub.read_checkpoint
+    monkeypatch.setitem(sys.modules, "hybrid.checkpoint", module)
+    s = study.validate(_square_study(tmp_path, **{"time.duration": 3e-3}), "sq.toml")
+    res = study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=3)
+    n = res["steps"]
+    steps = [e["step"] for _, e, _, _ in stub.written]
+    assert steps == list(range(3, n + 1, 3))
+    for path, extra, t, count in stub.written:
+        assert path == tmp_path / "out" / "checkpoints" / f"step_{extra['step']:08d}.h5"
+        assert count == extra["step"] and extra["t"] == t
+    last = stub.written[-1][0]
+    res2 = study_run.run(s, tmp_path, tmp_path / "out2", restart=last)
+    assert stub.read == [last] and res2["steps"] == n - steps[-1]
+    assert res2["t"] == pytest.approx(res["t"], rel=1e-12)
+
+
+def test_builder_fe_only_study(tmp_path):
+    """A builder geometry (FE only): a block pressed on its top by a ramped traction over a fixed
+    bottom; [time].dt is the FE step and the ledger balances (total within 2% of the work)."""
+    from hybrid import study_run
+    data = {"geometry": {"builder": "rectangle", "arguments": {"lx": 1.0, "ly": 1.0, "h": 0.25}},
+            "materials": {"m": {"kind": "linear_elastic", "E": 1e9, "nu": 0.25, "rho": 1000.0}},
+            "fe": {"surfaces": ["domain"], "material": "m"}, "time": {"duration": 5e-3, "dt": 5e-5},
+            "bcs": [{"kind": "fixed", "group": "bottom"},
+                    {"kind": "traction", "group": "top", "vector": [0.0, -1e6],
+                     "value": {"kind": "ramp", "value": 1.0, "ramp": 2e-3}}],
+            "output": {"ledger_every": 1}}
+    res = study_run.run(study.validate(data, "fe.toml"), tmp_path, tmp_path / "out")
+    assert res["dt"] == 5e-5 and res["steps"] == 100 and res["built"].sim is None
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    work = led[-1, 6]
+    assert work > 0 and abs(led[-1, -1] - led[0, -1]) < 0.02 * work
+
+
+def test_cli_invalid_study_exit_code(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('[time]\nduration = 1.0\n[fe]\nmaterial = "m"\nsurfacs = ["a"]\n')
+    proc = subprocess.run([sys.executable, "-m", "hybrid", "run", str(p), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2
+    assert f"{p}: fe.surfacs = ['a']: unknown key; did you mean 'surfaces'?" in proc.stderr
+    assert not (tmp_path / "o").exists()
