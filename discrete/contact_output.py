@@ -14,13 +14,13 @@ the contacts in slip, mean slip velocity = mean |v_t| over the slipping contacts
 """
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from .bodies import check_body
 from .rigid import LINE, RigidSurface
+from .series import SeriesWriter, as_writer
 from .state import connected_components
 
 SERIES = ("time", "N", "F_t", "mu", "drive_reaction", "A_r", "spots", "contacts", "slip_fraction",
@@ -43,9 +43,11 @@ class InterfaceMonitor:
     body (default: the normal of a line, else (0, 1)). ``drive``: a drive (``discrete.drives``) or rigid surface whose
     reaction is recorded alongside (the component along e_t). ``record()`` appends one row;
     ``save_npz`` / ``save_csv`` write the series, ``snapshot()`` the per-contact profiles.
+    ``writer``: a ``discrete.series.SeriesWriter`` of the columns ``SERIES`` or a CSV path: every
+    recorded row is streamed to it as well (``close()`` closes it and writes its ``.npz``).
     """
 
-    def __init__(self, sim, a, b, normal=None, drive=None, name: str | None = None):
+    def __init__(self, sim, a, b, normal=None, drive=None, name: str | None = None, writer=None):
         self.sim = sim
         if isinstance(a, RigidSurface):
             a, b = b, a
@@ -69,6 +71,7 @@ class InterfaceMonitor:
         self.name = name or (f"body{self.a}-{self.surface.name}" if self.surface is not None
                              else f"body{self.a}-body{self.b}")
         self.rows: list[tuple] = []
+        self.writer = as_writer(writer, SERIES, "InterfaceMonitor")
 
     def _drive_reaction(self) -> float:
         d = self.drive
@@ -135,7 +138,14 @@ class InterfaceMonitor:
     def record(self) -> dict:
         row = self.current()
         self.rows.append(tuple(row[k] for k in SERIES))
+        if self.writer is not None:
+            self.writer.write(self.rows[-1])
         return row
+
+    def close(self) -> None:
+        """Close the streaming writer, if any (flush, ``.npz``)."""
+        if self.writer is not None:
+            self.writer.close()
 
     def series(self) -> dict:
         arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(SERIES))
@@ -148,13 +158,10 @@ class InterfaceMonitor:
         return path
 
     def save_csv(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(SERIES)
-            w.writerows(self.rows)
-        return path
+        with SeriesWriter(path, SERIES, flush_every=max(len(self.rows), 1), npz=False) as w:
+            for r in self.rows:
+                w.write(r)
+        return Path(path)
 
     def snapshot(self) -> dict:
         """Per contact: contact point x (m), normal stress sigma_n (Pa, compression positive),

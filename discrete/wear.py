@@ -13,7 +13,6 @@ The interface runs along x; profiles are heights along y.
 """
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .integrate import COUPLED, FIXED, VELOCITY
+from .series import SeriesWriter, as_writer
 
 FLAGS = {"fixed": (FIXED,), "velocity": (VELOCITY,), "coupled": (COUPLED,),
          "constrained": (FIXED, VELOCITY, COUPLED)}
@@ -112,11 +112,12 @@ class WearMonitor:
     holding the bulk's anchors; a component welded to two bulks counts in both) and
     ``debris_mass:body<b>`` (kg/m, debris automata of body b). ``series``/``save_npz``/``save_csv``
     as ``InterfaceMonitor``; ``debris()`` and ``profile()`` the snapshots, kept with
-    ``record(..., snapshot=True)`` (``save_snapshots``).
+    ``record(..., snapshot=True)`` (``save_snapshots``). ``writer``: a ``discrete.series.SeriesWriter``
+    of ``columns`` or a CSV path: every recorded row is streamed to it as well (``close()``).
     """
 
     def __init__(self, sim, bulks, *, hardness: float | None = None, interface_length: float | None = None,
-                 min_automata: int = 1, name: str = "wear"):
+                 min_automata: int = 1, name: str = "wear", writer=None):
         self.sim = sim
         n = len(sim.aut)
         items = list(bulks.items()) if isinstance(bulks, dict) else [(str(k), b) for k, b in enumerate(bulks)]
@@ -161,6 +162,7 @@ class WearMonitor:
                         + tuple(f"debris_mass:body{b}" for b in self.bodies))
         self.rows: list[tuple] = []
         self.snapshots: list[dict] = []
+        self.writer = as_writer(writer, self.columns, "WearMonitor")
         self.initial_bulk_mass = {k: float(m) for k, m in zip(self.anchors, self._classify()[2])}
 
     # ---------------------------------------------------------------- classification
@@ -314,6 +316,8 @@ class WearMonitor:
             raise ValueError(f"record: sliding distance {sliding_distance!r} must be finite (m)")
         row = self.current(sliding_distance, normal_force)
         self.rows.append(tuple(row[k] for k in self.columns))
+        if self.writer is not None:
+            self.writer.write(self.rows[-1])
         if snapshot:
             snap = {"sliding_distance": float(sliding_distance), "debris": self.debris()}
             for k in self.anchors:
@@ -325,6 +329,11 @@ class WearMonitor:
     def series(self) -> dict:
         arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(self.columns))
         return {k: arr[:, c] for c, k in enumerate(self.columns)}
+
+    def close(self) -> None:
+        """Close the streaming writer, if any (flush, ``.npz``)."""
+        if self.writer is not None:
+            self.writer.close()
 
     def archard(self, hardness: float | None = None) -> dict:
         """``archard_coefficient`` of the recorded worn volume, sliding distance and normal force."""
@@ -341,13 +350,10 @@ class WearMonitor:
         return path
 
     def save_csv(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(self.columns)
-            w.writerows(self.rows)
-        return path
+        with SeriesWriter(path, self.columns, flush_every=max(len(self.rows), 1), npz=False) as w:
+            for r in self.rows:
+                w.write(r)
+        return Path(path)
 
     def save_snapshots(self, path) -> Path:
         """The kept snapshots in one npz: keys ``s<k>/debris/<field>`` and

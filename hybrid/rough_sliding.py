@@ -31,10 +31,13 @@ from hybrid.sliding import sliding_model
 
 D = 1e-3
 
-SIZES = {"quick": {"columns": 24, "layer_rows": 9, "slider_rows": 10, "fe_d": 6, "periods": 3.0, "speed": 50.0},
+SIZES = {"tiny": {"columns": 12, "layer_rows": 5, "slider_rows": 6, "fe_d": 3, "periods": 1.0, "speed": 50.0,
+                  "press_transits": 5.0},
+         "quick": {"columns": 24, "layer_rows": 9, "slider_rows": 10, "fe_d": 6, "periods": 3.0, "speed": 50.0},
          "full": {"columns": 32, "layer_rows": 11, "slider_rows": 12, "fe_d": 8, "periods": 5.0, "speed": 50.0}}
 """Columns n (W = n d), MCA rows of each layer, FE thickness (in d), slide (in periods W), drive
-speed (m/s, about 0.016 c_s)."""
+speed (m/s, about 0.016 c_s); ``tiny`` (demos and their tests, not a verification size) also a
+short press of 5 transit times (default 20)."""
 
 
 def wear_material(pair_damping: float = 0.3, break_stress: float = 0.8e9) -> Material:
@@ -54,10 +57,14 @@ def rough_profiles(width: float, d: float, rms_slope: float = 0.1, hurst: float 
     return [self_affine_profile(width, hurst, 4.0 * d, rms_slope=rms_slope, seed=s) for s in seeds]
 
 
-def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3, press_transits: float = 20.0,
+def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3, press_transits: float | None = None,
                 **overrides):
-    """The two rough bodies on their FE blocks (module docstring); returns model, geometry, profiles."""
+    """The two rough bodies on their FE blocks (module docstring); returns model, geometry, profiles.
+    ``press_transits`` default: the size's, else 20."""
+    if size not in SIZES:
+        raise ValueError(f"rough_model: size {size!r} is not one of {sorted(SIZES)}")
     cfg = {**SIZES[size], **overrides}
+    press_transits = cfg.pop("press_transits", 20.0) if press_transits is None else press_transits
     width = cfg["columns"] * D
     p0, p1 = rough_profiles(width, D)
     h0 = p0.height
@@ -74,35 +81,85 @@ def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3,
     return model, geom, (p0, p1), cfg
 
 
-def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, **overrides) -> dict:
+def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, callback=None,
+              interface_writer=None, wear_writer=None, receivers=None, interruptible: bool = False,
+              all_ranks: bool = False, **overrides) -> dict:
     """Press, then slide ``periods`` periods; interface series every ``every`` steps, wear every
-    ``wear_every``."""
+    ``wear_every``.
+
+    Optional hooks (they do not change the run): ``callback(state)`` after every interface record
+    (and every ``every`` steps of the press) on every rank, ``state`` = {"phase" ("press" or
+    "slide"), "model", "interface" (the row, None off rank 0), "wear" (the row when recorded, else
+    None), "sliding_distance" (m), "slide_time" (s, the end of the slide), "interface_monitor",
+    "wear_monitor"}; ``interface_writer`` / ``wear_writer``: a ``discrete.series.SeriesWriter`` or
+    a CSV path the monitors stream their rows to; ``receivers``: points (m), or a function of the
+    geometry returning them, recording u and v every step (``CoupledModel.add_receivers``, in the
+    result as ``seismogram``); ``interruptible``: a
+    KeyboardInterrupt stops the run and the result so far is returned with ``interrupted`` True;
+    ``all_ranks``: ranks without the MCA step along and return the FE part (series None)."""
     model, geom, profiles, cfg = rough_model(size, **overrides)
     sim, solid = model.mca, model.solid
-    if sim is None:
+    if sim is None and not all_ranks:
         raise RuntimeError("rough-sliding runs the MCA on rank 0; run the case on one rank")
-    sim.enable_break_log()
-    interface = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0))
-    wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
-                             "slider": anchors(sim, body=1, flag="coupled")})
-    mass0, count0 = float(sim.aut.mass.sum()), len(sim.aut)
-    model.run(geom["drive_start"], energy_every=every)
-    e_start = model.energy_array()[-1]
-    mca_start = sim.energy()
+    if receivers is not None:
+        model.add_receivers(receivers(geom) if callable(receivers) else receivers)
+    interface = wear = None
+    mass0 = count0 = None
+    if sim is not None:
+        sim.enable_break_log()
+        interface = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0), writer=interface_writer)
+        wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
+                                 "slider": anchors(sim, body=1, flag="coupled")}, writer=wear_writer)
+        mass0, count0 = float(sim.aut.mass.sum()), len(sim.aut)
     slide_time = cfg["periods"] * geom["width"] / geom["speed"] + 0.5 * geom["drive_ramp"]
-    n = int(math.ceil(slide_time / model.dt))
-    for s in range(n):
-        model.step(record_energy=s % every == 0)
-        if s % every == 0:
-            row = interface.record()
-            if s % wear_every == 0:
-                x_d = solid.drive_history("top")["x_d"][-1]
-                wear.record(x_d, row["N"])
-    return {"model": model, "geometry": geom, "config": cfg, "profiles": profiles, "interface": interface.series(),
-            "wear": wear.series(), "wear_monitor": wear, "drive": solid.drive_history("top"),
-            "ledger": model.energy_array(), "ledger_start": e_start, "mca_start": mca_start,
-            "mca_end": sim.energy(), "slide_start": geom["drive_start"], "slide_end": model.t,
-            "mass_start": mass0, "count_start": count0, "breaks": sim.break_log()}
+    state = {"phase": "press", "model": model, "interface": None, "wear": None, "sliding_distance": 0.0,
+             "slide_time": geom["drive_start"] + slide_time, "interface_monitor": interface, "wear_monitor": wear}
+
+    def pressing(m) -> None:
+        state["interface"] = interface.current() if interface is not None else None
+        callback(state)
+
+    drive = next(d for d in solid.drives if d.group == "top")
+    interrupted = False
+    e_start = mca_start = None
+    try:
+        model.run(geom["drive_start"], energy_every=every, callback=pressing if callback is not None else None,
+                  callback_every=every)
+        e_start = model.energy_array()[-1]
+        mca_start = sim.energy() if sim is not None else None
+        state["phase"] = "slide"
+        n = int(math.ceil(slide_time / model.dt))
+        for s in range(n):
+            model.step(record_energy=s % every == 0)
+            if s % every == 0:
+                state["wear"] = None
+                if sim is not None:
+                    row = interface.record()
+                    state["interface"] = row
+                    if s % wear_every == 0:
+                        x_d = solid.drive_history("top")["x_d"][-1]
+                        state["wear"] = wear.record(x_d, row["N"])
+                state["sliding_distance"] = drive.position(model.t - model.dt)
+                if callback is not None:
+                    callback(state)
+    except KeyboardInterrupt:
+        if not interruptible:
+            raise
+        interrupted = True
+    finally:
+        for mon in (interface, wear):
+            if mon is not None:
+                mon.close()
+    if e_start is None:
+        e_start = model.energy_array()[-1] if len(model.ledger) else None
+    return {"model": model, "geometry": geom, "config": cfg, "profiles": profiles,
+            "interface": interface.series() if interface is not None else None,
+            "wear": wear.series() if wear is not None else None, "wear_monitor": wear, "interface_monitor": interface,
+            "drive": solid.drive_history("top"), "ledger": model.energy_array(), "ledger_start": e_start,
+            "mca_start": mca_start, "mca_end": sim.energy() if sim is not None else None,
+            "slide_start": geom["drive_start"], "slide_end": model.t, "mass_start": mass0, "count_start": count0,
+            "breaks": sim.break_log() if sim is not None else None,
+            "seismogram": model.seismogram() if receivers is not None else None, "interrupted": interrupted}
 
 
 def rough_metrics(res: dict) -> dict:
