@@ -80,6 +80,16 @@ def automaton_state(sim, wear_monitor) -> np.ndarray:
     return state
 
 
+def restore_sigint() -> None:
+    """Python's KeyboardInterrupt on SIGINT again (main thread): gmsh's initialize, called while the
+    mesh is built, resets SIGINT to the default action, which would kill the run without a word."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def receiver_points(geom: dict) -> np.ndarray:
     """One sensor in the middle of each FE block: lower block y = -H_l / 2, upper y_top + H_u / 2."""
     x = 0.5 * geom["width"]
@@ -146,6 +156,7 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
         model = state["model"]
         if keep["frames_at"] is None:
             timings["build"] = time.perf_counter() - t_wall
+            restore_sigint()
             t0, t1 = model.solid.drives[0].delay, state["slide_time"]
             keep["frames_at"] = list(np.linspace(t0, t1, int(frames))) if int(frames) > 1 else \
                 ([t1] if int(frames) == 1 else [])
@@ -239,8 +250,9 @@ def _finite(v):
 
 def analyse(res: dict) -> dict:
     """The study's numbers (rank 0): steady mu (drive reaction and interface), A_r, pressures,
-    wear rate d m_worn / ds (kg/m per m, least squares over the slide), Archard K (C13, H from
-    :func:`hardness`), AE event statistics (C14: event rate, power-law exponent of the positive
+    wear rate d m_worn / ds (kg/m per m, least squares over the slide), Archard K = H dV / (N s)
+    (C13, H from :func:`hardness`, N the mean interface normal force over the slide: the contact
+    is intermittent, the instantaneous N of a wear row may be zero), AE event statistics (C14: event rate, power-law exponent of the positive
     break energies) and receiver spectra (peak frequency above two Welch bins), surface
     descriptions before and after, timings."""
     geom = res["geometry"]
@@ -278,7 +290,7 @@ def analyse(res: dict) -> dict:
         s["p_mean_mean"] = float(np.mean(c["p_mean"][cs])) if cs.any() else math.nan
         s["p_max_max"] = float(np.max(c["p_max"]))
     slide = w["time"] >= t0
-    dist, mass, vol, nf = (w[k][slide] for k in ("sliding_distance", "worn_mass", "worn_volume", "normal_force"))
+    dist, mass, vol = (w[k][slide] for k in ("sliding_distance", "worn_mass", "worn_volume"))
     s["worn_mass_end"] = float(w["worn_mass"][-1]) if len(w["worn_mass"]) else math.nan
     s["debris_particles_end"] = int(w["particles"][-1]) if len(w["particles"]) else 0
     s["third_body_thickness_end"] = float(w["layer_thickness"][-1]) if len(w["layer_thickness"]) else math.nan
@@ -286,9 +298,10 @@ def analyse(res: dict) -> dict:
     s["wear_rate_volume"] = _slope(dist, vol)
     s["wear_rate_unit"] = "kg/m (per m of thickness) per m of sliding; volume: m^2/m per m"
     s["archard_K"] = s["archard_K_slope"] = math.nan
-    ok = nf > 0.0
-    if ok.sum() >= 2 and np.ptp(dist[ok]) > 0.0:
-        a = archard_coefficient(dist[ok], vol[ok], nf[ok], s["hardness"])
+    on_slide = ser["time"] >= t0
+    s["archard_normal_force"] = float(np.mean(ser["N"][on_slide])) if on_slide.any() else math.nan
+    if len(dist) >= 2 and np.ptp(dist) > 0.0 and s["archard_normal_force"] > 0.0:
+        a = archard_coefficient(dist, vol, s["archard_normal_force"], s["hardness"])
         s["archard_K"], s["archard_K_slope"] = a["K"], _finite(a["K_slope"])
     br = res["breaks"]
     s["bond_breaks"] = int(len(br["time"]))
