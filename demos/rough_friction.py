@@ -38,7 +38,8 @@ def main(argv=None) -> int:
                                        frames=args.frames, force_progress=args.progress)
     except KeyboardInterrupt:
         if MPI.COMM_WORLD.rank == 0:
-            print("interrupted before the run started: nothing written", file=sys.stderr)
+            print("interrupted while building the model or writing the outputs: the files hold what was "
+                  "written", file=sys.stderr)
         return 130
     if MPI.COMM_WORLD.rank == 0:
         keys = ("mu_mean", "mu_std", "mu_interface_mean", "real_contact_fraction_mean", "wear_rate", "archard_K",

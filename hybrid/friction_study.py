@@ -252,9 +252,9 @@ def analyse(res: dict) -> dict:
     """The study's numbers (rank 0): steady mu (drive reaction and interface), A_r, pressures,
     wear rate d m_worn / ds (kg/m per m, least squares over the slide), Archard K = H dV / (N s)
     (C13, H from :func:`hardness`, N the mean interface normal force over the slide: the contact
-    is intermittent, the instantaneous N of a wear row may be zero), AE event statistics (C14: event rate, power-law exponent of the positive
-    break energies) and receiver spectra (peak frequency above two Welch bins), surface
-    descriptions before and after, timings."""
+    is intermittent, the instantaneous N of a wear row may be zero), AE event statistics (C14:
+    event rate, power-law exponent of the positive break energies) and receiver spectra (peak
+    frequency above two Welch bins), surface descriptions before and after, timings."""
     geom = res["geometry"]
     t0, t1 = res["slide_start"], res["slide_end"]
     steady_from = t0 + STEADY * (t1 - t0)

@@ -201,7 +201,8 @@ def test_notebook_tiny(tmp_path, monkeypatch):
     params = [c for c in nb.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
     assert len(params) == 1
     params[0].source = f'size = "tiny"\nout = {str(tmp_path / "nb")!r}\npressure = 20e6\nvelocity = None\n'
-    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="rough-friction-venv", resources={"metadata": {"path": str(ROOT)}})
+    client = nbclient.NotebookClient(nb, timeout=600, kernel_name="rough-friction-venv",
+                                     resources={"metadata": {"path": str(ROOT)}})
     client.execute()
     outputs = [o for cell in nb.cells if cell.cell_type == "code" for o in cell.get("outputs", [])]
     assert not [o for o in outputs if o.get("output_type") == "error"]
