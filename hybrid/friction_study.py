@@ -249,7 +249,9 @@ def _finite(v):
 
 
 def analyse(res: dict) -> dict:
-    """The study's numbers (rank 0): steady mu (drive reaction and interface), A_r, pressures,
+    """The study's numbers (rank 0): steady mu (rough_metrics: drive reaction / mean N, and the
+    interface's mean |F_t| / mean N with std |F_t| / mean N: the row-wise |F_t| / N diverges
+    where the contact opens), A_r, pressures,
     wear rate d m_worn / ds (kg/m per m, least squares over the slide), Archard K = H dV / (N s)
     (C13, H from :func:`hardness`, N the mean interface normal force over the slide: the contact
     is intermittent, the instantaneous N of a wear row may be zero), AE event statistics (C14:
@@ -276,11 +278,11 @@ def analyse(res: dict) -> dict:
     rm = s["rough_metrics"] or {}
     s["mu_mean"], s["mu_std"] = _finite(rm.get("mu_mean")), _finite(rm.get("mu_std"))
     sel = ser["time"] >= steady_from
-    mu = ser["mu"][sel]
-    mu = mu[np.isfinite(mu)]
-    s["mu_interface_mean"] = float(np.mean(mu)) if len(mu) else math.nan
-    s["mu_interface_std"] = float(np.std(mu)) if len(mu) else math.nan
     s["normal_force_mean"] = float(np.mean(ser["N"][sel])) if sel.any() else math.nan
+    ft = np.abs(ser["F_t"][sel])
+    ok = sel.any() and s["normal_force_mean"] > 0.0
+    s["mu_interface_mean"] = float(np.mean(ft)) / s["normal_force_mean"] if ok else math.nan
+    s["mu_interface_std"] = float(np.std(ft)) / s["normal_force_mean"] if ok else math.nan
     s["real_contact_fraction_mean"] = float(np.mean(ser["A_r"][sel])) / geom["width"] if sel.any() else math.nan
     s["spots_mean"] = float(np.mean(ser["spots"][sel])) if sel.any() else math.nan
     s["slip_fraction_mean"] = float(np.mean(ser["slip_fraction"][sel])) if sel.any() else math.nan
@@ -369,7 +371,9 @@ def plot_all(res: dict, summary: dict, out) -> list[Path]:
     ax.plot(ser["time"], ser["mu"], lw=0.8, label="|F_t| / N (interface)")
     ax.axvline(summary["steady_from"], color="k", ls=":", lw=0.8, label="steady window")
     ax.set_xlim(t0, res["slide_end"])
-    ax.set_ylim(bottom=0.0)
+    late = (hist["t"] >= summary["steady_from"]) & (hist["t"] <= res["slide_end"])
+    top = np.nanpercentile(hist["force"][late] / n_mean, 99) if late.any() and math.isfinite(n_mean) else 1.0
+    ax.set_ylim(0.0, max(1.0, 1.5 * top) if math.isfinite(top) else 1.0)
     ax.set(xlabel="t (s)", ylabel="mu", title=f"mu(t): mean {summary['mu_mean']:.3f} +- {summary['mu_std']:.3f}")
     ax.legend(fontsize=8)
     save(fig, "mu.png")

@@ -114,8 +114,9 @@ def _check_outputs(out: Path) -> dict:
     assert np.all(np.diff(wear["sliding_distance"]) > 0.0)
     assert s["worn_mass_end"] == wear["worn_mass"][-1] and s["debris_particles_end"] == wear["particles"][-1]
     steady = inter["time"] >= s["steady_from"]
-    mu = inter["mu"][steady]
-    assert s["mu_interface_mean"] == pytest.approx(np.mean(mu[np.isfinite(mu)]), rel=1e-12)
+    assert s["mu_interface_mean"] == pytest.approx(np.mean(np.abs(inter["F_t"][steady])) / np.mean(inter["N"][steady]),
+                                                   rel=1e-12)
+    assert s["mu_interface_mean"] == pytest.approx(s["rough_metrics"]["mu_interface_mean"], rel=1e-12)
     assert s["wear_rate"] == pytest.approx(np.polyfit(wear["sliding_distance"], wear["worn_mass"], 1)[0], rel=1e-9)
     n_slide = np.mean(inter["N"][inter["time"] >= s["slide_start"]])
     k_archard = s["hardness"] * (wear["worn_volume"][-1] - wear["worn_volume"][0]) / (
