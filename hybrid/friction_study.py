@@ -368,7 +368,11 @@ def plot_all(res: dict, summary: dict, out) -> list[Path]:
     hist = res["drive"]
     n_mean = summary["normal_force_mean"] if math.isfinite(summary["normal_force_mean"]) else np.nan
     ax.plot(hist["t"], hist["force"] / n_mean, lw=0.8, label="drive reaction / N")
-    ax.plot(ser["time"], ser["mu"], lw=0.8, label="|F_t| / N (interface)")
+    ax.plot(ser["time"], ser["mu"], lw=0.5, alpha=0.5, label="|F_t| / N (interface)")
+    if len(ser["time"]) >= 40:
+        k = np.ones(20) / 20.0
+        ax.plot(ser["time"][19:], np.convolve(np.abs(ser["F_t"]), k, "valid") / np.convolve(ser["N"], k, "valid"),
+                "C3", lw=1.2, label="interface, 20-row running means")
     ax.axvline(summary["steady_from"], color="k", ls=":", lw=0.8, label="steady window")
     ax.set_xlim(t0, res["slide_end"])
     late = (hist["t"] >= summary["steady_from"]) & (hist["t"] <= res["slide_end"])
