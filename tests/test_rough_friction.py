@@ -108,6 +108,8 @@ def _check_outputs(out: Path) -> dict:
     assert np.allclose(inter["mu"][ok], np.abs(inter["F_t"][ok]) / inter["N"][ok], rtol=1e-14)
     wear = read_series(out / "wear.csv")
     assert len(wear["time"]) >= 5
+    wear_npz = np.load(out / "wear.npz")
+    assert all(np.array_equal(wear[k], wear_npz[k], equal_nan=True) for k in wear)
     total = wear["bulk_mass:layer"] + wear["bulk_mass:slider"] + wear["worn_mass"]
     assert np.max(np.abs(total / total[0] - 1.0)) <= 1e-12
     assert np.all(np.diff(wear["worn_mass"]) >= 0.0)
