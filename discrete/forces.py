@@ -38,6 +38,9 @@ N_LEDGER = 9
 FABRIC_MIN = 0.1
 """Least eigenvalue of the contact fabric (1 for a complete automaton) below which an automaton
 has no stress estimate (T10: stress, intensity and plastic return zero; THEORY.md T16)."""
+RETURN_FABRIC_MIN = 0.5
+"""Least fabric eigenvalue below which an automaton takes no plastic return or degradation (it
+responds elastically; THEORY.md T16)."""
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
 
@@ -412,7 +415,9 @@ def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean
         half = 0.5 * (sxx - syy)
         si = SQRT3 * math.sqrt(half * half + sxy * sxy)
         mfac = 1.0
-        if do_return:
+        half_tr = 0.5 * (a + c)
+        finv_max = A[i] * (half_tr + math.sqrt((0.5 * (a - c)) ** 2 + b * b))
+        if do_return and finv_max <= 1.0 / RETURN_FABRIC_MIN:
             m = mat[i]
             resp = int(props[m, RESP])
             gm = props[m, G] * (1.0 - dmg[i])

@@ -104,7 +104,12 @@ class Simulation:
         self._velocity_sets: list = []
         self._force_sets: list = []
         self._events = np.zeros(16, np.int64)
-        self._dashpot_velocities = None
+        self._dashpot_pending = 0
+        self._dashpot_pairs, self._pairs_have_dashpots = None, False
+        self._dashpot_v = np.zeros_like(self.aut.v)
+        self._dashpot_omg = np.zeros_like(self.aut.omg)
+        self._dashpot_rate = 0.0
+        self._dashpot_dt = 0.0
         self._break_log = None
         self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
         self.needs_stress = bool(np.any(self.table[:, M.CRIT] >= K.CRIT_INTENSITY))
@@ -383,7 +388,13 @@ class Simulation:
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                      a.return_factor, False, self.ledger)
         self.energy_vol = K.mean_stress_energy(a.lam_eff, a.vol, a.damage, a.theta)
-        self._dashpot_velocities = (a.v.copy(), a.omg.copy(), self.period_rate, self.dt) if has_dashpots(p) else None
+        if self._dashpot_pairs is not p:
+            self._dashpot_pairs, self._pairs_have_dashpots = p, has_dashpots(p)
+        self._dashpot_pending = int(self._pairs_have_dashpots)
+        if self._dashpot_pending:
+            np.copyto(self._dashpot_v, a.v)
+            np.copyto(self._dashpot_omg, a.omg)
+            self._dashpot_rate, self._dashpot_dt = self.period_rate, self.dt
         if len(self.walls):
             self.energy_wall = wall_forces(self.walls, a.x, a.v, a.size, a.force, self.dt, self.ledger)
         for item in self.interactions:
@@ -395,14 +406,14 @@ class Simulation:
 
     def _book_dashpot_half(self):
         """Second half of the last step's dashpot work, at the velocities v^{n+1/2} (THEORY.md T15)."""
-        if self._dashpot_velocities is None:
+        if not self._dashpot_pending:
             return
-        v_old, omg_old, rate_old, dt = self._dashpot_velocities
-        self._dashpot_velocities = None
+        self._dashpot_pending = 0
         p, a = self.pairs, self.aut
-        power = dashpot_power(v_old, omg_old, a.v, a.omg, rate_old, self.period_rate, p.pi, p.pj, p.linked, p.h,
-                              p.slip, p.S, p.eta1, p.eta2, p.zeta1, p.zeta2, p.nx, p.ny, p.qi, p.qj, p.wrap)
-        self.ledger[K.L_DAMP] += 0.5 * dt * power
+        power = dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, self._dashpot_rate, self.period_rate,
+                              p.pi, p.pj, p.linked, p.h, p.slip, p.S, p.eta1, p.eta2, p.zeta1, p.zeta2, p.nx, p.ny,
+                              p.qi, p.qj, p.wrap)
+        self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def enable_break_log(self, enabled: bool = True):
         """Log every bond break (linked -> unlinked) from now on (THEORY.md C14); ``False`` stops

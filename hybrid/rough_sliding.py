@@ -52,7 +52,14 @@ def wear_material(pair_damping: float = 0.3, break_stress: float = 0.8e9) -> Mat
                     damping_shear=(pair_damping * 7800.0 * base.c_s, 0.0))
 
 
-def rough_profiles(width: float, d: float, rms_slope: float = 0.1, hurst: float = 0.8, seeds=(1, 2)):
+RMS_SLOPE = 0.2
+"""rms slope of both profiles. With the short cutoff 4 d and W = 24-32 d, 0.1 gives peak-to-valley
+heights of 0.56-1.05 d: the slider's relief (0.56 d) is below its row spacing (0.87 d) and its
+carved surface is flat (one complete row); 0.2 gives 1.1-2.1 d, at least two rows on each body
+(the case checks it: ``relief_rows_min``)."""
+
+
+def rough_profiles(width: float, d: float, rms_slope: float = RMS_SLOPE, hurst: float = 0.8, seeds=(1, 2)):
     """Self-affine profiles of the two bodies: period W, short cutoff 4 d, long cutoff W."""
     return [self_affine_profile(width, hurst, 4.0 * d, rms_slope=rms_slope, seed=s) for s in seeds]
 
@@ -104,13 +111,15 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
     if receivers is not None:
         model.add_receivers(receivers(geom) if callable(receivers) else receivers)
     interface = wear = None
-    mass0 = count0 = None
+    mass0 = count0 = relief = None
     if sim is not None:
         sim.enable_break_log()
         interface = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0), writer=interface_writer)
         wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
                                  "slider": anchors(sim, body=1, flag="coupled")}, writer=wear_writer)
         mass0, count0 = float(sim.aut.mass.sum()), len(sim.aut)
+        relief = {name: float(np.ptp(wear.profile(name, side)["height"])) for name, side in
+                  (("layer", "top"), ("slider", "bottom"))}
     slide_time = cfg["periods"] * geom["width"] / geom["speed"] + 0.5 * geom["drive_ramp"]
     state = {"phase": "press", "model": model, "interface": None, "wear": None, "sliding_distance": 0.0,
              "slide_time": geom["drive_start"] + slide_time, "interface_monitor": interface, "wear_monitor": wear}
@@ -158,7 +167,7 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
             "drive": solid.drive_history("top"), "ledger": model.energy_array(), "ledger_start": e_start,
             "mca_start": mca_start, "mca_end": sim.energy() if sim is not None else None,
             "slide_start": geom["drive_start"], "slide_end": model.t, "mass_start": mass0, "count_start": count0,
-            "breaks": sim.break_log() if sim is not None else None,
+            "relief": relief, "breaks": sim.break_log() if sim is not None else None,
             "seismogram": model.seismogram() if receivers is not None else None, "interrupted": interrupted}
 
 
@@ -188,6 +197,9 @@ def rough_metrics(res: dict) -> dict:
             "automata_mass_rel_change": abs(total_mass - res["mass_start"]) / res["mass_start"],
             "bulk_plus_debris_mass_rel_error": abs(bulk_plus_debris - total_mass) / total_mass,
             "slide_over_period": (t1 - t0 - 0.5 * geom["drive_ramp"]) * geom["speed"] / geom["width"],
+            "relief_rows_min": min(res["relief"]["layer"] / (0.5 * math.sqrt(3.0) * geom["d_layer"]),
+                                   res["relief"]["slider"] / (0.5 * math.sqrt(3.0) * geom["d_slider"])),
+            "relief_layer": res["relief"]["layer"], "relief_slider": res["relief"]["slider"],
             "mean_normal_force": normal, "pressure_times_width": geom["pressure"] * geom["width"],
             "real_contact_fraction_mean": float(np.mean(ser["A_r"][steady])) / geom["width"],
             "contact_spots_mean": float(np.mean(ser["spots"][steady])),
@@ -195,16 +207,18 @@ def rough_metrics(res: dict) -> dict:
             "bond_breaks": int(len(res["breaks"]["time"]))}
 
 
-TOLERANCES = {"energy_balance_rel_error": 0.01, "automata_count_change": 0, "automata_mass_rel_change": 1e-12,
+TOLERANCES = {"relief_rows_min": 1.0, "energy_balance_rel_error": 0.01, "automata_count_change": 0, "automata_mass_rel_change": 1e-12,
               "bulk_plus_debris_mass_rel_error": 1e-12, "slide_over_period": 5.0}
 REASONS = {
+    "relief_rows_min": "lower bound: both bodies rough, the carved surface of each spans at least two lattice "
+                       "rows (peak-to-valley of its initial surface profile >= one row spacing; with rms slope 0.1 "
+                       "the slider's was flat, RMS_SLOPE)",
     "energy_balance_rel_error": "issue bound 1%: external work (drive + pressure) = change of kinetic + elastic "
                                 "energy + frictional + fracture + damping dissipation, whole coupled model over the "
-                                "slide. FAILS: measured -1.9% (quick, 3 periods) / -2.2% (full, 5 periods); -0.17% "
-                                "over the first period, the error grows with the time the third body (debris) is "
-                                "sheared, not with the number of breaks (0.5 GPa break stress: 385 breaks, -0.42% in "
-                                "one period). Suspected: the incremental stick spring of unlinked contacts of rolling "
-                                "particles (not the total form that fixed the bonds, THEORY.md T3a); open",
+                                "slide. Needs the dashpot and friction work booked with the leapfrog kinetic energy "
+                                "(discrete/THEORY.md T15, C3): booked at the old velocity alone the damping of the "
+                                "rattling debris was over-counted and the balance drifted to -1.9% (quick) / -2.2% "
+                                "(full)",
     "automata_count_change": "issue: the wear particles are conserved in mass (automata never vanish): exact",
     "automata_mass_rel_change": "as automata_count_change, the total MCA mass: round-off",
     "bulk_plus_debris_mass_rel_error": "the bulks (components holding the FE-coupled automata) and the debris "
@@ -221,7 +235,7 @@ def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
     m = rough_metrics(res)
     geom = res["geometry"]
     tol = dict(TOLERANCES)
-    lower = ["slide_over_period"]
+    lower = ["slide_over_period", "relief_rows_min"]
     if quick:
         tol["slide_over_period"] = 3.0
     params = {**geom, "sizes": res["config"], "material": wear_material().as_dict(),

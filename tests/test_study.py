@@ -314,7 +314,8 @@ def test_hertz_study_half_width():
 
 def test_rough_sliding_study_conserves_automata(tmp_path):
     """Rough sliding at 16 columns: every automaton kept (count and mass exact), the drive pulls
-    (positive reaction once sliding), the ledger finite and balanced within 5% of the external work
+    (positive mean reaction while sliding; the instantaneous one
+    oscillates with the stick-slip), the ledger finite and balanced within 5% of the external work
     over the short slide."""
     from hybrid import study_run
     s, base = study.load(STUDIES / "rough_sliding.toml", {"study.variables.size": 16, "study.variables.layer_rows": 5,
@@ -330,7 +331,8 @@ def test_rough_sliding_study_conserves_automata(tmp_path):
     work = ledger[-1, 4]
     assert work > 0 and abs(ledger[-1, 5] - ledger[0, 5]) < 0.05 * work
     drive = res["built"].solid.drive_history("top")
-    assert drive["force"][-1] > 0
+    sliding = drive["x_d"] > 0.0
+    assert np.any(sliding) and np.mean(drive["force"][sliding]) > 0     # friction resists on average (stick-slip)
 
 
 # ------------------------------------------------------------------ run loop features on the square
