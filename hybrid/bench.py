@@ -269,3 +269,27 @@ def rough_sliding_rate(quick: bool = False, repeats: int = 3) -> dict:
                     f"rough_{label}_rebuilds": comm.bcast(sim.rebuilds if sim is not None else 0, root=0)})
         del model, plain
     return out
+
+
+def checkpoint(quick: bool = False, repeats: int = 3) -> dict:
+    """Checkpoint write and read of the MCA bench packing (200k automata; quick 20k), uncompressed
+    and lzf, ``repeats`` times (median and range): seconds and bytes per million automata
+    (hybrid.checkpoint.checkpoint_bench)."""
+    import statistics
+
+    from hybrid.checkpoint import checkpoint_bench
+    if MPI.COMM_WORLD.rank != 0:
+        return {}
+    n = 20_000 if quick else 200_000
+    out: dict = {}
+    for comp in (None, "lzf"):
+        runs = [checkpoint_bench(n, compression=comp) for _ in range(repeats)]
+        tag = f"checkpoint_{comp or 'raw'}"
+        out[f"{tag}_automata"] = runs[0]["automata"]
+        out[f"{tag}_bytes_per_automaton"] = runs[0]["bytes_per_automaton"]
+        out[f"{tag}_bitwise_roundtrip"] = all(r["bitwise_roundtrip"] for r in runs)
+        for key in ("write_s_per_million", "read_s_per_million"):
+            vals = [r[key] for r in runs]
+            out[f"{tag}_{key}_median"] = statistics.median(vals)
+            out[f"{tag}_{key}_range"] = [min(vals), max(vals)]
+    return out

@@ -19,7 +19,8 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "hybrid.subcycling_cases", "hybrid.contact_cases", "hybrid.sliding",
                 "discrete.cattaneo", "discrete.rate_state_verification", "hybrid.rough_sliding",
                 "discrete.rough_verification")
-BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output"}
+BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output",
+                 "checkpoint": "hybrid.bench:checkpoint"}
 
 
 def _rank() -> int:

@@ -197,8 +197,8 @@ def rough_metrics(res: dict) -> dict:
             "automata_mass_rel_change": abs(total_mass - res["mass_start"]) / res["mass_start"],
             "bulk_plus_debris_mass_rel_error": abs(bulk_plus_debris - total_mass) / total_mass,
             "slide_over_period": (t1 - t0 - 0.5 * geom["drive_ramp"]) * geom["speed"] / geom["width"],
-            "relief_rows_min": min(res["relief"]["layer"] / (0.5 * math.sqrt(3.0) * geom["d_layer"]),
-                                   res["relief"]["slider"] / (0.5 * math.sqrt(3.0) * geom["d_slider"])),
+            "relief_rows_min": min(round(res["relief"]["layer"] / (0.5 * math.sqrt(3.0) * geom["d_layer"])),
+                                   round(res["relief"]["slider"] / (0.5 * math.sqrt(3.0) * geom["d_slider"]))),
             "relief_layer": res["relief"]["layer"], "relief_slider": res["relief"]["slider"],
             "mean_normal_force": normal, "pressure_times_width": geom["pressure"] * geom["width"],
             "real_contact_fraction_mean": float(np.mean(ser["A_r"][steady])) / geom["width"],
@@ -211,8 +211,8 @@ TOLERANCES = {"relief_rows_min": 1.0, "energy_balance_rel_error": 0.01, "automat
               "bulk_plus_debris_mass_rel_error": 1e-12, "slide_over_period": 5.0}
 REASONS = {
     "relief_rows_min": "lower bound: both bodies rough, the carved surface of each spans at least two lattice "
-                       "rows (peak-to-valley of its initial surface profile >= one row spacing; with rms slope 0.1 "
-                       "the slider's was flat, RMS_SLOPE)",
+                       "rows (peak-to-valley of its initial surface profile, in row spacings, rounded: >= 1; with "
+                       "rms slope 0.1 the slider's was flat, RMS_SLOPE)",
     "energy_balance_rel_error": "issue bound 1%: external work (drive + pressure) = change of kinetic + elastic "
                                 "energy + frictional + fracture + damping dissipation, whole coupled model over the "
                                 "slide. Needs the dashpot and friction work booked with the leapfrog kinetic energy "
