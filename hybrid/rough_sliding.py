@@ -229,7 +229,7 @@ REASONS = {
 
 
 def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
-    """Two rough elastic-plastic, breakable bodies (MCA on FE, periodic) sliding under pressure:
+    """Two rough elastic, breakable bodies (MCA on FE, periodic) sliding under pressure:
     energy balance within 1%, automata conserved, steady mu and its fluctuation reported."""
     res = rough_run("quick" if quick else "full")
     m = rough_metrics(res)
@@ -241,8 +241,11 @@ def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
     params = {**geom, "sizes": res["config"], "material": wear_material().as_dict(),
               "profiles": [p.info for p in res["profiles"]], "coupled_dt": res["model"].dt,
               "checks": "energy balance and conservation of the automata; mu is reported, not gated",
-              "not_plastic": "elastic-plastic automata (response='elastic-plastic') eject an automaton within ~3000 "
-                             "steps in this rough contact (also before this session's shear-spring fix): open",
+              "not_plastic": "elastic automata: with response='elastic-plastic' (yield 0.6 GPa, hardening 10 GPa) the "
+                             "quick case runs (the ejection came from the plastic return of automata with a degenerate "
+                             "bond fabric, now elastic: discrete/THEORY.md T16) and balances within 0.24%, but its "
+                             "plastic channel is negative (-5.9% of the work): the pair-level radial return is not "
+                             "dissipative on automata with inhomogeneous pair states; open",
               "steady_window": "last 60% of the slide"}
     ser = res["interface"]
     save_plot(out, "rough_sliding_mu.png", lambda ax: (

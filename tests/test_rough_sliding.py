@@ -36,11 +36,13 @@ def test_rough_sliding_quick_conservation(quick_report):
     assert (out / "rough_sliding_mu.png").stat().st_size > 0
 
 
-@pytest.mark.xfail(strict=True, reason="rough-sliding energy balance: -1.9% (quick) / -2.2% (full) against 1% once "
-                                       "a third body is sheared for several periods (REASONS of the case): open")
 def test_rough_sliding_quick_energy_balance(quick_report):
+    """External work = kinetic + elastic + friction + fracture + damping over 3 periods within 1% (the
+    dashpot and friction work booked with the leapfrog kinetic energy, discrete/THEORY.md T15, C3);
+    both bodies rough; the case passes."""
     r, _ = quick_report
     assert abs(r["metrics"]["energy_balance_rel_error"]) <= 0.01
+    assert r["metrics"]["relief_rows_min"] >= 1
     assert r["passed"]
 
 
