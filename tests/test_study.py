@@ -444,3 +444,22 @@ def test_cli_invalid_study_exit_code(tmp_path):
     assert proc.returncode == 2
     assert f"{p}: fe.surfacs = ['a']: unknown key; did you mean 'surfaces'?" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_lamb_study_restart_equals_uninterrupted(lamb_one_rank, tmp_path):
+    """`--checkpoint-every` / `--restart` with hybrid/checkpoint.py: the Lamb study run to its end in
+    one go, and restarted from its middle checkpoint, give bitwise-equal seismograms (both domains)
+    and energy ledgers (one rank)."""
+    from hybrid import study_run
+    s, res, out = lamb_one_rank
+    n = res["steps"]
+    every = n // 2
+    first = study_run.run(s, STUDIES, tmp_path / "a", checkpoint_every=every)
+    middle = tmp_path / "a" / "checkpoints" / f"step_{every:08d}.h5"
+    assert middle.exists()
+    second = study_run.run(s, STUDIES, tmp_path / "b", restart=middle)
+    assert second["steps"] == n - every and second["t"] == first["t"]
+    for key in ("u", "v"):
+        assert np.array_equal(first["seismogram"][key], second["seismogram"][key])
+        assert np.array_equal(first["seismogram"][key], res["seismogram"][key])
+    assert np.array_equal(first["ledger"], second["ledger"])
