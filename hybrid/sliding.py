@@ -60,10 +60,19 @@ def slider_material(pair_damping: float = 0.3) -> Material:
 
 def closing_gap(lower: np.ndarray, upper: np.ndarray, contact: float, period: float) -> float:
     """Smallest vertical translation that brings a point of ``upper`` to the contact distance of a
-    point of ``lower`` (x periodic): min over |dx| < c of (y_u - y_l) - sqrt(c^2 - dx^2)."""
+    point of ``lower`` (x periodic): min over |dx| < c of (y_u - y_l) - sqrt(c^2 - dx^2), over the surface
+    bands of both (the relief of each surface plus 3 c)."""
     from scipy.spatial import cKDTree
-    top = lower[lower[:, 1] > lower[:, 1].max() - 3.0 * contact]
-    low = upper[upper[:, 1] < upper[:, 1].min() + 3.0 * contact]
+
+    def relief(y: np.ndarray, x: np.ndarray) -> float:
+        bins = np.floor(np.mod(x, period) / contact).astype(np.int64)
+        ext = np.full(bins.max() + 1, -np.inf)
+        np.maximum.at(ext, bins, y)
+        ext = ext[np.isfinite(ext)]
+        return float(np.ptp(ext))
+
+    top = lower[lower[:, 1] > lower[:, 1].max() - relief(lower[:, 1], lower[:, 0]) - 3.0 * contact]
+    low = upper[upper[:, 1] < upper[:, 1].min() + relief(-upper[:, 1], upper[:, 0]) + 3.0 * contact]
     tree = cKDTree(np.column_stack([np.mod(top[:, 0], period), np.zeros(len(top))]), boxsize=[period, 1e30])
     gap = np.inf
     for j, hits in enumerate(tree.query_ball_point(np.column_stack([np.mod(low[:, 0], period),
@@ -71,7 +80,10 @@ def closing_gap(lower: np.ndarray, upper: np.ndarray, contact: float, period: fl
         if hits:
             dx = low[j, 0] - top[hits, 0]
             dx -= period * np.round(dx / period)
-            gap = min(gap, float(np.min(low[j, 1] - top[hits, 1] - np.sqrt(contact ** 2 - dx ** 2))))
+            gap = min(gap, float(np.min(low[j, 1] - top[hits, 1] - np.sqrt(np.maximum(contact ** 2 - dx ** 2, 0.0)))))
+    if not np.isfinite(gap):
+        raise ValueError("closing_gap: no point of the upper body lies within the contact distance of the lower "
+                         "body's surface horizontally")
     return gap
 
 
