@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .friction import stick_slip
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
@@ -37,26 +37,20 @@ N_LEDGER = 9
 
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
+# pairs / automata per block of the threaded kernels: fixed, so that the per-block ledger sums
+# (and thus every result) do not depend on the thread count (THEORY.md T-threads)
+BLOCK = 2048
 
 
 @njit(cache=True)
-def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
-                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
-                    events, ledger, slip):
-    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
-
-    Switching uses the pair / automaton stresses of the previous step. Returns the number of
-    pairs that switched (their indices in ``events``). ``theta`` is accumulated over the
-    pairs linked before switching; ``refresh_weights`` fixes the automata involved.
-    Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
-    ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
-    An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
-    friction) and its slip state.
-    """
-    npair = pi.shape[0]
-    theta[:] = 0.0
+def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, kn, kt,
+                          kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
+                          events, ledger, slip):
+    """Per-pair part of ``pair_kinematics`` for the pairs k0 <= k < k1: writes only pair k's
+    entries; the indices of the switched pairs go to ``events[k0:k0 + count]``, returns count;
+    ``ledger`` is this block's own row."""
     nev = 0
-    for k in range(npair):
+    for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
         dx = x[j, 0] - x[i, 0]
@@ -76,8 +70,6 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
         ny[k] = ey
         h[k] = hk
         if linked[k] == 1:
-            theta[i] += ci[k] * hk
-            theta[j] += cj[k] * hk
             c = crit[k]
             broken = False
             if c == CRIT_DISTANCE:
@@ -99,7 +91,7 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
                 linked[k] = 0
                 hp[k] = 0.0
                 ut[k] = 0.0
-                events[nev] = k
+                events[k0 + nev] = k
                 nev += 1
             else:
                 # total-formulation shear increment (THEORY.md T3a): the exact change of the
@@ -117,13 +109,89 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
                     linked[k] = 1
                     hp[k] = hk * (1.0 - kc[k] / kn[k])
-                    events[nev] = k
+                    events[k0 + nev] = k
                     nev += 1
             elif ut[k] != 0.0 or slip[k] != 0:
                 ledger[L_FRICTION] += 0.5 * kt[k] * ut[k] * ut[k]
                 ut[k] = 0.0
                 slip[k] = 0
     return nev
+
+
+@njit(parallel=True, cache=True)
+def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
+                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
+                    events, ledger, slip, own_start, own_pairs):
+    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
+
+    Switching uses the pair / automaton stresses of the previous step. Returns the number of
+    pairs that switched (their indices, ascending, in ``events``). ``theta`` is accumulated over
+    the pairs linked before switching; ``refresh_weights`` fixes the automata involved.
+    Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
+    ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
+    An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
+    friction) and its slip state.
+
+    Threads (THEORY.md T-threads): parallel over fixed blocks of ``BLOCK`` pairs, each pair
+    writing only its own entries; the ledger sums per block, added in block order; theta
+    gathered per automaton over its own pair list ``own_pairs`` (``pair_lists``, ascending
+    pair index): bitwise independent of the thread count.
+    """
+    npair = pi.shape[0]
+    nblock = (npair + BLOCK - 1) // BLOCK
+    counts = np.zeros(nblock, np.int64)
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        k0 = b * BLOCK
+        counts[b] = pair_kinematics_range(k0, min(k0 + BLOCK, npair), x, v, omg, period_x, period_rate,
+                                          dt, pi, pj, linked, r0, wi, kn, kt, kc, hp, ut, sig, qi, qj,
+                                          nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, events,
+                                          rows[b], slip)
+    nev = 0
+    for b in range(nblock):
+        for s in range(counts[b]):
+            events[nev] = events[b * BLOCK + s]
+            nev += 1
+        ledger[L_BROKEN] += rows[b, L_BROKEN]
+        ledger[L_FRICTION] += rows[b, L_FRICTION]
+    for s in range(nev):
+        linked[events[s]] = 1 - linked[events[s]]
+    gather_theta(own_start, own_pairs, pi, linked, ci, cj, h, theta)
+    for s in range(nev):
+        linked[events[s]] = 1 - linked[events[s]]
+    return nev
+
+
+@njit(parallel=True, cache=True)
+def gather_theta(own_start, own_pairs, pi, linked, ci, cj, h, theta):
+    """theta_i = sum over the linked pairs k of i of c_ik h_k, in ascending k (T-threads)."""
+    for i in prange(theta.shape[0]):
+        th = 0.0
+        for s in range(own_start[i], own_start[i + 1]):
+            k = own_pairs[s]
+            if linked[k] == 1:
+                th += (ci[k] if pi[k] == i else cj[k]) * h[k]
+        theta[i] = th
+
+
+@njit(cache=True)
+def pair_lists(pi, pj, n):
+    """CSR list of the pairs of every automaton in ascending pair index (the gather order of
+    THEORY.md T-threads): ``own_pairs[own_start[i]:own_start[i + 1]]``."""
+    start = np.zeros(n + 1, np.int64)
+    for k in range(pi.shape[0]):
+        start[pi[k] + 1] += 1
+        start[pj[k] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    pairs = np.empty(start[n], np.int64)
+    for k in range(pi.shape[0]):
+        pairs[fill[pi[k]]] = k
+        fill[pi[k]] += 1
+        pairs[fill[pj[k]]] = k
+        fill[pj[k]] += 1
+    return start, pairs
 
 
 @njit(cache=True)
@@ -241,10 +309,10 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
         vol[i] = min(max(vol[i], 0.0), A[i])
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
-    """theta_i = sum over linked pairs of c_ik h_k, for the given automata."""
-    for a in range(automata.shape[0]):
+    """theta_i = sum over linked pairs of c_ik h_k, for the given (distinct) automata."""
+    for a in prange(automata.shape[0]):
         i = automata[a]
         th = 0.0
         for s in range(adj_start[i], adj_start[i + 1]):
@@ -254,29 +322,36 @@ def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
         theta[i] = th
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def mean_stress_energy(lam_eff, vol, dmg, theta):
-    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3)."""
+    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3); summed per
+    fixed block of automata, the blocks in order (T-threads)."""
+    n = theta.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    part = np.zeros(nblock)
+    for b in prange(nblock):
+        e = 0.0
+        for i in range(b * BLOCK, min(b * BLOCK + BLOCK, n)):
+            e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
+        part[b] = e
     e = 0.0
-    for i in range(theta.shape[0]):
-        e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
+    for b in range(nblock):
+        e += part[b]
     return e
 
 
 @njit(cache=True)
-def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
-                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
-    """Pair stresses and forces.
+def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
+                      eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, pw, ledger, mus, vw, slip):
+    """Pair stresses and forces of the pairs k0 <= k < k1 (the per-pair physics of ``pair_forces``).
 
-    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
-    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
-    mode 2: forces, accumulate ``tsum`` (elastic path).
-    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
+    Writes only pair k's entries; its contributions go to the row ``pw[k]``: force on i
+    (fx, fy; on j the opposite), torques on i and j, and the force of the trial / elastic
+    stresses for ``tsum`` (zero for an open unlinked pair); ``ledger`` is this block's row.
     """
-    npair = pi.shape[0]
     e_pair = 0.0
-    for k in range(npair):
+    for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
         ex = nx[k]
@@ -346,20 +421,14 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
             if mode != 0:
                 sig[k] = 0.0
                 tau[k] = 0.0
+            for c in range(6):
+                pw[k, c] = 0.0
             continue
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
         if mode != 1:
-            a = qi[k]
-            b = qj[k]
-            tsum[i, 0] += a * ex * fx
-            tsum[i, 1] += a * ex * fy
-            tsum[i, 2] += a * ey * fx
-            tsum[i, 3] += a * ey * fy
-            tsum[j, 0] += b * ex * fx
-            tsum[j, 1] += b * ex * fy
-            tsum[j, 2] += b * ey * fx
-            tsum[j, 3] += b * ey * fy
+            pw[k, 4] = fx
+            pw[k, 5] = fy
         if mode == 0:
             continue
         sig[k] = fn / Sk
@@ -375,24 +444,99 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         fts = gr * ft + fdt
         fx = fn * ex - fts * ey
         fy = fn * ey + fts * ex
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[j, 0] -= fx
-        f[j, 1] -= fy
-        trq[i] += ai * ft + qi[k] * fdt
-        trq[j] += aj * ft + qj[k] * fdt
+        pw[k, 0] = fx
+        pw[k, 1] = fy
+        pw[k, 2] = ai * ft + qi[k] * fdt
+        pw[k, 3] = aj * ft + qj[k] * fdt
     if mode != 0:
         ledger[L_ELASTIC_PAIR] = e_pair
 
 
+@njit(parallel=True, cache=True)
+def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
+                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                theta, lam_eff, vol, gmod, dmg, mret, smean, pw, ledger, mus, vw, slip):
+    """Pair stresses and forces (per pair: ``pair_forces_range``).
+
+    mode 0: trial elastic stresses only (``pw[:, 4:6]`` for the Love-Weber sums).
+    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
+    mode 2: forces and the elastic ``pw[:, 4:6]``.
+    The per-pair rows ``pw`` (npair, 6) are summed per automaton by ``gather_forces``; the ledger
+    slots accumulate (elastic pair energy set). Threads (THEORY.md T-threads): parallel over fixed
+    blocks of ``BLOCK`` pairs, no scatter; the ledger sums per block, added in block order.
+    """
+    npair = pi.shape[0]
+    nblock = (npair + BLOCK - 1) // BLOCK
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        k0 = b * BLOCK
+        pair_forces_range(k0, min(k0 + BLOCK, npair), mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci,
+                          cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny,
+                          h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, pw, rows[b],
+                          mus, vw, slip)
+    e_pair = 0.0
+    for b in range(nblock):
+        ledger[L_DAMP] += rows[b, L_DAMP]
+        ledger[L_FRICTION] += rows[b, L_FRICTION]
+        ledger[L_PLASTIC] += rows[b, L_PLASTIC]
+        e_pair += rows[b, L_ELASTIC_PAIR]
+    if mode != 0:
+        ledger[L_ELASTIC_PAIR] = e_pair
+
+
+@njit(parallel=True, cache=True)
+def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, f, trq, tsum):
+    """Sum the per-pair rows ``pw`` of ``pair_forces`` per automaton, over its own pairs in
+    ascending pair index (THEORY.md T-threads): with mode != 0 ``f_i += sum_k (+-)(fx, fy)_k``,
+    ``trq_i += sum_k t_ik``; with mode != 1 the Love-Weber sums
+    ``tsum_i += sum_k q_ik (n_x fx, n_x fy, n_y fx, n_y fy)_k`` of the elastic forces."""
+    for i in prange(f.shape[0]):
+        f0 = f[i, 0]
+        f1 = f[i, 1]
+        t = trq[i]
+        s0 = tsum[i, 0]
+        s1 = tsum[i, 1]
+        s2 = tsum[i, 2]
+        s3 = tsum[i, 3]
+        for s in range(own_start[i], own_start[i + 1]):
+            k = own_pairs[s]
+            first = pi[k] == i
+            if mode != 1:
+                a = qi[k] if first else qj[k]
+                ex = nx[k]
+                ey = ny[k]
+                fx = pw[k, 4]
+                fy = pw[k, 5]
+                s0 += a * ex * fx
+                s1 += a * ex * fy
+                s2 += a * ey * fx
+                s3 += a * ey * fy
+            if mode != 0:
+                if first:
+                    f0 += pw[k, 0]
+                    f1 += pw[k, 1]
+                    t += pw[k, 2]
+                else:
+                    f0 -= pw[k, 0]
+                    f1 -= pw[k, 1]
+                    t += pw[k, 3]
+        if mode != 0:
+            f[i, 0] = f0
+            f[i, 1] = f1
+            trq[i] = t
+        if mode != 1:
+            tsum[i, 0] = s0
+            tsum[i, 1] = s1
+            tsum[i, 2] = s2
+            tsum[i, 3] = s3
+
+
 @njit(cache=True)
-def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
-                       ledger):
-    """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
-    mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
-    (fig. 1.6 b-d)."""
-    n = tsum.shape[0]
-    for i in range(n):
+def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret,
+                             do_return, ledger):
+    """``automaton_response`` of the automata i0 <= i < i1 (writes only their entries;
+    ``ledger`` is this block's row)."""
+    for i in range(i0, i1):
         a = finv[i, 0]
         b = finv[i, 1]
         c = finv[i, 2]
@@ -438,3 +582,21 @@ def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean
         stress[i, 2] = mfac * sxy
         sint[i] = mfac * si
         smean[i] = sm
+
+
+@njit(parallel=True, cache=True)
+def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
+                       ledger):
+    """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
+    mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
+    (fig. 1.6 b-d). Threads: parallel over fixed blocks of automata, the degradation energy
+    summed per block, added in block order (THEORY.md T-threads)."""
+    n = tsum.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        i0 = b * BLOCK
+        automaton_response_range(i0, min(i0 + BLOCK, n), tsum, finv, mat, props, A, dmg, epsp, stress,
+                                 sint, smean, mret, do_return, rows[b])
+    for b in range(nblock):
+        ledger[L_DEGRADATION] += rows[b, L_DEGRADATION]

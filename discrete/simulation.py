@@ -136,6 +136,7 @@ class Simulation:
         self.adj_start, self.adj_pairs = adjacency(p.pi, p.pj, len(a))
         if len(self._events) < len(p):
             self._events = np.zeros(len(p), np.int64)
+        self._pair_lists()
         self._geometry()
         if full:
             everyone = np.arange(len(a), dtype=np.int64)
@@ -146,6 +147,14 @@ class Simulation:
                 a.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * a.coverage)
             K.areal_strain(everyone, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
                            a.theta)
+
+    def _pair_lists(self):
+        """Per-automaton pair lists in ascending pair index and the per-pair force rows of the
+        threaded kernels (THEORY.md T-threads), for the current pair list."""
+        p = self.pairs
+        self.own_start, self.own_pairs = K.pair_lists(p.pi, p.pj, len(self.aut))
+        self._pair_work = np.empty((len(p), 6))
+        self._lists_for = p
 
     def _geometry(self):
         p, a = self.pairs, self.aut
@@ -320,6 +329,7 @@ class Simulation:
             self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(a))
             if len(self._events) < len(self.pairs):
                 self._events = np.zeros(len(self.pairs), np.int64)
+            self._pair_lists()
             self._x_build = a.x.copy()
             self.rebuilds += 1
 
@@ -334,6 +344,8 @@ class Simulation:
             # rate over the last step, consistent with the leapfrog velocities v^(n-1/2)
             self.period_rate = (self.period_x - float(self._period_fn(self.time - self.dt))) / self.dt
         self._maybe_rebuild()
+        if self._lists_for is not self.pairs:
+            self._pair_lists()
         t1 = _time.perf_counter()
         p, a = self.pairs, self.aut
         log = self._break_log
@@ -342,7 +354,8 @@ class Simulation:
         nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
                                 p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
-                                a.mean_stress, a.theta, self._events, self.ledger, p.slip)
+                                a.mean_stress, a.theta, self._events, self.ledger, p.slip, self.own_start,
+                                self.own_pairs)
         if nev:
             ev = self._events[:nev]
             p.ever_linked[ev[p.linked[ev] == 1]] = 1
@@ -363,16 +376,20 @@ class Simulation:
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger, p.mus, p.vw,
-                p.slip)
+                a.damage, a.return_factor, a.mean_stress, self._pair_work, self.ledger, p.mus, p.vw, p.slip)
+        lists = (self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, self._pair_work, a.force,
+                 a.torque, tsum)
         if self.needs_return:
             K.pair_forces(0, *args)
+            K.gather_forces(0, *lists)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
             K.pair_forces(1, *args)
+            K.gather_forces(1, *lists)
         else:
             K.pair_forces(2, *args)
+            K.gather_forces(2, *lists)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -501,11 +518,16 @@ class Simulation:
         scratch_t = np.zeros_like(a.torque)
         ledger = np.zeros(K.N_LEDGER)
         sig, tau = p.sig.copy(), p.tau.copy()
+        if self._lists_for is not p:
+            self._pair_lists()
+        work = np.empty((len(p), 6))
         K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
-                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      tsum, ledger, p.mus, p.vw, p.slip.copy())
+                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, work, ledger, p.mus, p.vw,
+                      p.slip.copy())
+        K.gather_forces(0, self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, work, scratch_f,
+                        scratch_t, tsum)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress
