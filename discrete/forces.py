@@ -20,6 +20,11 @@ The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; to
 ``r0/r`` and ``q0 = w r0`` instead (T3a; the shear dashpot keeps the current ``q_ij``).
 Unlinked pair: only compression ``kc h`` (h < 0) and the stick-slip friction of
 ``friction.stick_slip`` (static mu_s, kinetic mu_k, optional weakening; THEORY.md C2-C3).
+
+Threads (THEORY.md T-threads): the kernels run in parallel over fixed blocks of pairs or
+automata; pair kernels write per-pair rows, summed per automaton by a gather over its own
+pairs in ascending pair index; results are bitwise independent of the thread count
+(``discrete.threads``: default count, set on import).
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ from numba import njit, prange
 
 from .friction import stick_slip
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
+from .threads import use_default_threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
@@ -40,6 +46,7 @@ SQRT3 = math.sqrt(3.0)
 # pairs / automata per block of the threaded kernels: fixed, so that the per-block ledger sums
 # (and thus every result) do not depend on the thread count (THEORY.md T-threads)
 BLOCK = 2048
+use_default_threads()
 
 
 @njit(cache=True)
@@ -185,7 +192,7 @@ def pair_lists(pi, pj, n):
     for i in range(n):
         start[i + 1] += start[i]
     fill = start[:-1].copy()
-    pairs = np.empty(start[n], np.int64)
+    pairs = np.empty(start[n], np.int32)
     for k in range(pi.shape[0]):
         pairs[fill[pi[k]]] = k
         fill[pi[k]] += 1
@@ -343,12 +350,13 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 @njit(cache=True)
 def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                       eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                      theta, lam_eff, vol, gmod, dmg, mret, smean, pw, ledger, mus, vw, slip):
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe, ledger, mus, vw, slip):
     """Pair stresses and forces of the pairs k0 <= k < k1 (the per-pair physics of ``pair_forces``).
 
-    Writes only pair k's entries; its contributions go to the row ``pw[k]``: force on i
-    (fx, fy; on j the opposite), torques on i and j, and the force of the trial / elastic
-    stresses for ``tsum`` (zero for an open unlinked pair); ``ledger`` is this block's row.
+    Writes only pair k's entries; its contributions go to the rows ``pw[k]``: force on i
+    (fx, fy; on j the opposite), torques on i and j, and ``pe[k]``: the force of the trial /
+    elastic stresses for ``tsum`` (zero rows for an open unlinked pair); ``ledger`` is this
+    block's row.
     """
     e_pair = 0.0
     for k in range(k0, k1):
@@ -421,14 +429,16 @@ def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci
             if mode != 0:
                 sig[k] = 0.0
                 tau[k] = 0.0
-            for c in range(6):
+            for c in range(4):
                 pw[k, c] = 0.0
+            pe[k, 0] = 0.0
+            pe[k, 1] = 0.0
             continue
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
-        if mode != 1:
-            pw[k, 4] = fx
-            pw[k, 5] = fy
+        if mode == 0 or mode == 2:
+            pe[k, 0] = fx
+            pe[k, 1] = fy
         if mode == 0:
             continue
         sig[k] = fn / Sk
@@ -455,15 +465,16 @@ def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci
 @njit(parallel=True, cache=True)
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, pw, ledger, mus, vw, slip):
+                theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe, ledger, mus, vw, slip):
     """Pair stresses and forces (per pair: ``pair_forces_range``).
 
-    mode 0: trial elastic stresses only (``pw[:, 4:6]`` for the Love-Weber sums).
+    mode 0: trial elastic stresses only (``pe`` for the Love-Weber sums ``tsum``).
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
-    mode 2: forces and the elastic ``pw[:, 4:6]``.
-    The per-pair rows ``pw`` (npair, 6) are summed per automaton by ``gather_forces``; the ledger
-    slots accumulate (elastic pair energy set). Threads (THEORY.md T-threads): parallel over fixed
-    blocks of ``BLOCK`` pairs, no scatter; the ledger sums per block, added in block order.
+    mode 2: forces and the elastic ``pe``; mode 3: forces only (elastic path, ``pe`` untouched).
+    The per-pair rows ``pw`` (npair, 4) and ``pe`` (npair, 2) are summed per automaton by
+    ``gather_forces``; the ledger slots accumulate (elastic pair energy set). Threads (THEORY.md
+    T-threads): parallel over fixed blocks of ``BLOCK`` pairs, no scatter; the ledger sums per
+    block, added in block order.
     """
     npair = pi.shape[0]
     nblock = (npair + BLOCK - 1) // BLOCK
@@ -472,8 +483,8 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         k0 = b * BLOCK
         pair_forces_range(k0, min(k0 + BLOCK, npair), mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci,
                           cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny,
-                          h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, pw, rows[b],
-                          mus, vw, slip)
+                          h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe,
+                          rows[b], mus, vw, slip)
     e_pair = 0.0
     for b in range(nblock):
         ledger[L_DAMP] += rows[b, L_DAMP]
@@ -485,11 +496,12 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
 
 
 @njit(parallel=True, cache=True)
-def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, f, trq, tsum):
-    """Sum the per-pair rows ``pw`` of ``pair_forces`` per automaton, over its own pairs in
-    ascending pair index (THEORY.md T-threads): with mode != 0 ``f_i += sum_k (+-)(fx, fy)_k``,
-    ``trq_i += sum_k t_ik``; with mode != 1 the Love-Weber sums
-    ``tsum_i += sum_k q_ik (n_x fx, n_x fy, n_y fx, n_y fy)_k`` of the elastic forces."""
+def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, pe, f, trq, tsum):
+    """Sum the per-pair rows of ``pair_forces`` per automaton, over its own pairs in ascending
+    pair index (THEORY.md T-threads): with mode != 0 ``f_i += sum_k (+-)(fx, fy)_k``,
+    ``trq_i += sum_k t_ik`` (rows ``pw``); with mode 0 or 2 the Love-Weber sums
+    ``tsum_i += sum_k q_ik (n_x fx, n_x fy, n_y fx, n_y fy)_k`` of the elastic forces (``pe``)."""
+    do_t = mode == 0 or mode == 2
     for i in prange(f.shape[0]):
         f0 = f[i, 0]
         f1 = f[i, 1]
@@ -501,12 +513,12 @@ def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, f, trq, ts
         for s in range(own_start[i], own_start[i + 1]):
             k = own_pairs[s]
             first = pi[k] == i
-            if mode != 1:
+            if do_t:
                 a = qi[k] if first else qj[k]
                 ex = nx[k]
                 ey = ny[k]
-                fx = pw[k, 4]
-                fy = pw[k, 5]
+                fx = pe[k, 0]
+                fy = pe[k, 1]
                 s0 += a * ex * fx
                 s1 += a * ex * fy
                 s2 += a * ey * fx
@@ -524,7 +536,7 @@ def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, f, trq, ts
             f[i, 0] = f0
             f[i, 1] = f1
             trq[i] = t
-        if mode != 1:
+        if do_t:
             tsum[i, 0] = s0
             tsum[i, 1] = s1
             tsum[i, 2] = s2

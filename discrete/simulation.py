@@ -153,7 +153,8 @@ class Simulation:
         threaded kernels (THEORY.md T-threads), for the current pair list."""
         p = self.pairs
         self.own_start, self.own_pairs = K.pair_lists(p.pi, p.pj, len(self.aut))
-        self._pair_work = np.empty((len(p), 6))
+        self._pair_work = np.empty((len(p), 4))
+        self._pair_elastic = np.empty((len(p), 2))
         self._lists_for = p
 
     def _geometry(self):
@@ -376,9 +377,10 @@ class Simulation:
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, self._pair_work, self.ledger, p.mus, p.vw, p.slip)
-        lists = (self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, self._pair_work, a.force,
-                 a.torque, tsum)
+                a.damage, a.return_factor, a.mean_stress, self._pair_work, self._pair_elastic, self.ledger,
+                p.mus, p.vw, p.slip)
+        lists = (self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, self._pair_work,
+                 self._pair_elastic, a.force, a.torque, tsum)
         if self.needs_return:
             K.pair_forces(0, *args)
             K.gather_forces(0, *lists)
@@ -388,8 +390,9 @@ class Simulation:
             K.pair_forces(1, *args)
             K.gather_forces(1, *lists)
         else:
-            K.pair_forces(2, *args)
-            K.gather_forces(2, *lists)
+            mode = 2 if self.needs_stress else 3
+            K.pair_forces(mode, *args)
+            K.gather_forces(mode, *lists)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -520,14 +523,14 @@ class Simulation:
         sig, tau = p.sig.copy(), p.tau.copy()
         if self._lists_for is not p:
             self._pair_lists()
-        work = np.empty((len(p), 6))
+        work, elastic = np.empty((len(p), 4)), np.empty((len(p), 2))
         K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
-                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, work, ledger, p.mus, p.vw,
-                      p.slip.copy())
-        K.gather_forces(0, self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, work, scratch_f,
-                        scratch_t, tsum)
+                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, work, elastic, ledger, p.mus,
+                      p.vw, p.slip.copy())
+        K.gather_forces(0, self.own_start, self.own_pairs, p.pi, p.qi, p.qj, p.nx, p.ny, work, elastic,
+                        scratch_f, scratch_t, tsum)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress
