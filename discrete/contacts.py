@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .threads import prange_only
+
 
 @njit(cache=True)
 def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
@@ -87,7 +89,7 @@ def _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj
     return m
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def _scan_counts(x, d, skin, period_x, cell, ncx, ncy, cid, start, order):
     n = x.shape[0]
     counts = np.empty(n, np.int64)
@@ -98,7 +100,7 @@ def _scan_counts(x, d, skin, period_x, cell, ncx, ncy, cid, start, order):
     return counts
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def _scan_fill(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, offset, pi, pj):
     """Fill the partners of every automaton i into ``offset[i]:offset[i + 1]``, sorted by j
     (each automaton writes only its own segment: thread-count independent)."""
@@ -155,26 +157,16 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
     return pi, pj
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def max_displacement(x, x_ref, period_x):
-    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x); a max
-    per fixed block of 2048 automata, then over the blocks (exact in any order)."""
-    n = x.shape[0]
-    nblock = (n + 2047) // 2048
-    part = np.zeros(nblock)
-    for b in prange(nblock):
-        best = 0.0
-        for i in range(b * 2048, min(b * 2048 + 2048, n)):
-            dx = x[i, 0] - x_ref[i, 0]
-            if period_x > 0.0:
-                dx -= period_x * np.floor(dx / period_x + 0.5)
-            dy = x[i, 1] - x_ref[i, 1]
-            r2 = dx * dx + dy * dy
-            if r2 > best:
-                best = r2
-        part[b] = best
+    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x)."""
     best = 0.0
-    for b in range(nblock):
-        if part[b] > best:
-            best = part[b]
+    for i in range(x.shape[0]):
+        dx = x[i, 0] - x_ref[i, 0]
+        if period_x > 0.0:
+            dx -= period_x * np.floor(dx / period_x + 0.5)
+        dy = x[i, 1] - x_ref[i, 1]
+        r2 = dx * dx + dy * dy
+        if r2 > best:
+            best = r2
     return np.sqrt(best)

@@ -21,9 +21,10 @@ The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; to
 Unlinked pair: only compression ``kc h`` (h < 0) and the stick-slip friction of
 ``friction.stick_slip`` (static mu_s, kinetic mu_k, optional weakening; THEORY.md C2-C3).
 
-Threads (THEORY.md T-threads): the kernels run in parallel over fixed blocks of pairs or
-automata; pair kernels write per-pair rows, summed per automaton by a gather over its own
-pairs in ascending pair index; results are bitwise independent of the thread count
+Threads (THEORY.md T-threads): the pair kernels run over the regions of ``pair_blocks`` in two
+colours (colour A in parallel, then colour B: the regions of one colour touch disjoint
+automata), the automaton kernels over fixed blocks of ``BLOCK`` automata; every sum has an order
+fixed by the pair list alone, so that results are bitwise independent of the thread count
 (``discrete.threads``: default count, set on import).
 """
 from __future__ import annotations
@@ -35,7 +36,7 @@ from numba import njit, prange
 
 from .friction import stick_slip
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
-from .threads import use_default_threads
+from .threads import prange_only, use_default_threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
@@ -43,21 +44,79 @@ N_LEDGER = 9
 
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
-# pairs / automata per block of the threaded kernels: fixed, so that the per-block ledger sums
-# (and thus every result) do not depend on the thread count (THEORY.md T-threads)
 BLOCK = 2048
 use_default_threads()
 
 
+REGIONS = 64
+FAR_SHARE_QUANTILE = 0.99
+
+
+def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
+    """Two-colour partition of a pair list sorted by ``pi`` with ``pi < pj`` for the threaded pair
+    kernels (THEORY.md T-threads). The automata are cut into consecutive regions, alternately
+    wide (colour A, about n / REGIONS automata, at least 4 W) and narrow separators (colour B,
+    W automata, W - 1 the index reach ``pj - pi`` that 99 % of the pairs stay within, so that at
+    most 1 % are far); region r
+    holds the pairs whose ``pi`` lies in it. A pair is *far* when its ``pj`` reaches region
+    r + 2: then the regions of one colour touch disjoint automata, and the far pairs are done
+    serially afterwards. Depends on the pair list only (never on the thread count). Returns
+    (pair bounds of the regions (nreg + 1,), per-pair far flags, far count per region, far pairs
+    ascending)."""
+    pi = np.asarray(pi)
+    pj = np.asarray(pj)
+    if len(pi) and (np.any(pj <= pi) or np.any(np.diff(pi) < 0)):
+        raise ValueError("pair_blocks: the pair list must be sorted by its first automaton, with pi < pj")
+    reach = pj.astype(np.int64) - pi
+    q = int(FAR_SHARE_QUANTILE * (len(reach) - 1))
+    w = int(np.partition(reach, q)[q]) + 1 if len(reach) else 1
+    wide = max(4 * w, -(-n // REGIONS), 1)
+    starts = []
+    u = 0
+    while u < n:
+        starts.append(u)
+        u += wide if len(starts) % 2 == 1 else w
+    starts.append(n)
+    ub = np.array(starts, np.int64)
+    bounds = np.searchsorted(pi, ub[:-1], side="left").astype(np.int64)
+    bounds = np.append(bounds, len(pi)).astype(np.int64)
+    far, region_far, far_pairs = _far_pairs(pi, pj, ub, bounds)
+    return bounds, far, region_far, far_pairs
+
+
 @njit(cache=True)
-def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, kn, kt,
-                          kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
-                          events, ledger, slip):
-    """Per-pair part of ``pair_kinematics`` for the pairs k0 <= k < k1: writes only pair k's
-    entries; the indices of the switched pairs go to ``events[k0:k0 + count]``, returns count;
-    ``ledger`` is this block's own row."""
+def _far_pairs(pi, pj, ub, bounds):
+    nreg = bounds.shape[0] - 1
+    far = np.zeros(pi.shape[0], np.int8)
+    region_far = np.zeros(nreg, np.int64)
+    nfar = 0
+    for r in range(nreg):
+        if r + 2 >= nreg:
+            continue
+        for k in range(bounds[r], bounds[r + 1]):
+            if pj[k] >= ub[r + 2]:
+                far[k] = 1
+                region_far[r] += 1
+                nfar += 1
+    far_pairs = np.empty(nfar, np.int64)
+    s = 0
+    for k in range(pi.shape[0]):
+        if far[k] == 1:
+            far_pairs[s] = k
+            s += 1
+    return far, region_far, far_pairs
+
+
+@njit(cache=True)
+def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period_rate, dt, pi, pj, linked,
+                          r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
+                          adh, sint, smean, theta, events, ledger, slip):
+    """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
+    switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row."""
     nev = 0
-    for k in range(k0, k1):
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        if skip_far and far[k] != 0:
+            continue
         i = pi[k]
         j = pj[k]
         dx = x[j, 0] - x[i, 0]
@@ -77,6 +136,8 @@ def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, 
         ny[k] = ey
         h[k] = hk
         if linked[k] == 1:
+            theta[i] += ci[k] * hk
+            theta[j] += cj[k] * hk
             c = crit[k]
             broken = False
             if c == CRIT_DISTANCE:
@@ -98,7 +159,7 @@ def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, 
                 linked[k] = 0
                 hp[k] = 0.0
                 ut[k] = 0.0
-                events[k0 + nev] = k
+                events[e0 + nev] = k
                 nev += 1
             else:
                 # total-formulation shear increment (THEORY.md T3a): the exact change of the
@@ -116,7 +177,7 @@ def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, 
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
                     linked[k] = 1
                     hp[k] = hk * (1.0 - kc[k] / kn[k])
-                    events[k0 + nev] = k
+                    events[e0 + nev] = k
                     nev += 1
             elif ut[k] != 0.0 or slip[k] != 0:
                 ledger[L_FRICTION] += 0.5 * kt[k] * ut[k] * ut[k]
@@ -125,10 +186,10 @@ def pair_kinematics_range(k0, k1, x, v, omg, period_x, period_rate, dt, pi, pj, 
     return nev
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
                     hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
-                    events, ledger, slip, own_start, own_pairs):
+                    events, ledger, slip, bounds, far, region_far, far_pairs):
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
 
     Switching uses the pair / automaton stresses of the previous step. Returns the number of
@@ -139,66 +200,45 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
     An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
     friction) and its slip state.
 
-    Threads (THEORY.md T-threads): parallel over fixed blocks of ``BLOCK`` pairs, each pair
-    writing only its own entries; the ledger sums per block, added in block order; theta
-    gathered per automaton over its own pair list ``own_pairs`` (``pair_lists``, ascending
-    pair index): bitwise independent of the thread count.
+    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair:
+    ``pair_kinematics_range``), colour A in parallel, then colour B, then the far pairs in order;
+    ledger sums per region, added in region order: bitwise independent of the thread count.
     """
-    npair = pi.shape[0]
-    nblock = (npair + BLOCK - 1) // BLOCK
+    nblock = bounds.shape[0] - 1
     counts = np.zeros(nblock, np.int64)
-    rows = np.zeros((nblock, N_LEDGER))
-    for b in prange(nblock):
-        k0 = b * BLOCK
-        counts[b] = pair_kinematics_range(k0, min(k0 + BLOCK, npair), x, v, omg, period_x, period_rate,
-                                          dt, pi, pj, linked, r0, wi, kn, kt, kc, hp, ut, sig, qi, qj,
-                                          nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, events,
-                                          rows[b], slip)
+    rows = np.zeros((nblock + 1, N_LEDGER))
+    for i in range(theta.shape[0]):
+        theta[i] = 0.0
+    for colour in range(2):
+        for c in prange((nblock + 1 - colour) // 2):
+            b = 2 * c + colour
+            k0 = bounds[b]
+            counts[b] = pair_kinematics_range(k0, bounds[b + 1], region_far[b] > 0, far, k0, x, v, omg, period_x,
+                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
+                                              sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
+                                              theta, events, rows[b], slip)
+    far_events = np.empty(far_pairs.shape[0], np.int64)
+    nfar = 0
+    for s in range(far_pairs.shape[0]):
+        k = far_pairs[s]
+        nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x, v, omg, period_x, period_rate, dt, pi,
+                                      pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h,
+                                      wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
+                                      rows[nblock], slip)
     nev = 0
-    for b in range(nblock):
-        for s in range(counts[b]):
-            events[nev] = events[b * BLOCK + s]
-            nev += 1
+    for b in range(nblock + 1):
+        if b < nblock:
+            for s in range(counts[b]):
+                events[nev] = events[bounds[b] + s]
+                nev += 1
         ledger[L_BROKEN] += rows[b, L_BROKEN]
         ledger[L_FRICTION] += rows[b, L_FRICTION]
-    for s in range(nev):
-        linked[events[s]] = 1 - linked[events[s]]
-    gather_theta(own_start, own_pairs, pi, linked, ci, cj, h, theta)
-    for s in range(nev):
-        linked[events[s]] = 1 - linked[events[s]]
+    for s in range(nfar):
+        events[nev] = far_events[s]
+        nev += 1
+    if nfar > 0:
+        events[:nev] = np.sort(events[:nev])
     return nev
-
-
-@njit(parallel=True, cache=True)
-def gather_theta(own_start, own_pairs, pi, linked, ci, cj, h, theta):
-    """theta_i = sum over the linked pairs k of i of c_ik h_k, in ascending k (T-threads)."""
-    for i in prange(theta.shape[0]):
-        th = 0.0
-        for s in range(own_start[i], own_start[i + 1]):
-            k = own_pairs[s]
-            if linked[k] == 1:
-                th += (ci[k] if pi[k] == i else cj[k]) * h[k]
-        theta[i] = th
-
-
-@njit(cache=True)
-def pair_lists(pi, pj, n):
-    """CSR list of the pairs of every automaton in ascending pair index (the gather order of
-    THEORY.md T-threads): ``own_pairs[own_start[i]:own_start[i + 1]]``."""
-    start = np.zeros(n + 1, np.int64)
-    for k in range(pi.shape[0]):
-        start[pi[k] + 1] += 1
-        start[pj[k] + 1] += 1
-    for i in range(n):
-        start[i + 1] += start[i]
-    fill = start[:-1].copy()
-    pairs = np.empty(start[n], np.int32)
-    for k in range(pi.shape[0]):
-        pairs[fill[pi[k]]] = k
-        fill[pi[k]] += 1
-        pairs[fill[pj[k]]] = k
-        fill[pj[k]] += 1
-    return start, pairs
 
 
 @njit(cache=True)
@@ -316,7 +356,7 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
         vol[i] = min(max(vol[i], 0.0), A[i])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
     """theta_i = sum over linked pairs of c_ik h_k, for the given (distinct) automata."""
     for a in prange(automata.shape[0]):
@@ -329,37 +369,25 @@ def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
         theta[i] = th
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True)
 def mean_stress_energy(lam_eff, vol, dmg, theta):
-    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3); summed per
-    fixed block of automata, the blocks in order (T-threads)."""
-    n = theta.shape[0]
-    nblock = (n + BLOCK - 1) // BLOCK
-    part = np.zeros(nblock)
-    for b in prange(nblock):
-        e = 0.0
-        for i in range(b * BLOCK, min(b * BLOCK + BLOCK, n)):
-            e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
-        part[b] = e
+    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3)."""
     e = 0.0
-    for b in range(nblock):
-        e += part[b]
+    for i in range(theta.shape[0]):
+        e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
     return e
 
 
 @njit(cache=True)
-def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
-                      eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                      theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe, ledger, mus, vw, slip):
-    """Pair stresses and forces of the pairs k0 <= k < k1 (the per-pair physics of ``pair_forces``).
-
-    Writes only pair k's entries; its contributions go to the rows ``pw[k]``: force on i
-    (fx, fy; on j the opposite), torques on i and j, and ``pe[k]``: the force of the trial /
-    elastic stresses for ``tsum`` (zero rows for an open unlinked pair); ``ledger`` is this
-    block's row.
-    """
+def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
+                      kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
+    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
+    ``ledger`` is this block's row."""
     e_pair = 0.0
-    for k in range(k0, k1):
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        if skip_far and far[k] != 0:
+            continue
         i = pi[k]
         j = pj[k]
         ex = nx[k]
@@ -429,16 +457,20 @@ def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci
             if mode != 0:
                 sig[k] = 0.0
                 tau[k] = 0.0
-            for c in range(4):
-                pw[k, c] = 0.0
-            pe[k, 0] = 0.0
-            pe[k, 1] = 0.0
             continue
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
         if mode == 0 or mode == 2:
-            pe[k, 0] = fx
-            pe[k, 1] = fy
+            a = qi[k]
+            b = qj[k]
+            tsum[i, 0] += a * ex * fx
+            tsum[i, 1] += a * ex * fy
+            tsum[i, 2] += a * ey * fx
+            tsum[i, 3] += a * ey * fy
+            tsum[j, 0] += b * ex * fx
+            tsum[j, 1] += b * ex * fy
+            tsum[j, 2] += b * ey * fx
+            tsum[j, 3] += b * ey * fy
         if mode == 0:
             continue
         sig[k] = fn / Sk
@@ -454,39 +486,52 @@ def pair_forces_range(k0, k1, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci
         fts = gr * ft + fdt
         fx = fn * ex - fts * ey
         fy = fn * ey + fts * ex
-        pw[k, 0] = fx
-        pw[k, 1] = fy
-        pw[k, 2] = ai * ft + qi[k] * fdt
-        pw[k, 3] = aj * ft + qj[k] * fdt
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[j, 0] -= fx
+        f[j, 1] -= fy
+        trq[i] += ai * ft + qi[k] * fdt
+        trq[j] += aj * ft + qj[k] * fdt
     if mode != 0:
         ledger[L_ELASTIC_PAIR] = e_pair
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe, ledger, mus, vw, slip):
-    """Pair stresses and forces (per pair: ``pair_forces_range``).
+                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip,
+                bounds, far, region_far, far_pairs):
+    """Pair stresses and forces.
 
-    mode 0: trial elastic stresses only (``pe`` for the Love-Weber sums ``tsum``).
+    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
-    mode 2: forces and the elastic ``pe``; mode 3: forces only (elastic path, ``pe`` untouched).
-    The per-pair rows ``pw`` (npair, 4) and ``pe`` (npair, 2) are summed per automaton by
-    ``gather_forces``; the ledger slots accumulate (elastic pair energy set). Threads (THEORY.md
-    T-threads): parallel over fixed blocks of ``BLOCK`` pairs, no scatter; the ledger sums per
-    block, added in block order.
+    mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
+    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
+    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair: ``pair_forces_range``),
+    colour A in parallel, then colour B (the regions of one colour add to disjoint automata), then
+    the far pairs in order; ledger sums per region, added in region order.
     """
-    npair = pi.shape[0]
-    nblock = (npair + BLOCK - 1) // BLOCK
-    rows = np.zeros((nblock, N_LEDGER))
-    for b in prange(nblock):
-        k0 = b * BLOCK
-        pair_forces_range(k0, min(k0 + BLOCK, npair), mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci,
-                          cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny,
-                          h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, pw, pe,
-                          rows[b], mus, vw, slip)
+    nblock = bounds.shape[0] - 1
+    rows = np.zeros((nblock + 1, N_LEDGER))
+    for colour in range(2):
+        for c in prange((nblock + 1 - colour) // 2):
+            b = 2 * c + colour
+            pair_forces_range(bounds[b], bounds[b + 1], region_far[b] > 0, far, mode, v, omg, d, dt, pi, pj,
+                              linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
+                              tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
+                              smean, f, trq, tsum, rows[b], mus, vw, slip)
+    one = np.zeros(N_LEDGER)
+    for s in range(far_pairs.shape[0]):
+        k = far_pairs[s]
+        one[:] = 0.0
+        pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn,
+                          kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap,
+                          period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, one, mus, vw,
+                          slip)
+        for slot in (L_DAMP, L_FRICTION, L_PLASTIC, L_ELASTIC_PAIR):
+            rows[nblock, slot] += one[slot]
     e_pair = 0.0
-    for b in range(nblock):
+    for b in range(nblock + 1):
         ledger[L_DAMP] += rows[b, L_DAMP]
         ledger[L_FRICTION] += rows[b, L_FRICTION]
         ledger[L_PLASTIC] += rows[b, L_PLASTIC]
@@ -495,60 +540,12 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         ledger[L_ELASTIC_PAIR] = e_pair
 
 
-@njit(parallel=True, cache=True)
-def gather_forces(mode, own_start, own_pairs, pi, qi, qj, nx, ny, pw, pe, f, trq, tsum):
-    """Sum the per-pair rows of ``pair_forces`` per automaton, over its own pairs in ascending
-    pair index (THEORY.md T-threads): with mode != 0 ``f_i += sum_k (+-)(fx, fy)_k``,
-    ``trq_i += sum_k t_ik`` (rows ``pw``); with mode 0 or 2 the Love-Weber sums
-    ``tsum_i += sum_k q_ik (n_x fx, n_x fy, n_y fx, n_y fy)_k`` of the elastic forces (``pe``)."""
-    do_t = mode == 0 or mode == 2
-    for i in prange(f.shape[0]):
-        f0 = f[i, 0]
-        f1 = f[i, 1]
-        t = trq[i]
-        s0 = tsum[i, 0]
-        s1 = tsum[i, 1]
-        s2 = tsum[i, 2]
-        s3 = tsum[i, 3]
-        for s in range(own_start[i], own_start[i + 1]):
-            k = own_pairs[s]
-            first = pi[k] == i
-            if do_t:
-                a = qi[k] if first else qj[k]
-                ex = nx[k]
-                ey = ny[k]
-                fx = pe[k, 0]
-                fy = pe[k, 1]
-                s0 += a * ex * fx
-                s1 += a * ex * fy
-                s2 += a * ey * fx
-                s3 += a * ey * fy
-            if mode != 0:
-                if first:
-                    f0 += pw[k, 0]
-                    f1 += pw[k, 1]
-                    t += pw[k, 2]
-                else:
-                    f0 -= pw[k, 0]
-                    f1 -= pw[k, 1]
-                    t += pw[k, 3]
-        if mode != 0:
-            f[i, 0] = f0
-            f[i, 1] = f1
-            trq[i] = t
-        if do_t:
-            tsum[i, 0] = s0
-            tsum[i, 1] = s1
-            tsum[i, 2] = s2
-            tsum[i, 3] = s3
-
-
 @njit(cache=True)
 def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret,
                              do_return, ledger):
     """``automaton_response`` of the automata i0 <= i < i1 (writes only their entries;
     ``ledger`` is this block's row)."""
-    for i in range(i0, i1):
+    for i in range(np.uint64(i0), np.uint64(i1)):
         a = finv[i, 0]
         b = finv[i, 1]
         c = finv[i, 2]
@@ -596,7 +593,7 @@ def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stres
         smean[i] = sm
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
                        ledger):
     """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,

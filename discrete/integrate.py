@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit, prange
 
 from .forces import BLOCK, L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING, N_LEDGER
+from .threads import prange_only
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
 FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
@@ -21,16 +22,16 @@ FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE
 @njit(cache=True)
 def first_nonfinite_range(i0, i1, f, fext, trq, v, omg, m, J, dt):
     """``first_nonfinite`` over the automata i0 <= i < i1."""
-    for i in range(i0, i1):
+    for i in range(np.uint64(i0), np.uint64(i1)):
         a = v[i, 0] + dt * (f[i, 0] + fext[i, 0]) / m[i]
         b = v[i, 1] + dt * (f[i, 1] + fext[i, 1]) / m[i]
         c = omg[i] + dt * trq[i] / J[i]
         if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-            return i
+            return np.int64(i)
     return -1
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
     """Index of the first automaton whose force or next velocity is not finite, else -1
     (threads: per fixed block, the first block with one wins)."""
@@ -55,7 +56,7 @@ def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, 
     work_new = 0.0
     dmass = 0.0
     ca = 0.5 * alpha * dt
-    for i in range(i0, i1):
+    for i in range(np.uint64(i0), np.uint64(i1)):
         if flag[i] == 4:
             continue
         mi = m[i]
@@ -96,7 +97,7 @@ def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, 
     ledger[L_MASSDAMP] += dmass
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
     """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
     work of their reaction goes to the external-work slot, as does that of ``fext``: the work
@@ -133,7 +134,7 @@ def wall_forces_range(i0, i1, walls, x, v, d, f, dt, ledger):
     e = 0.0
     for w in range(walls.shape[0]):
         px, py, wx, wy, k, c = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3], walls[w, 4], walls[w, 5]
-        for i in range(i0, i1):
+        for i in range(np.uint64(i0), np.uint64(i1)):
             g = 0.5 * d[i] - ((x[i, 0] - px) * wx + (x[i, 1] - py) * wy)
             if g > 0.0:
                 vn = v[i, 0] * wx + v[i, 1] * wy
@@ -145,7 +146,7 @@ def wall_forces_range(i0, i1, walls, x, v, d, f, dt, ledger):
     return e
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=prange_only(), cache=True)
 def wall_forces(walls, x, v, d, f, dt, ledger):
     """Elastic / viscoelastic half-plane walls: row (px, py, nx, ny, k, c); an automaton whose
     disc crosses the wall line gets ``(k g - c v.n) n`` with g the penetration depth.

@@ -3,7 +3,8 @@
 Results do not depend on the thread count (fixed blocks, per-automaton gathers), so the count
 is a performance choice only. Default: ``NUMBA_NUM_THREADS`` when set; otherwise the cores this
 process may run on, divided by the MPI ranks on this node (``mpirun`` runs keep one core per
-rank and do not oversubscribe). ``numba.set_num_threads(n)`` changes it at any time.
+rank and do not oversubscribe). ``numba.set_num_threads(n)`` changes it at any time. Threading
+layer: ``workqueue`` unless ``NUMBA_THREADING_LAYER`` is set.
 """
 from __future__ import annotations
 
@@ -44,9 +45,21 @@ def default_threads() -> int:
 
 
 def use_default_threads() -> int:
-    """Set Numba's thread count to ``default_threads()`` if below the pool (no thread pool is
+    """Choose the ``workqueue`` threading layer unless ``NUMBA_THREADING_LAYER`` names one (its
+    idle workers block instead of spinning: on a shared machine with more runnable processes
+    than cores, GNU OpenMP's spinning workers made the 2-thread step slower than 1 thread), and
+    set Numba's thread count to ``default_threads()`` if below the pool (no thread pool is
     started otherwise); returns the count the kernels will use."""
+    if not os.environ.get("NUMBA_THREADING_LAYER") and str(numba.config.THREADING_LAYER) == "default":
+        numba.config.THREADING_LAYER = "workqueue"
     n = default_threads()
     if n < int(numba.config.NUMBA_NUM_THREADS):
         numba.set_num_threads(n)
     return n
+
+
+def prange_only() -> dict:
+    """Numba ``parallel`` options that parallelise the explicit ``prange`` loops only (no implicit
+    parallel regions for array expressions and allocations: every region is a barrier)."""
+    return dict(comprehension=False, reduction=False, inplace_binop=False, setitem=False, numpy=False,
+                stencil=False, fusion=False, prange=True)

@@ -18,7 +18,7 @@ import pytest
 
 from discrete import packing as P
 from discrete import threads
-from discrete.forces import BLOCK, pair_lists
+from discrete.forces import pair_blocks
 from discrete.materials import Material
 from discrete.simulation import Simulation
 
@@ -33,7 +33,7 @@ def threaded_problem(kind: str = "elastic") -> Simulation:
                   damping_normal=(0.01 * 7800 * 5500, 0.0), damping_shear=(0.01 * 7800 * 3200, 0.0))
     if kind == "plastic":
         mat = Material(name="p", response="elastic-plastic", yield_stress=300e6, hardening=1e9,
-                       break_threshold=250e6, **common)
+                       break_threshold=200e6, **common)
     else:
         mat = Material(name="e", break_threshold=150e6, **common)
     pk = P.box(60 * d, 50 * d, d, jitter=0.01)
@@ -63,7 +63,8 @@ def run_state(kind: str, steps: int = STEPS) -> tuple[dict, dict]:
     features = {"broken": int(np.sum((p.linked == 0) & (p.ever_linked == 1))),
                 "contacts": int(np.sum((p.linked == 0) & (p.h < 0))), "slipping": int(np.sum(p.slip == 1)),
                 "plastic": float(sim.aut.plastic_strain.max()), "rebuilds": sim.rebuilds,
-                "pairs": len(p), "automata": len(sim.aut), "friction": sim.energy()["dissipated"]["friction"]}
+                "pairs": len(p), "regions": len(pair_blocks(p.pi, p.pj, len(sim.aut))[0]) - 1,
+                "friction": sim.energy()["dissipated"]["friction"]}
     return {k: np.array(v, copy=True) for k, v in final_state(sim).items()}, features
 
 
@@ -75,17 +76,32 @@ def assert_bitwise(a: dict, b: dict):
         assert same, f"{name} differs between thread counts (max |diff| {np.max(np.abs(a[name] - b[name])):.3g})"
 
 
-def test_pair_lists_are_each_automatons_pairs_in_ascending_order():
+def test_pair_blocks_regions_of_one_colour_touch_disjoint_automata():
     rng = np.random.default_rng(3)
-    n = 50
-    pi = rng.integers(0, n - 1, 400)
-    pj = pi + 1 + rng.integers(0, 5, 400)
-    keep = pj < n
+    n = 3000
+    pi = np.sort(rng.integers(0, n - 1, 9000))
+    pj = np.minimum(pi + 1 + rng.integers(0, 40, len(pi)), n - 1)
+    long = rng.random(len(pi)) < 0.003
+    pj[long] = n - 1 - rng.integers(0, 10, int(long.sum()))
+    keep = pj > pi
     pi, pj = pi[keep].astype(np.int32), pj[keep].astype(np.int32)
-    start, pairs = pair_lists(pi, pj, n)
-    for i in range(n):
-        expected = np.flatnonzero((pi == i) | (pj == i))
-        assert np.array_equal(pairs[start[i]:start[i + 1]], expected), i
+    bounds, far, region_far, far_pairs = pair_blocks(pi, pj, n)
+    assert bounds[0] == 0 and bounds[-1] == len(pi) and np.all(np.diff(bounds) >= 0)
+    nreg = len(bounds) - 1
+    assert nreg >= 8
+    touched = []
+    for r in range(nreg):
+        k = np.arange(bounds[r], bounds[r + 1])
+        k = k[far[k] == 0]
+        touched.append(set(pi[k].tolist()) | set(pj[k].tolist()))
+    for r in range(nreg):
+        for q in range(r + 2, nreg, 2):
+            assert not touched[r] & touched[q], (r, q)
+    assert np.array_equal(far_pairs, np.flatnonzero(far))
+    assert [int(far[bounds[r]:bounds[r + 1]].sum()) for r in range(nreg)] == region_far.tolist()
+    assert 0 < len(far_pairs) <= 0.01 * len(pi)
+    with pytest.raises(ValueError, match="sorted"):
+        pair_blocks(pi[::-1].copy(), pj[::-1].copy(), n)
 
 
 @needs_two
@@ -101,7 +117,7 @@ def test_one_and_two_threads_bitwise_in_process(kind):
         numba.set_num_threads(before)
     assert feat1 == feat2
     # the run exercises what threads could break: several blocks, switches, contacts
-    assert feat1["automata"] > BLOCK and feat1["pairs"] > 4 * BLOCK and feat1["rebuilds"] >= 1
+    assert feat1["regions"] >= 8 and feat1["rebuilds"] >= 1
     assert feat1["broken"] > 0 and feat1["contacts"] > 0 and feat1["friction"] > 0.0
     if kind == "plastic":
         assert feat1["plastic"] > 0.0
