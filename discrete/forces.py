@@ -57,12 +57,11 @@ def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
     kernels (THEORY.md T-threads). The automata are cut into consecutive regions, alternately
     wide (colour A, about n / REGIONS automata, at least 4 W) and narrow separators (colour B,
     W automata, W - 1 the index reach ``pj - pi`` that 99 % of the pairs stay within, so that at
-    most 1 % are far); region r
-    holds the pairs whose ``pi`` lies in it. A pair is *far* when its ``pj`` reaches region
-    r + 2: then the regions of one colour touch disjoint automata, and the far pairs are done
-    serially afterwards. Depends on the pair list only (never on the thread count). Returns
-    (pair bounds of the regions (nreg + 1,), per-pair far flags, far count per region, far pairs
-    ascending)."""
+    most 1 % are far); region r holds the pairs whose ``pi`` lies in it. A pair is *far* when
+    its ``pj`` reaches region r + 2: then the regions of one colour touch disjoint automata, and
+    the far pairs are done serially afterwards. Depends on the pair list only (never on the
+    thread count). Returns (pair bounds of the regions (nreg + 1,), per-pair far flags, far
+    count per region, far pairs ascending)."""
     pi = np.asarray(pi)
     pj = np.asarray(pj)
     if len(pi) and (np.any(pj <= pi) or np.any(np.diff(pi) < 0)):
