@@ -9,6 +9,7 @@ times the same model at 1 and 2 threads (THEORY.md T-threads), interleaved repet
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import time
 
@@ -38,32 +39,38 @@ def build_problem(n_target: int = 200_000, d: float = 1e-3) -> Simulation:
     return sim
 
 
-def _timed_steps(sim: Simulation, steps: int) -> tuple[float, int]:
+def _timed_steps(sim: Simulation, steps: int) -> tuple[float, float, int]:
     pair_count = 0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for _ in range(steps):
         pair_count += len(sim.pairs)
         sim.step()
-    return time.perf_counter() - t0, pair_count
+    return time.perf_counter() - t0, time.process_time() - c0, pair_count
 
 
 def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(1, 2)) -> dict:
     """Step time of ``sim`` at each thread count: ``repeats`` rounds, each timing ``steps`` steps
     at every count in turn (interleaved, so that a noisy machine affects all counts alike);
     median and range of the step time, pair updates/s at the median, speed-up
-    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios. Counts
-    above Numba's pool (``NUMBA_NUM_THREADS``) are left out. Restores the thread count."""
+    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; also the
+    process CPU time per step (all threads: on a machine shared with other jobs the wall-time
+    speed-up is bounded by the cores the threads actually get, ``load_average`` at the start).
+    Counts above Numba's pool (``NUMBA_NUM_THREADS``) are left out. Restores the thread count."""
     pool = int(numba.config.NUMBA_NUM_THREADS)
     counts = [n for n in threads if 1 <= n <= pool]
     before = numba.get_num_threads()
     step_s: dict = {n: [] for n in counts}
+    cpu_s: dict = {n: [] for n in counts}
     rate: dict = {n: [] for n in counts}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     try:
         for _ in range(repeats):
             for n in counts:
                 numba.set_num_threads(n)
-                wall, pairs = _timed_steps(sim, steps)
+                wall, cpu, pairs = _timed_steps(sim, steps)
                 step_s[n].append(wall / steps)
+                cpu_s[n].append(cpu / steps)
                 rate[n].append(pairs / wall / 1e6)
     finally:
         numba.set_num_threads(before)
@@ -72,7 +79,9 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
            "step_s_median": {str(n): statistics.median(step_s[n]) for n in counts},
            "step_s_range": {str(n): [min(step_s[n]), max(step_s[n])] for n in counts},
            "step_s_all": {str(n): step_s[n] for n in counts},
+           "cpu_s_per_step_median": {str(n): statistics.median(cpu_s[n]) for n in counts},
            "mpair_updates_per_s_median": {str(n): statistics.median(rate[n]) for n in counts},
+           "load_average": load, "cores": os.cpu_count(),
            "target_speedup_2_threads": 1.8}
     base = 1 if 1 in counts else None
     for n in counts:

@@ -4,7 +4,7 @@ Results do not depend on the thread count (fixed blocks, per-automaton gathers),
 is a performance choice only. Default: ``NUMBA_NUM_THREADS`` when set; otherwise the cores this
 process may run on, divided by the MPI ranks on this node (``mpirun`` runs keep one core per
 rank and do not oversubscribe). ``numba.set_num_threads(n)`` changes it at any time. Threading
-layer: ``workqueue`` unless ``NUMBA_THREADING_LAYER`` is set.
+layer: Numba's default (OpenMP here; with one thread its regions run inline, no overhead).
 """
 from __future__ import annotations
 
@@ -45,13 +45,12 @@ def default_threads() -> int:
 
 
 def use_default_threads() -> int:
-    """Choose the ``workqueue`` threading layer unless ``NUMBA_THREADING_LAYER`` names one (its
-    idle workers block instead of spinning: on a shared machine with more runnable processes
-    than cores, GNU OpenMP's spinning workers made the 2-thread step slower than 1 thread), and
-    set Numba's thread count to ``default_threads()`` if below the pool (no thread pool is
-    started otherwise); returns the count the kernels will use."""
-    if not os.environ.get("NUMBA_THREADING_LAYER") and str(numba.config.THREADING_LAYER) == "default":
-        numba.config.THREADING_LAYER = "workqueue"
+    """Set Numba's thread count to ``default_threads()`` if below the pool (no thread pool is
+    started otherwise) and, unless set, ``OMP_WAIT_POLICY=PASSIVE`` for the OpenMP layer: idle
+    workers then block instead of spinning (on the shared 2-core machine, with more runnable
+    processes than cores, spinning workers made the 2-thread step slower than 1 thread;
+    effective only if libgomp is not loaded yet). Returns the count the kernels will use."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     n = default_threads()
     if n < int(numba.config.NUMBA_NUM_THREADS):
         numba.set_num_threads(n)
