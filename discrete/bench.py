@@ -49,6 +49,19 @@ def _timed_steps(sim: Simulation, steps: int) -> tuple[float, float, int]:
     return time.perf_counter() - t0, time.process_time() - c0, pair_count
 
 
+@numba.njit(parallel=True, cache=True)
+def _control_work(n: int) -> float:
+    """Compute-bound, perfectly parallel control loop (no memory traffic, no reductions across
+    threads): its speed-up is what the machine offers the threads at the time of the test."""
+    part = np.zeros(64)
+    for b in numba.prange(64):
+        acc = 0.0
+        for i in range(n):
+            acc += math.sin(1e-3 * i + b)
+        part[b] = acc
+    return float(part.sum())
+
+
 def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(1, 2)) -> dict:
     """Step time of ``sim`` at each thread count: ``repeats`` rounds, each timing ``steps`` steps
     at every count in turn (interleaved, so that a noisy machine affects all counts alike);
@@ -56,6 +69,8 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; also the
     process CPU time per step (all threads: on a machine shared with other jobs the wall-time
     speed-up is bounded by the cores the threads actually get, ``load_average`` at the start).
+    Each round also times ``_control_work`` at every count: ``control_speedup_*`` is the
+    speed-up the machine offered then, ``speedup_*_over_control`` the kernels' share of it.
     Counts above Numba's pool (``NUMBA_NUM_THREADS``) are left out. Restores the thread count."""
     pool = int(numba.config.NUMBA_NUM_THREADS)
     counts = [n for n in threads if 1 <= n <= pool]
@@ -63,6 +78,8 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     step_s: dict = {n: [] for n in counts}
     cpu_s: dict = {n: [] for n in counts}
     rate: dict = {n: [] for n in counts}
+    control: dict = {n: [] for n in counts}
+    _control_work(10)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     try:
         for _ in range(repeats):
@@ -71,6 +88,9 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
                 wall, cpu, pairs = _timed_steps(sim, steps)
                 step_s[n].append(wall / steps)
                 cpu_s[n].append(cpu / steps)
+                t0 = time.perf_counter()
+                _control_work(100_000)
+                control[n].append(time.perf_counter() - t0)
                 rate[n].append(pairs / wall / 1e6)
     finally:
         numba.set_num_threads(before)
@@ -90,6 +110,10 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
         ratios = [a / b for a, b in zip(step_s[base], step_s[n])]
         out[f"speedup_{n}_threads_median"] = statistics.median(step_s[base]) / statistics.median(step_s[n])
         out[f"speedup_{n}_threads_range"] = [min(ratios), max(ratios)]
+        ctrl = [a / b for a, b in zip(control[base], control[n])]
+        out[f"control_speedup_{n}_threads_median"] = statistics.median(ctrl)
+        out[f"control_speedup_{n}_threads_range"] = [min(ctrl), max(ctrl)]
+        out[f"speedup_{n}_threads_over_control"] = out[f"speedup_{n}_threads_median"] / statistics.median(ctrl)
     return out
 
 
