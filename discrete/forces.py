@@ -48,7 +48,7 @@ BLOCK = 2048
 use_default_threads()
 
 
-REGIONS = 64
+REGIONS = 16
 FAR_SHARE_QUANTILE = 0.99
 
 
