@@ -28,6 +28,8 @@ needs_two = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="Numba
 
 
 def threaded_problem(kind: str = "elastic") -> Simulation:
+    """``kind``: "elastic", "plastic", or "renumbered" (elastic, the first and last 10 automata
+    swapped: their pairs reach across the index range, the far pairs of ``pair_blocks``)."""
     d = 1e-3
     common = dict(density=7800.0, young=200e9, poisson=0.3, friction=0.3, break_criterion="normal-stress",
                   damping_normal=(0.01 * 7800 * 5500, 0.0), damping_shear=(0.01 * 7800 * 3200, 0.0))
@@ -37,6 +39,11 @@ def threaded_problem(kind: str = "elastic") -> Simulation:
     else:
         mat = Material(name="e", break_threshold=150e6, **common)
     pk = P.box(60 * d, 50 * d, d, jitter=0.01)
+    if kind == "renumbered":
+        order = np.arange(len(pk))
+        order[:10], order[-10:] = order[-10:].copy(), order[:10].copy()
+        pk = P.Packing(pk.centres[order], pk.sizes[order], pk.material[order], pk.kind, pk.period_x,
+                       pk.body[order])
     sim = Simulation(pk, [mat], skin=0.1)
     x, y = pk.centres[:, 0], pk.centres[:, 1]
     sim.fix(np.flatnonzero(y < y.min() + 0.25 * d))
@@ -64,6 +71,7 @@ def run_state(kind: str, steps: int = STEPS) -> tuple[dict, dict]:
                 "contacts": int(np.sum((p.linked == 0) & (p.h < 0))), "slipping": int(np.sum(p.slip == 1)),
                 "plastic": float(sim.aut.plastic_strain.max()), "rebuilds": sim.rebuilds,
                 "pairs": len(p), "regions": len(pair_blocks(p.pi, p.pj, len(sim.aut))[0]) - 1,
+                "far": len(pair_blocks(p.pi, p.pj, len(sim.aut))[3]),
                 "friction": sim.energy()["dissipated"]["friction"]}
     return {k: np.array(v, copy=True) for k, v in final_state(sim).items()}, features
 
@@ -105,7 +113,7 @@ def test_pair_blocks_regions_of_one_colour_touch_disjoint_automata():
 
 
 @needs_two
-@pytest.mark.parametrize("kind", ["elastic", "plastic"])
+@pytest.mark.parametrize("kind", ["elastic", "plastic", "renumbered"])
 def test_one_and_two_threads_bitwise_in_process(kind):
     before = numba.get_num_threads()
     try:
@@ -123,6 +131,7 @@ def test_one_and_two_threads_bitwise_in_process(kind):
         assert feat1["plastic"] > 0.0
     else:
         assert feat1["slipping"] > 0
+    assert (feat1["far"] > 0) == (kind == "renumbered")
     assert_bitwise(one, two)
 
 
