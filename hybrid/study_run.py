@@ -315,10 +315,24 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         from discrete.output import VTKSeries
         automata = VTKSeries(Path(out), "mca")
     rigid_rows = [[] for _ in built.rigid]
+    ledger_rows = model.ledger if sim is not None else solid.ledger.rows
+    ledger_columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total") if sim is not None \
+        else solid.ledger.columns
+    stream = None
+    if out is not None and root and o.ledger_every:
+        from discrete.series import SeriesWriter
+        stream = SeriesWriter(Path(out) / "ledger.csv", ledger_columns, flush_every=1, npz=False)
+        for row in ledger_rows:
+            stream.write(row)
+    streamed = len(ledger_rows)
     t_loop = time.perf_counter()
     for n in range(step0, n_total):
         model.step(record_energy=bool(o.ledger_every) and n % o.ledger_every == 0)
         done = n + 1
+        if stream is not None and len(ledger_rows) > streamed:
+            for row in ledger_rows[streamed:]:
+                stream.write(row)
+            streamed = len(ledger_rows)
         if fields is not None and done % o.fields_every == 0:
             fields.write(model.t)
         if automata is not None and done % o.automata_every == 0:
@@ -332,6 +346,8 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
     loop_time = time.perf_counter() - t_loop
     if fields is not None:
         fields.close()
+    if stream is not None:
+        stream.close()
     res = {"built": built, "steps": n_total - step0, "dt": model.dt, "t": model.t,
            "rigid": [np.array(r).reshape(-1, 5) for r in rigid_rows]}
     if study.receivers.points:
@@ -343,8 +359,6 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
     res["wall"] = time.perf_counter() - wall0
     if out is not None and root:
         out = Path(out)
-        if o.ledger_every:
-            np.savetxt(out / "ledger.csv", ledger, delimiter=",", header=",".join(columns), comments="")
         if o.seismograms and "seismogram" in res:
             np.savez(out / "seismograms.npz", **res["seismogram"])
         if o.rigid_every:
