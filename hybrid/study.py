@@ -84,7 +84,7 @@ class MCAMaterial:
     density: float = key(7800.0, "kg/m^3", "density", sign="positive")
     young: float = key(210e9, "Pa", "Young's modulus", sign="positive")
     poisson: float = key(0.3, "", "3D Poisson ratio, [0, 0.5)", sign="nonnegative")
-    response: str = key("elastic", help="response function (seed fig. 1.6)",
+    response: str = key("elastic", help="response function (docs/METHOD.md fig. 1.6)",
                         choices=("elastic", "elastic-degradation", "elastic-plastic", "plastic-degradation"))
     yield_stress: float = key(math.inf, "Pa", "yield of the stress intensity", sign="positive")
     hardening: float = key(0.0, "Pa", "linear hardening modulus", sign="nonnegative")
