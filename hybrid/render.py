@@ -1,0 +1,365 @@
+"""Off-screen PyVista pictures of a coupled model: the FE mesh coloured by a nodal field and the
+automata as discs of radius d/2 coloured by an automaton field, in one PNG (issues 10 and 12).
+
+Data flow: :func:`fe_scene_part` (collective: the owned cells of every rank gathered on rank 0,
+P1 triangles or Q1 quadrilaterals kept as such) + :func:`automaton_values` (rank 0, where the MCA
+lives) -> :class:`Scene` (plain arrays) -> :func:`render_scene` (rank 0: PNG).
+:func:`render_fields` does all three. Debian's VTK 9 (python3-vtk9) draws through X only (no EGL or
+OSMesa build), so without a ``DISPLAY`` :func:`ensure_display` starts a private ``Xvfb`` on a free
+display number and stops it when the process exits.
+
+The FE picture is linear (P1) or bilinear (Q1) interpolation of the nodal values over each cell
+(VTK triangle / quad), i.e. the FE solution itself; the discs are drawn at the current automaton
+centres (discrete/THEORY.md: an automaton is a disc of diameter d), above the FE plane.
+"""
+from __future__ import annotations
+
+import atexit
+import os
+import select
+import shutil
+import subprocess
+from dataclasses import dataclass, field as dc_field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+INSTALL_HINT = ("Debian 12/13: apt-get install python3-vtk9 xvfb, then "
+                ".ci/pypi.sh .venv/bin/python /usr/bin/python3 pyvista==0.44.2 (./bootstrap.sh does both)")
+
+FE_FIELDS = ("velocity", "velocity_x", "velocity_y", "displacement", "displacement_x", "displacement_y")
+AUTOMATON_FIELDS = ("body", "state", "stress_intensity", "velocity", "velocity_x", "velocity_y", "damage")
+STATE_LABELS = ("linked", "broken", "free")
+"""Labels of :func:`discrete.output.automaton_state` 0 / 1 / 2 (intact, some pair broken, no linked pair)."""
+CATEGORY_COLORS = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+                   (140, 86, 75), (227, 119, 194), (127, 127, 127))
+"""RGB of category k (body k, state k): matplotlib's tab10, drawn unlit so that a PNG pixel has it exactly."""
+
+
+class RenderUnavailable(RuntimeError):
+    """PyVista, VTK or an X display (or Xvfb) is missing; the message says what to install."""
+
+
+@dataclass
+class Scene:
+    """What one picture shows, as plain arrays on the rendering rank.
+
+    cells_xy: (n_cells, k, 2) vertex coordinates, k = 3 (triangles) or 4 (ccw quadrilaterals);
+    cell_values: (n_cells, k) nodal field at those vertices; fe_label: its name and unit;
+    automata_xy: (n, 2) centres; automata_radius: (n,) = d / 2; automata: {name: (n,) values}, one
+    panel per entry; categories: {name: labels} for the integer fields (body, state);
+    interface_xy: (m, 2) points drawn in black, or None.
+    """
+    cells_xy: np.ndarray
+    cell_values: np.ndarray
+    fe_label: str
+    automata_xy: np.ndarray
+    automata_radius: np.ndarray
+    automata: dict[str, np.ndarray] = dc_field(default_factory=dict)
+    categories: dict[str, Sequence[str]] = dc_field(default_factory=dict)
+    interface_xy: np.ndarray | None = None
+    time: float | None = None
+
+    def __post_init__(self):
+        self.cells_xy = np.asarray(self.cells_xy, float)
+        self.cell_values = np.asarray(self.cell_values, float)
+        if self.cells_xy.ndim != 3 or self.cells_xy.shape[1] not in (3, 4) or self.cells_xy.shape[2] != 2:
+            raise ValueError(f"Scene: cells_xy has shape {self.cells_xy.shape}, expected (n_cells, 3 or 4, 2)")
+        if self.cell_values.shape != self.cells_xy.shape[:2]:
+            raise ValueError(f"Scene: cell_values has shape {self.cell_values.shape}, expected "
+                             f"{self.cells_xy.shape[:2]} (one value per cell vertex)")
+        self.automata_xy = np.asarray(self.automata_xy, float).reshape(-1, 2)
+        n = len(self.automata_xy)
+        self.automata_radius = np.broadcast_to(np.asarray(self.automata_radius, float), (n,)).copy()
+        if n and not np.all(self.automata_radius > 0.0):
+            raise ValueError("Scene: automata_radius must be positive (d / 2 of every automaton)")
+        for name, val in self.automata.items():
+            if np.shape(val) != (n,):
+                raise ValueError(f"Scene: automaton field {name!r} has shape {np.shape(val)}, expected ({n},)")
+        for name in self.categories:
+            if name not in self.automata:
+                raise ValueError(f"Scene: categories given for {name!r}, which is not among the automaton "
+                                 f"fields {sorted(self.automata)}")
+
+
+# --- data on rank 0 ------------------------------------------------------------------------------
+
+def fe_nodal_field(solid, field: str = "velocity") -> tuple[np.ndarray, str]:
+    """Per FE node of this rank (local numbering of ``solid.node_xy``): |v|, v_x, v_y, |u|, u_x or u_y,
+    with its label."""
+    if field not in FE_FIELDS:
+        raise ValueError(f"fe_nodal_field: field {field!r} is not one of {FE_FIELDS}")
+    kind, _, comp = field.partition("_")
+    f = (solid.v if kind == "velocity" else solid.u).x.array.reshape(-1, 2)
+    sym, unit = ("v", "m/s") if kind == "velocity" else ("u", "m")
+    if comp:
+        return f[:, "xy".index(comp)].copy(), f"{sym}_{comp} ({unit})"
+    return np.hypot(f[:, 0], f[:, 1]), f"|{sym}| ({unit})"
+
+
+def fe_scene_part(solid, values: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(cells_xy, cell_values) of the owned cells of all ranks on rank 0 (None elsewhere;
+    collective). ``values``: one per local node of ``solid`` (``solid.node_xy`` numbering)."""
+    values = np.asarray(values, float)
+    if values.shape != (len(solid.node_xy),):
+        raise ValueError(f"fe_scene_part: values has shape {values.shape}, expected ({len(solid.node_xy)},) "
+                         "(one per local node)")
+    cells = solid.cell_nodes
+    parts = solid.comm.gather((solid.node_xy[cells], values[cells]), root=0)
+    if solid.comm.rank != 0:
+        return None
+    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+
+def automaton_values(sim, field: str = "body") -> tuple[np.ndarray, Sequence[str] | None, str]:
+    """(values per automaton, category labels or None, label) of ``field`` (AUTOMATON_FIELDS): body
+    index, bond state (:func:`discrete.output.automaton_state`), stress intensity (Pa), damage,
+    |v|, v_x or v_y (m/s)."""
+    from discrete.output import automaton_fields, automaton_state
+
+    if field not in AUTOMATON_FIELDS:
+        raise ValueError(f"automaton_values: field {field!r} is not one of {AUTOMATON_FIELDS}")
+    a = sim.aut
+    if field == "body":
+        body = np.asarray(a.body, np.int64)
+        return body, tuple(f"body {k}" for k in range(int(body.max(initial=0)) + 1)), "body"
+    if field == "state":
+        return automaton_state(sim), STATE_LABELS, "bond state"
+    if field in ("stress_intensity", "damage"):
+        f = automaton_fields(sim)
+        return f[field].astype(float), None, "stress intensity (Pa)" if field == "stress_intensity" else "damage"
+    v = np.asarray(a.v, float)
+    if field == "velocity":
+        return np.hypot(v[:, 0], v[:, 1]), None, "|v| automata (m/s)"
+    c = "xy".index(field[-1])
+    return v[:, c].copy(), None, f"v_{field[-1]} automata (m/s)"
+
+
+def model_scene(solid, sim, field: str = "velocity", automaton_fields: Sequence[str] = ("body",), *,
+                interface_xy: np.ndarray | None = None, time: float | None = None) -> Scene | None:
+    """:class:`Scene` of ``solid`` (FE ``field``) and ``sim`` (one panel per automaton field) on rank 0,
+    None elsewhere (collective over ``solid.comm``; ``sim`` is only read on rank 0, where it may not be
+    None)."""
+    values, fe_label = fe_nodal_field(solid, field)
+    fe = fe_scene_part(solid, values)
+    if fe is None:
+        return None
+    if sim is None:
+        raise ValueError("model_scene: no MCA simulation on rank 0 (sim is None)")
+    autos, cats = {}, {}
+    for name in automaton_fields:
+        val, labels, _ = automaton_values(sim, name)
+        autos[name] = val
+        if labels is not None:
+            cats[name] = labels
+    return Scene(fe[0], fe[1], fe_label, sim.aut.x.copy(), 0.5 * np.asarray(sim.aut.size, float), autos, cats,
+                 interface_xy, time)
+
+
+# --- off-screen display and PyVista --------------------------------------------------------------
+
+_XVFB: list[subprocess.Popen] = []
+
+
+def _display_usable(display: str) -> bool:
+    host, _, rest = display.partition(":")
+    if not rest:
+        return False
+    if host not in ("", "unix"):
+        return True
+    return Path(f"/tmp/.X11-unix/X{rest.split('.')[0]}").exists()
+
+
+def _stop_xvfb() -> None:
+    while _XVFB:
+        p = _XVFB.pop()
+        p.terminate()
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def ensure_display(timeout: float = 10.0) -> str:
+    """The X display VTK will use: ``$DISPLAY`` if it names a live local (or any remote) display,
+    else a private ``Xvfb -displayfd`` started now (stopped at exit) and exported as ``DISPLAY``."""
+    display = os.environ.get("DISPLAY", "")
+    if display and _display_usable(display):
+        return display
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        raise RenderUnavailable(f"no usable X display (DISPLAY={display!r}) and no Xvfb on PATH: Debian's VTK "
+                                f"renders through X only; {INSTALL_HINT}, or run under xvfb-run")
+    r, w = os.pipe()
+    proc = subprocess.Popen([xvfb, "-displayfd", str(w), "-screen", "0", "2400x1600x24", "-nolisten", "tcp"],
+                            pass_fds=(w,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    os.close(w)
+    number = b""
+    try:
+        while not number.endswith(b"\n"):
+            ready, _, _ = select.select([r], [], [], timeout)
+            chunk = os.read(r, 16) if ready else b""
+            if not chunk:
+                break
+            number += chunk
+    finally:
+        os.close(r)
+    if not number.strip().isdigit():
+        proc.kill()
+        raise RenderUnavailable(f"Xvfb ({xvfb}) did not report a display within {timeout} s (exit status "
+                                f"{proc.poll()}); {INSTALL_HINT}")
+    if not _XVFB:
+        atexit.register(_stop_xvfb)
+    _XVFB.append(proc)
+    os.environ["DISPLAY"] = f":{int(number)}"
+    return os.environ["DISPLAY"]
+
+
+def _pyvista():
+    try:
+        import pyvista
+    except ImportError as e:
+        raise RenderUnavailable(f"PyVista is not importable ({e}); {INSTALL_HINT}") from e
+    return pyvista
+
+
+# --- rendering -----------------------------------------------------------------------------------
+
+def _fe_grid(pv, scene: Scene):
+    n, k = scene.cells_xy.shape[:2]
+    pts = np.zeros((n * k, 3))
+    pts[:, :2] = scene.cells_xy.reshape(-1, 2)
+    cells = np.column_stack([np.full(n, k), np.arange(n * k).reshape(n, k)]).ravel()
+    ctype = pv.CellType.TRIANGLE if k == 3 else pv.CellType.QUAD
+    grid = pv.UnstructuredGrid(cells, np.full(n, ctype, np.uint8), pts)
+    grid.point_data["fe"] = scene.cell_values.reshape(-1)
+    return grid
+
+
+def _discs(pv, scene: Scene, values: np.ndarray, z: float, resolution: int):
+    pts = np.zeros((len(scene.automata_xy), 3))
+    pts[:, :2] = scene.automata_xy
+    pts[:, 2] = z
+    cloud = pv.PolyData(pts)
+    cloud.point_data["radius"] = scene.automata_radius
+    cloud.point_data["value"] = np.asarray(values, float)
+    disc = pv.Circle(radius=1.0, resolution=resolution)
+    return cloud.glyph(geom=disc, scale="radius", orient=False, factor=1.0)
+
+
+def _symmetric(values: np.ndarray) -> bool:
+    return values.size > 0 and float(values.min()) < 0.0 < float(values.max())
+
+
+def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None = None,
+                 window_size: tuple[int, int] = (1600, 700), fe_clim: tuple[float, float] | None = None,
+                 fe_cmap: str | None = None, automata_cmap: str | None = None, title: str | None = None,
+                 disc_resolution: int = 16) -> Path:
+    """Write ``path`` (PNG): one panel (stacked vertically) per automaton field in ``panels`` (default
+    all of ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` with the automata on
+    top as discs of radius d/2 (categorical fields in CATEGORY_COLORS, continuous ones with a colour
+    bar) and the interface points. Signed fields use a symmetric range and 'seismic' by default."""
+    pv = _pyvista()
+    panels = list(scene.automata) if panels is None else list(panels)
+    for name in panels:
+        if name not in scene.automata:
+            raise ValueError(f"render_scene: panel {name!r} is not an automaton field of the scene "
+                             f"({sorted(scene.automata)})")
+    if not panels:
+        panels = [None]
+    w, h = int(window_size[0]), int(window_size[1])
+    if w < 64 or h < 64:
+        raise ValueError(f"render_scene: window_size {window_size} must be at least 64 x 64 pixels per panel")
+    ensure_display()
+    fe = scene.cell_values
+    if fe_clim is None:
+        m = float(np.abs(fe).max()) if fe.size else 1.0
+        m = m if m > 0.0 else 1.0
+        fe_clim = (-m, m) if _symmetric(fe) else (float(fe.min(initial=0.0)), max(float(fe.max(initial=0.0)), 1e-300))
+    fe_cmap = fe_cmap or ("seismic" if fe_clim[0] < 0.0 < fe_clim[1] else "viridis")
+    grid = _fe_grid(pv, scene)
+    xy = np.concatenate([scene.cells_xy.reshape(-1, 2), scene.automata_xy])
+    span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
+    z_discs = 1e-3 * span
+
+    plotter = pv.Plotter(off_screen=True, shape=(len(panels), 1), window_size=(w, h * len(panels)), border=False)
+    try:
+        plotter.set_background("white")
+        for row, name in enumerate(panels):
+            plotter.subplot(row, 0)
+            plotter.add_mesh(grid.copy(), scalars="fe", cmap=fe_cmap, clim=fe_clim, lighting=False,
+                             show_scalar_bar=row == 0,
+                             scalar_bar_args={"title": scene.fe_label, "color": "black", "vertical": True,
+                                              "position_x": 0.9, "position_y": 0.1, "height": 0.8, "width": 0.04})
+            label = "FE: " + scene.fe_label
+            if name is not None and len(scene.automata_xy):
+                val = np.asarray(scene.automata[name], float)
+                discs = _discs(pv, scene, val, z_discs, disc_resolution)
+                bar = {"title": name + " " * row, "color": "black", "vertical": True, "position_x": 0.12,
+                       "position_y": 0.1, "height": 0.8, "width": 0.04}
+                if name in scene.categories:
+                    labels = list(scene.categories[name])
+                    ncat = len(labels)
+                    if ncat > len(CATEGORY_COLORS):
+                        raise ValueError(f"render_scene: {name!r} has {ncat} categories, at most "
+                                         f"{len(CATEGORY_COLORS)} colours are defined")
+                    from matplotlib.colors import ListedColormap
+                    cmap = ListedColormap(np.array(CATEGORY_COLORS[:ncat]) / 255.0)
+                    bar.update(n_labels=0)
+                    plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=(-0.5, ncat - 0.5), n_colors=ncat,
+                                     lighting=False, scalar_bar_args=bar,
+                                     annotations={float(k): labels[k] for k in range(ncat)})
+                else:
+                    vmax = float(np.abs(val).max()) if val.size else 1.0
+                    clim = (-vmax, vmax) if _symmetric(val) else (float(val.min()), max(float(val.max()),
+                                                                                      float(val.min()) + 1e-300))
+                    cmap = automata_cmap or ("seismic" if clim[0] < 0.0 < clim[1] else "viridis")
+                    plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=clim, lighting=False,
+                                     scalar_bar_args=bar)
+                label += f" | automata: {name}"
+            if scene.interface_xy is not None and len(scene.interface_xy):
+                ipts = np.zeros((len(scene.interface_xy), 3))
+                ipts[:, :2] = scene.interface_xy
+                ipts[:, 2] = 2.0 * z_discs
+                plotter.add_mesh(pv.PolyData(ipts), color="black", point_size=3.0, lighting=False)
+            head = title if (title and row == 0) else ""
+            if scene.time is not None:
+                label += f", t = {scene.time:.4g} s"
+            plotter.add_text((head + "\n" if head else "") + label, position="upper_edge", font_size=10,
+                             color="black")
+            plotter.view_xy()
+            plotter.enable_parallel_projection()
+            plotter.reset_camera(bounds=grid.bounds if not len(scene.automata_xy) else
+                                 (float(xy[:, 0].min()), float(xy[:, 0].max()), float(xy[:, 1].min()),
+                                  float(xy[:, 1].max()), 0.0, 2.0 * z_discs))
+            plotter.camera.zoom(1.15)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        plotter.screenshot(str(path))
+    finally:
+        plotter.close()
+    return path
+
+
+def render_fields(solid, sim, path: str | Path, field: str = "velocity",
+                  automaton_fields: Sequence[str] = ("body",), *, interface_xy: np.ndarray | None = None,
+                  time: float | None = None, **options) -> Path | None:
+    """Collective: :func:`model_scene` + :func:`render_scene` on rank 0 (returns the PNG path there,
+    None on the other ranks). ``options`` go to :func:`render_scene`."""
+    scene = model_scene(solid, sim, field, automaton_fields, interface_xy=interface_xy, time=time)
+    if scene is None:
+        return None
+    return render_scene(scene, path, **options)
+
+
+def render_model(model, path: str | Path, field: str = "velocity", automaton_fields: Sequence[str] = ("body",),
+                 **options) -> Path | None:
+    """:func:`render_fields` of a :class:`hybrid.coupling.CoupledModel` at its current time, the
+    interface automata (``model.map.automata``) marked."""
+    iface = None
+    if model.comm.rank == 0:
+        iface = np.asarray(model.mca.aut.x)[model.map.automata]
+    return render_fields(model.solid, model.mca, path, field, automaton_fields, interface_xy=iface,
+                         time=model.t, **options)
