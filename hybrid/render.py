@@ -256,11 +256,12 @@ def _symmetric(values: np.ndarray) -> bool:
 def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None = None,
                  window_size: tuple[int, int] = (1600, 700), fe_clim: tuple[float, float] | None = None,
                  fe_cmap: str | None = None, automata_cmap: str | None = None, title: str | None = None,
-                 disc_resolution: int = 16) -> Path:
+                 disc_resolution: int = 16, scalar_bars: bool = True) -> Path:
     """Write ``path`` (PNG): one panel (stacked vertically) per automaton field in ``panels`` (default
     all of ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` with the automata on
     top as discs of radius d/2 (categorical fields in CATEGORY_COLORS, continuous ones with a colour
-    bar) and the interface points. Signed fields use a symmetric range and 'seismic' by default."""
+    bar; ``scalar_bars=False``: no bars) and the interface points. Signed fields use a symmetric
+    range and 'seismic' by default."""
     pv = _pyvista()
     panels = list(scene.automata) if panels is None else list(panels)
     for name in panels:
@@ -290,7 +291,7 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
         for row, name in enumerate(panels):
             plotter.subplot(row, 0)
             plotter.add_mesh(grid.copy(), scalars="fe", cmap=fe_cmap, clim=fe_clim, lighting=False,
-                             show_scalar_bar=row == 0,
+                             show_scalar_bar=scalar_bars and row == 0,
                              scalar_bar_args={"title": scene.fe_label, "color": "black", "vertical": True,
                                               "position_x": 0.9, "position_y": 0.1, "height": 0.8, "width": 0.04})
             label = "FE: " + scene.fe_label
@@ -309,7 +310,7 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                     cmap = ListedColormap(np.array(CATEGORY_COLORS[:ncat]) / 255.0)
                     bar.update(n_labels=0)
                     plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=(-0.5, ncat - 0.5), n_colors=ncat,
-                                     lighting=False, scalar_bar_args=bar,
+                                     lighting=False, scalar_bar_args=bar, show_scalar_bar=scalar_bars,
                                      annotations={float(k): labels[k] for k in range(ncat)})
                 else:
                     vmax = float(np.abs(val).max()) if val.size else 1.0
@@ -317,7 +318,7 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                                                                                       float(val.min()) + 1e-300))
                     cmap = automata_cmap or ("seismic" if clim[0] < 0.0 < clim[1] else "viridis")
                     plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=clim, lighting=False,
-                                     scalar_bar_args=bar)
+                                     scalar_bar_args=bar, show_scalar_bar=scalar_bars)
                 label += f" | automata: {name}"
             if scene.interface_xy is not None and len(scene.interface_xy):
                 ipts = np.zeros((len(scene.interface_xy), 3))
