@@ -49,7 +49,7 @@ class Scene:
     cell_values: (n_cells, k) nodal field at those vertices; fe_label: its name and unit;
     automata_xy: (n, 2) centres; automata_radius: (n,) = d / 2; automata: {name: (n,) values}, one
     panel per entry; categories: {name: labels} for the integer fields (body, state);
-    interface_xy: (m, 2) points drawn in black, or None.
+    interface_xy: (m, 2) points drawn in black, or None; labels: {name: colour-bar title}.
     """
     cells_xy: np.ndarray
     cell_values: np.ndarray
@@ -60,6 +60,7 @@ class Scene:
     categories: dict[str, Sequence[str]] = dc_field(default_factory=dict)
     interface_xy: np.ndarray | None = None
     time: float | None = None
+    labels: dict[str, str] = dc_field(default_factory=dict)
 
     def __post_init__(self):
         self.cells_xy = np.asarray(self.cells_xy, float)
@@ -147,14 +148,14 @@ def model_scene(solid, sim, field: str = "velocity", automaton_fields: Sequence[
         return None
     if sim is None:
         raise ValueError("model_scene: no MCA simulation on rank 0 (sim is None)")
-    autos, cats = {}, {}
+    autos, cats, titles = {}, {}, {}
     for name in automaton_fields:
-        val, labels, _ = automaton_values(sim, name)
+        val, labels, titles[name] = automaton_values(sim, name)
         autos[name] = val
         if labels is not None:
             cats[name] = labels
     return Scene(fe[0], fe[1], fe_label, sim.aut.x.copy(), 0.5 * np.asarray(sim.aut.size, float), autos, cats,
-                 interface_xy, time)
+                 interface_xy, time, titles)
 
 
 # --- off-screen display and PyVista --------------------------------------------------------------
@@ -249,19 +250,46 @@ def _discs(pv, scene: Scene, values: np.ndarray, z: float, resolution: int):
     return cloud.glyph(geom=disc, scale="radius", orient=False, factor=1.0)
 
 
-def _symmetric(values: np.ndarray) -> bool:
-    return values.size > 0 and float(values.min()) < 0.0 < float(values.max())
+def _frame(plotter, lo: np.ndarray, hi: np.ndarray, w: int, h: int, bars: bool) -> None:
+    """Parallel top view of the box [lo, hi], fitted into the panel between the colour bars (x) and
+    below the title line (y)."""
+    frac_w, frac_h = (0.62 if bars else 0.94), 0.84
+    per_pixel = max((hi[0] - lo[0]) / (frac_w * w), (hi[1] - lo[1]) / (frac_h * h), 1e-300)
+    cx, cy = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]) + 0.05 * h * per_pixel
+    cam = plotter.camera
+    cam.parallel_projection = True
+    cam.focal_point = (cx, cy, 0.0)
+    cam.position = (cx, cy, 1.0 + 10.0 * max(hi[0] - lo[0], hi[1] - lo[1]))
+    cam.up = (0.0, 1.0, 0.0)
+    cam.parallel_scale = 0.5 * h * per_pixel
+    plotter.renderer.ResetCameraClippingRange()
+
+
+def _range(values: np.ndarray) -> tuple[float, float]:
+    """Colour range: symmetric (-max|f|, max|f|) for a signed field, (min, max) otherwise; a constant
+    field c gets (c - |c|, c + |c|), zero (-1, 1)."""
+    if values.size == 0:
+        return -1.0, 1.0
+    lo, hi = float(values.min()), float(values.max())
+    if lo < 0.0 < hi:
+        m = max(-lo, hi)
+        return -m, m
+    if hi > lo:
+        return lo, hi
+    d = abs(lo) if lo != 0.0 else 1.0
+    return lo - d, lo + d
 
 
 def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None = None,
                  window_size: tuple[int, int] = (1600, 700), fe_clim: tuple[float, float] | None = None,
                  fe_cmap: str | None = None, automata_cmap: str | None = None, title: str | None = None,
-                 disc_resolution: int = 16, scalar_bars: bool = True) -> Path:
+                 disc_resolution: int = 16, scalar_bars: bool = True, shared: Sequence[str] = ()) -> Path:
     """Write ``path`` (PNG): one panel (stacked vertically) per automaton field in ``panels`` (default
     all of ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` with the automata on
     top as discs of radius d/2 (categorical fields in CATEGORY_COLORS, continuous ones with a colour
     bar; ``scalar_bars=False``: no bars) and the interface points. Signed fields use a symmetric
-    range and 'seismic' by default."""
+    range and 'seismic' by default; the automaton fields in ``shared`` (the FE field's quantity, e.g.
+    v_y in both domains) are drawn with the FE colour map and range ``fe_clim``."""
     pv = _pyvista()
     panels = list(scene.automata) if panels is None else list(panels)
     for name in panels:
@@ -274,15 +302,15 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
     if w < 64 or h < 64:
         raise ValueError(f"render_scene: window_size {window_size} must be at least 64 x 64 pixels per panel")
     ensure_display()
-    fe = scene.cell_values
-    if fe_clim is None:
-        m = float(np.abs(fe).max()) if fe.size else 1.0
-        m = m if m > 0.0 else 1.0
-        fe_clim = (-m, m) if _symmetric(fe) else (float(fe.min(initial=0.0)), max(float(fe.max(initial=0.0)), 1e-300))
+    fe_clim = _range(scene.cell_values) if fe_clim is None else fe_clim
     fe_cmap = fe_cmap or ("seismic" if fe_clim[0] < 0.0 < fe_clim[1] else "viridis")
     grid = _fe_grid(pv, scene)
     xy = np.concatenate([scene.cells_xy.reshape(-1, 2), scene.automata_xy])
-    span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
+    if len(scene.automata_xy):
+        r = scene.automata_radius[:, None]
+        xy = np.concatenate([xy, scene.automata_xy - r, scene.automata_xy + r])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    span = float(np.max(hi - lo))
     z_discs = 1e-3 * span
 
     plotter = pv.Plotter(off_screen=True, shape=(len(panels), 1), window_size=(w, h * len(panels)), border=False)
@@ -298,7 +326,8 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
             if name is not None and len(scene.automata_xy):
                 val = np.asarray(scene.automata[name], float)
                 discs = _discs(pv, scene, val, z_discs, disc_resolution)
-                bar = {"title": name + " " * row, "color": "black", "vertical": True, "position_x": 0.12,
+                name_label = scene.labels.get(name, name)
+                bar = {"title": name_label + " " * row, "color": "black", "vertical": True, "position_x": 0.12,
                        "position_y": 0.1, "height": 0.8, "width": 0.04}
                 if name in scene.categories:
                     labels = list(scene.categories[name])
@@ -312,14 +341,15 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                     plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=(-0.5, ncat - 0.5), n_colors=ncat,
                                      lighting=False, scalar_bar_args=bar, show_scalar_bar=scalar_bars,
                                      annotations={float(k): labels[k] for k in range(ncat)})
+                elif name in shared:
+                    plotter.add_mesh(discs, scalars="value", cmap=fe_cmap, clim=fe_clim, lighting=False,
+                                     show_scalar_bar=False)
                 else:
-                    vmax = float(np.abs(val).max()) if val.size else 1.0
-                    clim = (-vmax, vmax) if _symmetric(val) else (float(val.min()), max(float(val.max()),
-                                                                                      float(val.min()) + 1e-300))
+                    clim = _range(val)
                     cmap = automata_cmap or ("seismic" if clim[0] < 0.0 < clim[1] else "viridis")
                     plotter.add_mesh(discs, scalars="value", cmap=cmap, clim=clim, lighting=False,
                                      scalar_bar_args=bar, show_scalar_bar=scalar_bars)
-                label += f" | automata: {name}"
+                label += f" | automata: {name_label}"
             if scene.interface_xy is not None and len(scene.interface_xy):
                 ipts = np.zeros((len(scene.interface_xy), 3))
                 ipts[:, :2] = scene.interface_xy
@@ -330,12 +360,7 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                 label += f", t = {scene.time:.4g} s"
             plotter.add_text((head + "\n" if head else "") + label, position="upper_edge", font_size=10,
                              color="black")
-            plotter.view_xy()
-            plotter.enable_parallel_projection()
-            plotter.reset_camera(bounds=grid.bounds if not len(scene.automata_xy) else
-                                 (float(xy[:, 0].min()), float(xy[:, 0].max()), float(xy[:, 1].min()),
-                                  float(xy[:, 1].max()), 0.0, 2.0 * z_discs))
-            plotter.camera.zoom(1.15)
+            _frame(plotter, lo, hi, w, h, scalar_bars)
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         plotter.screenshot(str(path))
