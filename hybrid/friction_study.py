@@ -16,7 +16,8 @@ One run (:func:`study`, or step by step :func:`run`, :func:`analyse`, :func:`plo
   and ``state`` = 0 linked, 1 broken (a bulk automaton with a broken bond), 2 debris);
 - PNG plots: mu(t), A_r(t), worn mass against distance, AE event rate, energy distribution and
   spectrum, spectrogram, contact-spot snapshot, surface PSDs, wavefield of both domains with the
-  automata coloured by body and by state;
+  automata coloured by body and by state (``wavefield.png``, matplotlib, and
+  ``bodies_pyvista.png``, PyVista off-screen through :mod:`hybrid.render`);
 - ``summary.json``: mu mean/std (drive reaction and interface), wear rate, Archard K, AE peak
   frequency, power-law exponent, timings, and ``rough_metrics`` of the case.
 
@@ -485,7 +486,29 @@ def plot_all(res: dict, summary: dict, out) -> list[Path]:
     wf = res["wavefield"]
     if "cells" in wf:
         written.append(plot_wavefield(wf, out / "wavefield.png"))
+        pv_path = render_wavefield(wf, out / "bodies_pyvista.png")
+        if pv_path is not None:
+            written.append(pv_path)
     return written
+
+
+def render_wavefield(wf: dict, path) -> Path | None:
+    """:func:`wavefield_snapshot` as a PyVista off-screen PNG (hybrid.render): three panels, each the
+    FE v_y of both blocks with the automata (discs of radius d/2) coloured by body, by state (linked /
+    broken / debris) and by v_y on the FE scale; None (reason on stderr) without PyVista or a display."""
+    from hybrid import render
+
+    vmax = max(np.abs(wf["v_cells"]).max(), np.abs(wf["v_automata"]).max(), 1e-30)
+    scene = render.Scene(wf["cells"], wf["v_cells"], "v_y (m/s)", wf["automata"], 0.5 * np.asarray(wf["size"]),
+                         {"body": wf["body"], "state": wf["state"], "v_y": wf["v_automata"]},
+                         {"body": ("layer", "slider"), "state": ("linked", "broken", "debris")}, time=wf["t"],
+                         labels={"v_y": "v_y"})
+    try:
+        return render.render_scene(scene, path, window_size=(800, None), fe_clim=(-vmax, vmax), shared=("v_y",),
+                                   title="rough sliding: FE blocks (v_y) and automata")
+    except render.RenderUnavailable as e:
+        print(f"friction_study: {Path(path).name} not written: {e}", file=sys.stderr)
+        return None
 
 
 def plot_wavefield(wf: dict, path) -> Path:

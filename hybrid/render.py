@@ -250,10 +250,13 @@ def _discs(pv, scene: Scene, values: np.ndarray, z: float, resolution: int):
     return cloud.glyph(geom=disc, scale="radius", orient=False, factor=1.0)
 
 
+_FRAC_W, _FRAC_W_BARE, _FRAC_H = 0.62, 0.94, 0.84
+
+
 def _frame(plotter, lo: np.ndarray, hi: np.ndarray, w: int, h: int, bars: bool) -> None:
     """Parallel top view of the box [lo, hi], fitted into the panel between the colour bars (x) and
     below the title line (y)."""
-    frac_w, frac_h = (0.62 if bars else 0.94), 0.84
+    frac_w, frac_h = (_FRAC_W if bars else _FRAC_W_BARE), _FRAC_H
     per_pixel = max((hi[0] - lo[0]) / (frac_w * w), (hi[1] - lo[1]) / (frac_h * h), 1e-300)
     cx, cy = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]) + 0.05 * h * per_pixel
     cam = plotter.camera
@@ -281,12 +284,13 @@ def _range(values: np.ndarray) -> tuple[float, float]:
 
 
 def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None = None,
-                 window_size: tuple[int, int] = (1600, 700), fe_clim: tuple[float, float] | None = None,
+                 window_size: tuple[int, int | None] = (1600, None), fe_clim: tuple[float, float] | None = None,
                  fe_cmap: str | None = None, automata_cmap: str | None = None, title: str | None = None,
-                 disc_resolution: int = 16, scalar_bars: bool = True, shared: Sequence[str] = ()) -> Path:
-    """Write ``path`` (PNG): one panel (stacked vertically) per automaton field in ``panels`` (default
+                 disc_resolution: int = 16, scalar_bars: bool = True, shared: Sequence[str] = (),
+                 layout: str = "auto") -> Path:
+    """Write ``path`` (PNG): one panel per automaton field in ``panels`` (default
     all of ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` with the automata on
-    top as discs of radius d/2 (categorical fields in CATEGORY_COLORS, continuous ones with a colour
+    top as discs of radius d/2 (the FE boundary outlined in grey; categorical fields in CATEGORY_COLORS, continuous ones with a colour
     bar; ``scalar_bars=False``: no bars) and the interface points. Signed fields use a symmetric
     range and 'seismic' by default; the automaton fields in ``shared`` (the FE field's quantity, e.g.
     v_y in both domains) are drawn with the FE colour map and range ``fe_clim``."""
@@ -298,30 +302,43 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                              f"({sorted(scene.automata)})")
     if not panels:
         panels = [None]
-    w, h = int(window_size[0]), int(window_size[1])
+    w = int(window_size[0])
+    xy = np.concatenate([scene.cells_xy.reshape(-1, 2), scene.automata_xy])
+    if len(scene.automata_xy):
+        r = scene.automata_radius[:, None]
+        xy = np.concatenate([xy, scene.automata_xy - r, scene.automata_xy + r])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    if window_size[1] is None:
+        aspect = (hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-300)
+        h = int(min(max(w * (_FRAC_W if scalar_bars else _FRAC_W_BARE) * aspect / _FRAC_H, 240), 2 * w))
+    else:
+        h = int(window_size[1])
     if w < 64 or h < 64:
         raise ValueError(f"render_scene: window_size {window_size} must be at least 64 x 64 pixels per panel")
     ensure_display()
     fe_clim = _range(scene.cell_values) if fe_clim is None else fe_clim
     fe_cmap = fe_cmap or ("seismic" if fe_clim[0] < 0.0 < fe_clim[1] else "viridis")
     grid = _fe_grid(pv, scene)
-    xy = np.concatenate([scene.cells_xy.reshape(-1, 2), scene.automata_xy])
-    if len(scene.automata_xy):
-        r = scene.automata_radius[:, None]
-        xy = np.concatenate([xy, scene.automata_xy - r, scene.automata_xy + r])
-    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    outline = grid.extract_surface().clean().extract_feature_edges(
+        boundary_edges=True, feature_edges=False, manifold_edges=False, non_manifold_edges=False)
     span = float(np.max(hi - lo))
     z_discs = 1e-3 * span
 
-    plotter = pv.Plotter(off_screen=True, shape=(len(panels), 1), window_size=(w, h * len(panels)), border=False)
+    if layout not in ("auto", "rows", "columns"):
+        raise ValueError(f"render_scene: layout {layout!r} is not 'auto', 'rows' or 'columns'")
+    side = layout == "columns" or (layout == "auto" and hi[1] - lo[1] > hi[0] - lo[0])
+    n = len(panels)
+    plotter = pv.Plotter(off_screen=True, shape=(1, n) if side else (n, 1),
+                         window_size=(w * n, h) if side else (w, h * n), border=False)
     try:
         plotter.set_background("white")
         for row, name in enumerate(panels):
-            plotter.subplot(row, 0)
+            plotter.subplot(*((0, row) if side else (row, 0)))
             plotter.add_mesh(grid.copy(), scalars="fe", cmap=fe_cmap, clim=fe_clim, lighting=False,
                              show_scalar_bar=scalar_bars and row == 0,
                              scalar_bar_args={"title": scene.fe_label, "color": "black", "vertical": True,
                                               "position_x": 0.9, "position_y": 0.1, "height": 0.8, "width": 0.04})
+            plotter.add_mesh(outline.copy(), color=(0.35, 0.35, 0.35), line_width=1.0, lighting=False)
             label = "FE: " + scene.fe_label
             if name is not None and len(scene.automata_xy):
                 val = np.asarray(scene.automata[name], float)
