@@ -64,10 +64,14 @@ def test_fe_field_and_bodies_drawn(tmp_path, cell):
 
 def test_state_panel_and_continuous_panel(tmp_path):
     """Two panels (bond state, |v| of the automata) stacked: twice the height; every automaton intact
-    -> only the 'linked' colour of the state categories."""
+    -> only the 'linked' colour of the state categories. The scene is taller than wide: by default
+    ("auto") the panels stand side by side."""
     model = _model("triangle")
-    path = render.render_model(model, tmp_path / "two.png", "velocity", ("state", "velocity"),
+    path = render.render_model(model, tmp_path / "side.png", "velocity", ("state", "velocity"),
                                window_size=(300, 240), scalar_bars=False)
+    assert _png(path).shape == (240, 600, 3)
+    path = render.render_model(model, tmp_path / "two.png", "velocity", ("state", "velocity"),
+                               window_size=(300, 240), scalar_bars=False, layout="rows")
     img = _png(path)
     assert img.shape == (480, 300, 3)
     top, bottom = img[:240], img[240:]
