@@ -9,8 +9,11 @@ cd "$(dirname "$0")"
 DEBIAN_PACKAGES=(python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-numba
                  python3-meshio python3-pytest python3-matplotlib python3-scipy python3-venv
                  python3-setuptools python3-wheel python3-pip python3-nbclient python3-nbformat
-                 python3-ipykernel python3-h5py-mpi openmpi-bin)
-PYPI_PACKAGES=(SurfaceTopography==1.18.2)   # into .venv; the newest release that runs on numpy 1.24 (Debian 12)
+                 python3-ipykernel python3-h5py-mpi openmpi-bin python3-vtk9 xvfb)
+# into .venv, without their dependencies vtk / h5py (Debian's, .ci/pypi.sh): SurfaceTopography: the
+# newest release that runs on numpy 1.24 (Debian 12); pyvista 0.44: VTK >= 9.0 and < 9.4 (Debian 12
+# has 9.1, Debian 13 9.3), numpy >= 1.21 (1.24 here, 2.2 on Debian 13)
+PYPI_PACKAGES=(SurfaceTopography==1.18.2 pyvista==0.44.2)
 SYS_PY=/usr/bin/python3
 VENV=.venv
 
@@ -37,7 +40,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
         || { echo "bootstrap: pip install -e . failed" >&2; exit 1; }
     touch "$stamp"
 fi
-if ! "$VENV/bin/python" -c "import dolfinx, SurfaceTopography.Generation" 2>/dev/null; then
+if ! "$VENV/bin/python" -c "import dolfinx, SurfaceTopography.Generation, vtkmodules, pyvista" 2>/dev/null; then
     echo "bootstrap: installing ${PYPI_PACKAGES[*]} from the package index of this machine's pip configuration"
     .ci/pypi.sh "$VENV/bin/python" "$SYS_PY" "${PYPI_PACKAGES[@]}"
 fi

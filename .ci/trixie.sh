@@ -44,13 +44,14 @@ ROOT=${ROOT%/}
 [[ -n $ROOT && $ROOT != / ]] || die "HYBRID_TRIXIE_ROOT must not be /"
 case "$ROOT/" in "$SRC"/*) die "HYBRID_TRIXIE_ROOT ($ROOT) must be outside the source tree ($SRC)";; esac
 TEST_CMD=${HYBRID_TRIXIE_TEST_CMD:-'/opt/venv/bin/python -m pytest -q tests'}
-PYPI_PACKAGES=(SurfaceTopography)          # into /opt/venv of the root (.ci/pypi.sh), numpy/h5py Debian's
+# into /opt/venv of the root (.ci/pypi.sh), numpy/h5py/vtk Debian's; pyvista 0.44: VTK 9.0 to 9.3 (trixie 9.3)
+PYPI_PACKAGES=(SurfaceTopography pyvista==0.44.2)
 PROJECT_DIR=/opt/project
 
 PACKAGES=(python3-dolfinx-real python3-gmsh python3-numba python3-mpi4py python3-pytest
           python3-matplotlib python3-scipy python3-meshio python3-venv openmpi-bin
           python3-nbclient python3-nbformat python3-ipykernel python3-h5py python3-h5py-mpi
-          ca-certificates)
+          python3-vtk9 xvfb ca-certificates)
 # shellcheck disable=SC2206
 [[ -n ${HYBRID_TRIXIE_EXTRA_PACKAGES:-} ]] && PACKAGES+=(${HYBRID_TRIXIE_EXTRA_PACKAGES})
 mapfile -t PACKAGES < <(printf '%s\n' "${PACKAGES[@]}" | sort -u)
@@ -295,7 +296,7 @@ T_COPY=$(( $(now) - t0 ))
 log "copied $SRC -> $PROJECT_DIR ($how, $(find "$dest" -type f | wc -l) files, ${T_COPY} s)"
 
 # --- phase 3b: PyPI packages in /opt/venv of the root (host pip configuration) ----------
-if ! chroot_run /opt/venv/bin/python -c "import dolfinx, SurfaceTopography.Generation" 2>/dev/null; then
+if ! chroot_run /opt/venv/bin/python -c "import dolfinx, SurfaceTopography.Generation, vtkmodules, pyvista" 2>/dev/null; then
     t0=$(now)
     [[ -f /etc/pip.conf ]] && cp /etc/pip.conf "$ROOT/etc/pip.conf"
     # the host's CA bundle (its package index may sit behind a certificate Debian's bundle lacks)
