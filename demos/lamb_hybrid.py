@@ -5,8 +5,8 @@ cellular automata on the right (x > 0), glued along the zig-zag column of automa
 the source. Writes, in ``--out``: seismograms.npz (FE and MCA receivers at mirrored
 offsets), seismograms.png (both sides against the analytic solution), wavefield.png (both
 domains, automata as points, interface marked), wavefield_pyvista.png (the same snapshot rendered
-off-screen by PyVista, hybrid/render.py: FE cells and automata discs of radius d/2), energy.csv (one ledger for the whole
-model), fields.xdmf (FE fields for ParaView), mca.pvd + mca_*.vtu (automata point cloud with
+off-screen by PyVista, hybrid/render.py: FE cells and automata discs of radius d/2), energy.csv
+(one ledger for the whole model), fields.xdmf (FE fields for ParaView), mca.pvd + mca_*.vtu (automata point cloud with
 the same fields) and report.json (symmetry, speeds, misfits).
 
 Run: ``python demos/lamb_hybrid.py [--per-wavelength 30] [--out results/lamb_hybrid]``
@@ -85,7 +85,8 @@ def main() -> None:
         keys = ("symmetry_error_uy", "antisymmetry_error_ux", "fe_c_r_rel_error", "mca_c_r_rel_error",
                 "fe_misfit_max", "mca_misfit_max", "energy_drift")
         print(json.dumps({k: metrics[k] for k in keys}, indent=2))
-        print(f"wrote {out}/: seismograms.npz/png, wavefield.png, wavefield_pyvista.png, energy.csv, fields.xdmf, mca.pvd, report.json")
+        print(f"wrote {out}/: seismograms.npz/png, wavefield.png, wavefield_pyvista.png, energy.csv, fields.xdmf, "
+              "mca.pvd, report.json")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ display number and stops it when the process exits.
 
 The FE picture is linear (P1) or bilinear (Q1) interpolation of the nodal values over each cell
 (VTK triangle / quad), i.e. the FE solution itself; the discs are drawn at the current automaton
-centres (discrete/THEORY.md: an automaton is a disc of diameter d), above the FE plane.
+centres (docs/DESIGN.md: automata are discs in 2D, of size d), above the FE plane.
 """
 from __future__ import annotations
 
@@ -172,6 +172,17 @@ def _display_usable(display: str) -> bool:
     return Path(f"/tmp/.X11-unix/X{rest.split('.')[0]}").exists()
 
 
+def _die_with_parent() -> None:
+    """In the Xvfb child before exec: SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG), so
+    that a killed run leaves no X server behind."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _stop_xvfb() -> None:
     while _XVFB:
         p = _XVFB.pop()
@@ -195,7 +206,7 @@ def ensure_display(timeout: float = 10.0) -> str:
     r, w = os.pipe()
     proc = subprocess.Popen([xvfb, "-displayfd", str(w), "-screen", "0", "2400x1600x24", "-nolisten", "tcp"],
                             pass_fds=(w,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+                            stderr=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
     os.close(w)
     number = b""
     try:
@@ -288,12 +299,15 @@ def render_scene(scene: Scene, path: str | Path, *, panels: Sequence[str] | None
                  fe_cmap: str | None = None, automata_cmap: str | None = None, title: str | None = None,
                  disc_resolution: int = 16, scalar_bars: bool = True, shared: Sequence[str] = (),
                  layout: str = "auto") -> Path:
-    """Write ``path`` (PNG): one panel per automaton field in ``panels`` (default
-    all of ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` with the automata on
-    top as discs of radius d/2 (the FE boundary outlined in grey; categorical fields in CATEGORY_COLORS, continuous ones with a colour
-    bar; ``scalar_bars=False``: no bars) and the interface points. Signed fields use a symmetric
-    range and 'seismic' by default; the automaton fields in ``shared`` (the FE field's quantity, e.g.
-    v_y in both domains) are drawn with the FE colour map and range ``fe_clim``."""
+    """Write ``path`` (PNG): one panel per automaton field in ``panels`` (default all of
+    ``scene.automata``), each the FE mesh coloured by ``scene.cell_values`` (boundary outlined in grey)
+    with the automata on top as discs of radius d/2 and the interface points in black. Categorical
+    fields are drawn in CATEGORY_COLORS, continuous ones with a colour bar (``scalar_bars=False``: no
+    bars); signed fields get a symmetric range and 'seismic' by default; the automaton fields in
+    ``shared`` (the FE field's quantity, e.g. v_y in both domains) use the FE colour map and range
+    ``fe_clim``. ``window_size``: pixels per panel; a height None follows the scene's aspect ratio
+    (240 to 2 x width). ``layout``: panels stacked ("rows"), side by side ("columns"), or "auto": side
+    by side when the scene is taller than wide."""
     pv = _pyvista()
     panels = list(scene.automata) if panels is None else list(panels)
     for name in panels:
