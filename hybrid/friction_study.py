@@ -372,8 +372,9 @@ def plot_all(res: dict, summary: dict, out) -> list[Path]:
     ax.plot(ser["time"], ser["mu"], lw=0.5, alpha=0.5, label="|F_t| / N (interface)")
     if len(ser["time"]) >= 40:
         k = np.ones(20) / 20.0
-        ax.plot(ser["time"][19:], np.convolve(np.abs(ser["F_t"]), k, "valid") / np.convolve(ser["N"], k, "valid"),
-                "C3", lw=1.2, label="interface, 20-row running means")
+        num, den = np.convolve(np.abs(ser["F_t"]), k, "valid"), np.convolve(ser["N"], k, "valid")
+        ax.plot(ser["time"][19:], np.divide(num, den, out=np.full_like(num, np.nan), where=den > 0.0),
+                "C3", lw=1.2, label="interface, 20-row running means (no contact: gap)")
     ax.axvline(summary["steady_from"], color="k", ls=":", lw=0.8, label="steady window")
     ax.set_xlim(t0, res["slide_end"])
     late = (hist["t"] >= summary["steady_from"]) & (hist["t"] <= res["slide_end"])

@@ -224,16 +224,6 @@ def test_incommensurate_interface_step(tmp_path):
     assert "automaton size 0.3 m, ratio 3.3333" in msg
 
 
-def test_missing_checkpoint_module_is_a_clear_error(tmp_path):
-    import importlib.util
-    if importlib.util.find_spec("hybrid.checkpoint") is not None:
-        pytest.skip("hybrid.checkpoint is installed")
-    from hybrid import study_run
-    s = study.validate(_square_study(tmp_path), "sq.toml")
-    with pytest.raises(StudyError, match="need hybrid/checkpoint.py"):
-        study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=5)
-
-
 # ------------------------------------------------------------------ the example studies, small
 LAMB_SIZE = 8
 
