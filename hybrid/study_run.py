@@ -275,23 +275,14 @@ def _rigid(r, sim):
     return surf
 
 
-def _checkpoint_module():
-    try:
-        return importlib.import_module("hybrid.checkpoint")
-    except ModuleNotFoundError as exc:
-        if exc.name in ("hybrid.checkpoint",):
-            raise StudyError("--checkpoint-every / --restart need hybrid/checkpoint.py (write_checkpoint, "
-                             "read_checkpoint), which is not installed in this tree") from None
-        raise
-
-
 def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_every: int = 0,
         restart: str | Path | None = None, comm: MPI.Comm = MPI.COMM_WORLD, progress: bool = False) -> dict:
     """Build and run the study; write its outputs into ``out``. Returns {"built", "steps", "dt",
     "seismogram" (if receivers), "ledger", "rigid" (rows t, F_x, F_y, u_x, u_y per surface), "wall"}."""
     if checkpoint_every < 0:
         raise StudyError(f"--checkpoint-every = {checkpoint_every} must be >= 0")
-    ck = _checkpoint_module() if (checkpoint_every or restart) else None
+    from hybrid import checkpoint
+    ck = checkpoint if (checkpoint_every or restart) else None
     wall0 = time.perf_counter()
     built = build(study, base_dir, comm)
     model, solid, sim = built.model, built.solid, built.sim
