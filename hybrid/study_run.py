@@ -7,7 +7,6 @@ geometry (roles of the groups, commensurate mesh steps) runs before any time ste
 """
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import time
