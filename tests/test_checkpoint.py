@@ -160,8 +160,8 @@ BUILD_KEYS = ("solid/node_xy",)
 mesh on reading, differ in the last bit between partitions)."""
 
 
-def differences(a: dict, b: dict, rtol: float, ignore: tuple[str, ...] = ()) -> list[str]:
-    """Keys whose arrays differ: bitwise (rtol 0) or max |a - b| > rtol max |a| (per key)."""
+def differences(a: dict, b: dict, rtol: float, ignore: tuple[str, ...] = (), atol: dict | None = None) -> list[str]:
+    """Keys whose arrays differ: bitwise (rtol 0) or max |a - b| > max(rtol max |a|, atol[key]) (per key)."""
     out = [f"{k}: missing" for k in set(a) ^ set(b)]
     for k in sorted((set(a) & set(b)) - set(ignore)):
         x, y = np.asarray(a[k]), np.asarray(b[k])
@@ -173,9 +173,16 @@ def differences(a: dict, b: dict, rtol: float, ignore: tuple[str, ...] = ()) -> 
         elif x.size:
             scale = float(np.max(np.abs(x)))
             err = float(np.max(np.abs(x - y)))
-            if err > rtol * scale:
+            if err > max(rtol * scale, (atol or {}).get(k, 0.0)):
                 out.append(f"{k}: max diff {err:.3g} vs scale {scale:.3g}")
     return out
+
+
+def strain_roundoff(state: dict) -> dict:
+    """Round-off floor of the automata's areal strain across rank counts: a difference quotient of
+    absolute coordinates (issue 11), 32 ulp of the largest coordinate over the smallest automaton."""
+    x, d = np.abs(state["mca/aut/x"]).max(), np.min(state["mca/aut/size"])
+    return {"mca/aut/theta": 32.0 * float(np.spacing(x)) / float(d)}
 
 
 def save_state(path: Path, state: dict) -> None:
@@ -344,9 +351,10 @@ def test_two_ranks_and_across_rank_counts(one_rank, tmp_path):
         expected = out[name][0]
         assert differences(load_saved(tmp_path / f"{name}_ref2.npz"), load_saved(tmp_path / f"{name}_restart2.npz"),
                            1e-12) == []
-        assert differences(expected, load_saved(tmp_path / f"{name}_from1.npz"), 1e-12) == []
+        floor = strain_roundoff(expected)
+        assert differences(expected, load_saved(tmp_path / f"{name}_from1.npz"), 1e-12, atol=floor) == []
         advance(model, N_STEPS[name])
-        assert differences(expected, final_state(model), 1e-12) == []
+        assert differences(expected, final_state(model), 1e-12, atol=floor) == []
 
 
 def test_sigkill_during_a_checkpoint_write_leaves_the_previous_one(one_rank, tmp_path):

@@ -370,41 +370,21 @@ def test_profile_file_carves(tmp_path):
     assert len(c) == 2 + 2 + 3 + 3 + 4 and np.all(c[:, 1] <= 1.0 + c[:, 0] / 2 + 1e-9)
 
 
-class _StubCheckpoint:
-    """Stands in for hybrid/checkpoint.py (written by another helper): records the calls."""
-
-    def __init__(self):
-        self.written, self.read = [], []
-
-    def write_checkpoint(self, model, path, extra):
-        self.written.append((Path(path), dict(extra), model.t, model.step_count))
-        return Path(path)
-
-    def read_checkpoint(self, model, path):
-        self.read.append(Path(path))
-        step, t = self.written[-1][1]["step"], self.written[-1][1]["t"]
-        model.t, model.step_count = t, step
-        return {"step": step, "t": t}
-
-
-def test_checkpoint_flags_call_the_module(tmp_path, monkeypatch):
-    import types
+def test_checkpoint_flags_write_and_restart(tmp_path):
+    """--checkpoint-every N writes OUT/checkpoints/step_{n:08d}.h5 every N steps (their step and time
+    attributes those of the run), and --restart from the last one runs the remaining steps to the same
+    end time."""
     from hybrid import study_run
-    stub = _StubCheckpoint()
-    module = types.ModuleType("hybrid.checkpoint")
-    module.write_checkpoint, module.read_checkpoint = stub.write_checkpoint, stub.read_checkpoint
-    monkeypatch.setitem(sys.modules, "hybrid.checkpoint", module)
+    from hybrid.checkpoint import checkpoint_info
     s = study.validate(_square_study(tmp_path, **{"time.duration": 3e-3}), "sq.toml")
     res = study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=3)
     n = res["steps"]
-    steps = [e["step"] for _, e, _, _ in stub.written]
-    assert steps == list(range(3, n + 1, 3))
-    for path, extra, t, count in stub.written:
-        assert path == tmp_path / "out" / "checkpoints" / f"step_{extra['step']:08d}.h5"
-        assert count == extra["step"] and extra["t"] == t
-    last = stub.written[-1][0]
-    res2 = study_run.run(s, tmp_path, tmp_path / "out2", restart=last)
-    assert stub.read == [last] and res2["steps"] == n - steps[-1]
+    files = sorted((tmp_path / "out" / "checkpoints").glob("step_*.h5"))
+    assert [int(f.stem[5:]) for f in files] == list(range(3, n + 1, 3))
+    info = checkpoint_info(files[-1])
+    assert info["step"] == 3 * len(files) and info["time"] == pytest.approx(3 * len(files) * res["dt"], rel=1e-12)
+    res2 = study_run.run(s, tmp_path, tmp_path / "out2", restart=files[-1])
+    assert res2["steps"] == n - 3 * len(files)
     assert res2["t"] == pytest.approx(res["t"], rel=1e-12)
 
 
