@@ -342,7 +342,9 @@ class Simulation:
             self.period_x = float(self._period_fn(self.time))
             # rate over the last step, consistent with the leapfrog velocities v^(n-1/2)
             self.period_rate = (self.period_x - float(self._period_fn(self.time - self.dt))) / self.dt
+        td = _time.perf_counter()
         self._book_dashpot_half()
+        td = _time.perf_counter() - td
         self._maybe_rebuild()
         t1 = _time.perf_counter()
         p, a = self.pairs, self.aut
@@ -400,8 +402,8 @@ class Simulation:
         for item in self.interactions:
             item.add_forces(self)
         t2 = _time.perf_counter()
-        self.timing["contact_search"] += t1 - t0
-        self.timing["forces"] += t2 - t1
+        self.timing["contact_search"] += t1 - t0 - td
+        self.timing["forces"] += t2 - t1 + td
         return a.force, a.torque
 
     def _book_dashpot_half(self):
