@@ -9,7 +9,7 @@ cd "$(dirname "$0")"
 DEBIAN_PACKAGES=(python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-numba
                  python3-meshio python3-pytest python3-matplotlib python3-scipy python3-venv
                  python3-setuptools python3-wheel python3-pip python3-nbclient python3-nbformat
-                 python3-ipykernel python3-h5py-mpi openmpi-bin python3-vtk9 xvfb)
+                 python3-ipykernel python3-h5py-mpi openmpi-bin python3-vtk9 xvfb lammps)
 # into .venv, without their dependencies vtk / h5py (Debian's, .ci/pypi.sh): SurfaceTopography: the
 # newest release that runs on numpy 1.24 (Debian 12); pyvista 0.44: VTK >= 9.0 and < 9.4 (Debian 12
 # has 9.1, Debian 13 9.3), numpy >= 1.21 (1.24 here, 2.2 on Debian 13)

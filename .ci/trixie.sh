@@ -51,7 +51,7 @@ PROJECT_DIR=/opt/project
 PACKAGES=(python3-dolfinx-real python3-gmsh python3-numba python3-mpi4py python3-pytest
           python3-matplotlib python3-scipy python3-meshio python3-venv openmpi-bin
           python3-nbclient python3-nbformat python3-ipykernel python3-h5py python3-h5py-mpi
-          python3-vtk9 xvfb ca-certificates)
+          python3-vtk9 xvfb lammps ca-certificates)
 # shellcheck disable=SC2206
 [[ -n ${HYBRID_TRIXIE_EXTRA_PACKAGES:-} ]] && PACKAGES+=(${HYBRID_TRIXIE_EXTRA_PACKAGES})
 mapfile -t PACKAGES < <(printf '%s\n' "${PACKAGES[@]}" | sort -u)
