@@ -108,12 +108,15 @@ def penetrations(kind, geom, ox, oy, x, d, period_x):
 @njit(cache=True)
 def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v, omg, d, kn, kt,
                          mus, muk, vw, eta, eta_t, ut, slip, f, trq, fn_out, ft_out, gap_out, nrm_out,
-                         vt_out, ledger, arm, rs, theta, vs_out):
+                         vt_out, ledger, arm, rs, theta, vs_out, fd_out):
     """Contact forces of the candidate automata ``cand`` (eqs C4-C5) added to ``f``/``trq``;
     returns (Fx, Fy, elastic energy): the force of the automata on the surface and the
     contact energy ``sum k_n g^2/2 + k_t u_t^2/2``. ``arm``: contact arm r_c / d; ``rs``: the
     rate-and-state row of ``ContactLaw.friction_params`` (rs[0] = 0: Coulomb), ``theta`` the
-    state of every candidate (reset to rs[6] when its contact opens), ``vs_out`` its slip rate."""
+    state of every candidate (reset to rs[6] when its contact opens), ``vs_out`` its slip rate.
+    Dashpot work: the first half ``-(f_dn v_n + f_dt v_t) dt / 2`` at the velocities of the
+    forces, v^{n-1/2}; the dashpot forces go to ``fd_out`` (normal, tangential) for the second
+    half at v^{n+1/2} (:func:`rigid_dashpot_power`, THEORY.md T15)."""
     fsx = 0.0
     fsy = 0.0
     energy = 0.0
@@ -135,6 +138,8 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
             fn_out[c] = 0.0
             ft_out[c] = 0.0
             vt_out[c] = 0.0
+            fd_out[c, 0] = 0.0
+            fd_out[c, 1] = 0.0
             continue
         tx = -ny
         ty = nx
@@ -143,7 +148,7 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
         vn = rvx * nx + rvy * ny
         vt = rvx * tx + rvy * ty - omg[i] * arm * d[i]
         fdn = -eta * d[i] * vn
-        ledger[L_DAMP] += eta * d[i] * vn * vn * dt
+        ledger[L_DAMP] += 0.5 * eta * d[i] * vn * vn * dt
         fn = kn[c] * g + fdn
         u_trial = ut[c] + vt * dt
         if rs[0] > 0.0:
@@ -158,9 +163,12 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
         slip[c] = s1
         ledger[L_FRICTION] += e_fric
         ftan = -kt[c] * u1
+        fd_out[c, 0] = fdn
+        fd_out[c, 1] = 0.0
         if s1 == 0 and eta_t > 0.0:
-            ftan -= eta_t * d[i] * vt
-            ledger[L_DAMP] += eta_t * d[i] * vt * vt * dt
+            fd_out[c, 1] = -eta_t * d[i] * vt
+            ftan += fd_out[c, 1]
+            ledger[L_DAMP] += 0.5 * eta_t * d[i] * vt * vt * dt
         fx = fn * nx + ftan * tx
         fy = fn * ny + ftan * ty
         f[i, 0] += fx
@@ -173,6 +181,26 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
         ft_out[c] = ftan
         vt_out[c] = vt
     return fsx, fsy, energy
+
+
+@njit(cache=True)
+def rigid_dashpot_power(cand, fd, nrm, v, omg, d, arm, vsx, vsy):
+    """Power ``-sum_c (f_dn v_n + f_dt v_t)`` dissipated by the contact dashpots ``fd`` of the last
+    step at the current velocities (automata v^{n+1/2}, surface ``vsx, vsy``), with the last step's
+    normals ``nrm`` (THEORY.md T15: the second half of the dashpot work)."""
+    e = 0.0
+    for c in range(cand.shape[0]):
+        if fd[c, 0] == 0.0 and fd[c, 1] == 0.0:
+            continue
+        i = cand[c]
+        nx = nrm[c, 0]
+        ny = nrm[c, 1]
+        rvx = v[i, 0] - vsx
+        rvy = v[i, 1] - vsy
+        vn = rvx * nx + rvy * ny
+        vt = -rvx * ny + rvy * nx - omg[i] * arm * d[i]
+        e -= fd[c, 0] * vn + fd[c, 1] * vt
+    return e
 
 
 def _component(value) -> Callable[[float], float] | None:
@@ -296,6 +324,7 @@ class RigidSurface:
         sim.stiffness_changed()
         self._check_damping(self.law)
         self.cand = np.zeros(0, np.int64)
+        self.dashpot_pending, self.dashpot_dt = 0, 0.0
         self.ut = np.zeros(0)
         self.slip = np.zeros(0, np.int8)
         self.state = np.zeros(0)
@@ -323,6 +352,7 @@ class RigidSurface:
         self.fn, self.ft, self.gap, self.vt = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
         self.slip_rate = np.zeros(m)
         self.normal = np.zeros((m, 2))
+        self.dashpot_force = np.zeros((m, 2))
         self._offset_build = self.offset.copy()
         self._rebuilds_seen = sim.rebuilds
         if self.mass is not None and m:
@@ -353,6 +383,7 @@ class RigidSurface:
         return self.gap < 0.0
 
     def add_forces(self, sim):
+        self._book_dashpot_half(sim)
         moved = float(np.hypot(*(self.offset - self._offset_build)))
         if sim.rebuilds != self._rebuilds_seen or 2.0 * moved >= sim.skin_abs:
             self._rebuild()
@@ -363,10 +394,23 @@ class RigidSurface:
                                          law.weakening_velocity, law.damping_normal, law.damping_tangential,
                                          self.ut, self.slip,
                                          a.force, a.torque, self.fn, self.ft, self.gap, self.normal, self.vt,
-                                         sim.ledger, self.contact_arm, self._rs, self.state, self.slip_rate)
+                                         sim.ledger, self.contact_arm, self._rs, self.state, self.slip_rate,
+                                         self.dashpot_force)
+        self.dashpot_pending = int(law.damping_normal > 0.0 or law.damping_tangential > 0.0)
+        self.dashpot_dt = sim.dt
         self.contact_force[:] = (fx, fy)
         self.e_contact = e
         self.applied_force[:] = 0.0
+
+    def _book_dashpot_half(self, sim):
+        """Second half of the last step's contact dashpot work, at v^{n+1/2} (THEORY.md T15)."""
+        if not self.dashpot_pending:
+            return
+        self.dashpot_pending = 0
+        a = sim.aut
+        power = rigid_dashpot_power(self.cand, self.dashpot_force, self.normal, a.v, a.omg, a.size,
+                                    self.contact_arm, self.vel[0], self.vel[1])
+        sim.ledger[L_DAMP] += 0.5 * self.dashpot_dt * power
 
     def _check_damping(self, law):
         sim, a = self.sim, self.sim.aut

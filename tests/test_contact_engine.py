@@ -236,3 +236,26 @@ def test_escaped_automaton_is_named_by_the_contact_search():
     x[17] = (0.01, 1e6)
     with pytest.raises(ContactSearchError, match=r"automaton 17 at \(0.01, 1e\+06\)"):
         candidate_pairs(x, np.full(50, 1e-3), 3e-4)
+
+
+def test_rigid_contact_dashpot_work_booked_with_the_leapfrog_kinetic_energy():
+    """A block pressed and pushed sideways onto a fixed rigid line through a damped, sticking
+    contact (normal and tangential dashpots) vibrates and is damped: after the loading transient
+    the ledger balance changes by less than 1e-5 of the damping work when the contact dashpot
+    work is booked half with v^(n-1/2) and half with v^(n+1/2) (THEORY.md T15); booking it all
+    with v^(n-1/2) overstates it by 0.9% here."""
+    sim = Simulation(_layer(12, 5), [MAT])
+    y = sim.aut.x[:, 1]
+    law = ContactLaw(0.3, damping_normal=4e7, damping_tangential=1e7)
+    surface = sim.add_interaction(RigidSurface.line((0.0, float(y.min()) - 0.5 * D), (0.0, 1.0), law))
+    top = np.flatnonzero(y > y.max() - 0.25 * D)
+    sim.apply_force(top, fx=2e6 * 12 * D, fy=-20e6 * 12 * D)
+    sim.aut.v[:] = 1e-3 * np.random.default_rng(3).standard_normal(sim.aut.v.shape)
+    sim.run(200)
+    e0 = sim.energy()
+    sim.run(600)
+    e = sim.energy()
+    damping = e["dissipated"]["damping"] - e0["dissipated"]["damping"]
+    assert np.all(surface.in_contact()) and not np.any(surface.slip)
+    assert damping > 0.3 * e["dissipated"]["damping"] and e["kinetic"] > 0.5 * e0["kinetic"]
+    assert abs(e["total"] - e0["total"]) < 1e-5 * damping
