@@ -78,13 +78,15 @@ def write_data(sim: Simulation, path: Path, overlap: float = OVERLAP) -> dict:
 def write_input(sim: Simulation, directory: Path, steps: int, overlap: float = OVERLAP) -> Path:
     """Data file and input script of the LAMMPS twin of ``sim`` in ``directory``; returns the script.
 
-    Stiffness: kn chosen so that the MCA time step is 0.1 of the two-disc oscillation period
-    bound 2 / omega (omega^2 = 2 kn / m), kt = 2 kn / 7; normal damping 1 % of omega;
-    friction 0.3; skin ``sim.skin_abs``; neighbour list checked every step."""
+    Stiffness: kn soft, omega dt = 0.002 for the two-disc frequency (omega^2 = 2 kn / m), so that
+    the discs, which overlap by ``overlap d`` to make every lattice neighbour a contact, spread
+    by less than the skin over the timed run (the cost per contact does not depend on kn);
+    kt = 2 kn / 7; normal damping 1 % of omega; friction 0.3; skin ``sim.skin_abs``; neighbour
+    list checked every step."""
     directory.mkdir(parents=True, exist_ok=True)
     info = write_data(sim, directory / "packing.data", overlap)
     mass = float(np.mean(sim.aut.mass))
-    omega = 0.2 / sim.dt
+    omega = 0.002 / sim.dt
     kn = 0.5 * mass * omega ** 2
     script = directory / "in.mca"
     script.write_text(f"""units si

@@ -35,10 +35,12 @@ def test_data_file_groups(bench_sim, tmp_path: Path):
 @needs_lammps
 def test_lammps_sees_the_mca_contacts(bench_sim, tmp_path: Path):
     """LAMMPS's own contact detection on the written discs finds the MCA's lattice neighbours
-    (every linked pair, nothing else) and the same total mass."""
+    (every linked pair, nothing else), keeps them over the run without a neighbour-list build,
+    and has the same total mass."""
     sim = bench_sim
     out = run_lammps(write_input(sim, tmp_path, 20), lammps_executable())
     assert out["atoms"] == len(sim.aut) and out["steps"] == 20
     assert out["contacts_first"] == np.sum(sim.pairs.linked == 1)
     assert out["mass"] == pytest.approx(sim.aut.mass.sum(), rel=1e-9)
-    assert 0.0 < out["neighbour_s"] < out["loop_s"]
+    assert out["contacts_last"] == out["contacts_first"] and out["neighbour_builds"] == 0
+    assert out["loop_s"] > 0.0
