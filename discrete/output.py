@@ -146,15 +146,20 @@ class XDMFSeries:
     """Automata frames as binary HDF5 (``name.h5``) + one XDMF 3 file (``name.xdmf``) for ParaView.
 
     Every :meth:`write` appends a group ``/step_<k>`` (``position`` (n, 2) and one dataset per
-    field), flushes and closes the ``.h5`` file, then atomically rewrites the small ``.xdmf``
-    text: a Temporal collection of Uniform grids, Polyvertex topology (``/topology/<n>``,
-    written once per automaton count), XY geometry, node-centred attributes. Both files are
-    valid after each frame, so the series can be opened while the run goes on; nothing is held
-    in memory but the list of (time, step name, shapes). 2-component vectors are padded to 3 as
-    ParaView's glyphs expect; the point positions are also an attribute ``position`` (meshio's
-    ``TimeSeriesReader`` takes the points of the first grid only). ``fields(sim) -> dict`` chooses
-    the fields (default :func:`xdmf_fields`); float arrays are stored as float64 unless
-    ``single=True`` (float32), optionally compressed (``compression="gzip"``)."""
+    field), flushes and closes the ``.h5`` file, then appends the frame's Uniform grid to the
+    ``.xdmf`` text: the file ends with the fixed closing tags :attr:`TAIL`, the new grid is
+    written over them and the tags after it, so a frame costs O(1) in the number of frames (the
+    same bytes for every frame of the same automata count and fields). The text is a Temporal
+    collection of Uniform grids, Polyvertex topology (``/topology/<n>``, written once per automaton
+    count), XY geometry, node-centred attributes. Both files are valid after each frame, so the
+    series can be opened while the run goes on; nothing is held in memory but the frame count and
+    the last time. 2-component vectors are padded to 3 as ParaView's glyphs expect; the point
+    positions are also an attribute ``position`` (meshio's ``TimeSeriesReader`` takes the points
+    of the first grid only). ``fields(sim) -> dict`` chooses the fields (default
+    :func:`xdmf_fields`); float arrays are stored as float64 unless ``single=True`` (float32),
+    optionally compressed (``compression="gzip"``)."""
+
+    TAIL = b"</Grid>\n</Domain>\n</Xdmf>\n"
 
     def __init__(self, directory, name: str = "mca", fields=None, single: bool = False,
                  compression: str | None = None):
@@ -167,13 +172,19 @@ class XDMFSeries:
         self.fields = fields or xdmf_fields
         self.single = bool(single)
         self.compression = compression
-        self.frames: list[tuple[float, str, int, list[tuple[str, tuple, str, int]]]] = []
+        self.n_frames = 0
+        self.last_time: float | None = None
         self._topologies: set[int] = set()
         self.dir.mkdir(parents=True, exist_ok=True)
         import h5py
 
         with h5py.File(self.h5_path, "w"):
             pass
+        head = ('<?xml version="1.0"?>\n<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">\n'
+                f'<Domain>\n<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">\n')
+        tmp = self.xdmf_path.with_name(self.xdmf_path.name + ".tmp")
+        tmp.write_bytes(head.encode() + self.TAIL)
+        os.replace(tmp, self.xdmf_path)
 
     def write(self, sim) -> int:
         """Append the current frame of Simulation ``sim``; returns its index."""
@@ -187,9 +198,26 @@ class XDMFSeries:
         if x.ndim != 2 or x.shape[1] != 2:
             raise ValueError(f"XDMFSeries.write_frame: positions must have shape (n, 2), got {x.shape}")
         n = len(x)
-        k = len(self.frames)
+        k = self.n_frames
         step = f"step_{k:05d}"
-        items = []
+        arrays = {}
+        for fname, val in fields.items():
+            val = np.asarray(val)
+            if val.shape[:1] != (n,) or val.ndim > 2:
+                raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has shape {val.shape}, "
+                                 f"expected ({n},) or ({n}, c) for {n} automata")
+            if val.ndim == 2 and val.shape[1] == 2:
+                val = np.column_stack([val, np.zeros(n, val.dtype)])
+            if val.dtype.kind == "b":
+                val = val.astype(np.int8)
+            if val.dtype.kind == "f":
+                val = val.astype(np.float32 if self.single else np.float64, copy=False)
+            elif val.dtype.kind in "iu" and val.dtype.itemsize > 4:
+                val = val.astype(np.int32)
+            if val.dtype.kind not in _XDMF_TYPES:
+                raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has dtype {val.dtype}; "
+                                 "numbers only (float, int, bool)")
+            arrays[fname] = val
         opts = {"compression": self.compression} if self.compression else {}
         with h5py.File(self.h5_path, "a") as h5:
             if n not in self._topologies:
@@ -197,53 +225,43 @@ class XDMFSeries:
                 self._topologies.add(n)
             g = h5.create_group(step)
             g.create_dataset("position", data=x.astype(np.float32) if self.single else x, **opts)
-            for fname, val in fields.items():
-                val = np.asarray(val)
-                if val.shape[:1] != (n,) or val.ndim > 2:
-                    raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has shape {val.shape}, "
-                                     f"expected ({n},) or ({n}, c) for {n} automata")
-                if val.ndim == 2 and val.shape[1] == 2:
-                    val = np.column_stack([val, np.zeros(n, val.dtype)])
-                if val.dtype.kind == "b":
-                    val = val.astype(np.int8)
-                if val.dtype.kind == "f":
-                    val = val.astype(np.float32 if self.single else np.float64, copy=False)
-                elif val.dtype.kind in "iu" and val.dtype.itemsize > 4:
-                    val = val.astype(np.int32)
-                if val.dtype.kind not in _XDMF_TYPES:
-                    raise ValueError(f"XDMFSeries.write_frame: field {fname!r} has dtype {val.dtype}; "
-                                     "numbers only (float, int, bool)")
+            for fname, val in arrays.items():
                 g.create_dataset(fname, data=val, **opts)
-                items.append((fname, val.shape, _XDMF_TYPES[val.dtype.kind][0], val.dtype.itemsize))
             h5.flush()
-        self.frames.append((float(time), step, n, items))
-        self._write_xdmf()
+        items = [(f, v.shape, _XDMF_TYPES[v.dtype.kind][0], v.dtype.itemsize) for f, v in arrays.items()]
+        self._append_grid(self._grid_text(float(time), step, n, items))
+        self.n_frames += 1
+        self.last_time = float(time)
         return k
 
-    def _write_xdmf(self) -> None:
+    def _grid_text(self, time: float, step: str, n: int, items) -> bytes:
         h5name = self.h5_path.name
         fprec = 4 if self.single else 8
-        grids = []
-        for time, step, n, items in self.frames:
-            rows = [f'<Grid Name="{step}" GridType="Uniform">', f'<Time Value="{time:.17g}"/>',
-                    f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">',
-                    _hdf_item(h5name, f"/topology/{n}", (n, 1), "Int", 4), "</Topology>",
-                    '<Geometry GeometryType="XY">', _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec),
-                    "</Geometry>",
-                    '<Attribute Name="position" AttributeType="Matrix" Center="Node">',
-                    _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec), "</Attribute>"]
-            for fname, shape, kind, prec in items:
-                atype = "Scalar" if len(shape) == 1 else ("Vector" if shape[1] == 3 else "Matrix")
-                rows += [f'<Attribute Name="{fname}" AttributeType="{atype}" Center="Node">',
-                         _hdf_item(h5name, f"/{step}/{fname}", shape, kind, prec), "</Attribute>"]
-            rows.append("</Grid>")
-            grids.append("\n".join(rows))
-        text = ('<?xml version="1.0"?>\n<Xdmf Version="3.0" xmlns:xi="http://www.w3.org/2001/XInclude">\n'
-                f'<Domain>\n<Grid Name="{self.name}" GridType="Collection" CollectionType="Temporal">\n'
-                + "\n".join(grids) + "\n</Grid>\n</Domain>\n</Xdmf>\n")
-        tmp = self.xdmf_path.with_name(self.xdmf_path.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, self.xdmf_path)
+        rows = [f'<Grid Name="{step}" GridType="Uniform">', f'<Time Value="{time:.17e}"/>',
+                f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">',
+                _hdf_item(h5name, f"/topology/{n}", (n, 1), "Int", 4), "</Topology>",
+                '<Geometry GeometryType="XY">', _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec),
+                "</Geometry>",
+                '<Attribute Name="position" AttributeType="Matrix" Center="Node">',
+                _hdf_item(h5name, f"/{step}/position", (n, 2), "Float", fprec), "</Attribute>"]
+        for fname, shape, kind, prec in items:
+            atype = "Scalar" if len(shape) == 1 else ("Vector" if shape[1] == 3 else "Matrix")
+            rows += [f'<Attribute Name="{fname}" AttributeType="{atype}" Center="Node">',
+                     _hdf_item(h5name, f"/{step}/{fname}", shape, kind, prec), "</Attribute>"]
+        rows.append("</Grid>\n")
+        return "\n".join(rows).encode()
+
+    def _append_grid(self, grid: bytes) -> None:
+        """Write ``grid`` over the closing tags at the end of the XDMF file, then the tags again."""
+        tail = self.TAIL
+        with open(self.xdmf_path, "r+b") as f:
+            f.seek(-len(tail), os.SEEK_END)
+            if f.read(len(tail)) != tail:
+                raise ValueError(f"XDMFSeries: {self.xdmf_path} does not end with the closing tags "
+                                 f"{tail!r} (changed by someone else?); cannot append frame {self.n_frames}")
+            f.seek(-len(tail), os.SEEK_END)
+            f.write(grid + tail)
+            f.flush()
 
 
 def snapshot_png(path, sim, field: str = "stress_intensity", title: str | None = None, dpi=120):

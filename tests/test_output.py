@@ -186,3 +186,37 @@ def test_jit_build_log_hidden_unless_verbose(tmp_path, verbose):
     else:
         assert info_root == [], info_root
         assert "root level before/after: 30 30" in log
+
+
+def test_xdmf_appends_constant_bytes_per_frame(tmp_path):
+    """The XDMF text grows by appending: every frame of the same automata count and fields adds the
+    same number of bytes (frames 1 and 200 alike, nothing earlier is rewritten: the first 200 frames'
+    bytes are unchanged by later ones), and the file parses as XDMF with all frames after each one."""
+    n = 6
+    series = XDMFSeries(tmp_path, "mca")
+    rng = np.random.default_rng(0)
+    sizes = [series.xdmf_path.stat().st_size]
+    for k in range(210):
+        series.write_frame(1e-7 * k * (1 + 0.123 * k), rng.random((n, 2)),
+                           {"velocity": rng.random((n, 2)), "body": np.zeros(n, np.int32),
+                            **{f"f{c}": rng.random(n) for c in range(6)}})
+        sizes.append(series.xdmf_path.stat().st_size)
+        if k in (0, 1, 9, 199):
+            head = series.xdmf_path.read_bytes()
+            _check_xdmf(series.xdmf_path, series.h5_path, k + 1)
+            if k == 199:
+                head200 = head[:-len(XDMFSeries.TAIL)]
+    growth = np.diff(sizes)
+    assert len(set(growth.tolist())) == 1 and growth[0] > 0, set(growth.tolist())
+    assert series.xdmf_path.read_bytes().startswith(head200)
+    times = _check_xdmf(series.xdmf_path, series.h5_path, 210)
+    assert times == [1e-7 * k * (1 + 0.123 * k) for k in range(210)]
+
+
+def test_xdmf_append_refuses_foreign_tail(tmp_path):
+    series = XDMFSeries(tmp_path, "mca")
+    series.write_frame(0.0, np.zeros((2, 2)), {})
+    with open(series.xdmf_path, "ab") as f:
+        f.write(b"<!-- edited -->\n")
+    with pytest.raises(ValueError, match="does not end with the closing tags"):
+        series.write_frame(1.0, np.zeros((2, 2)), {})
