@@ -305,6 +305,36 @@ class Rigid:
 
 
 @dataclass(kw_only=True)
+class MCADrive:
+    """A drive of automata or of a rigid surface (discrete.drives, THEORY.md C6). Target: exactly
+    one of ``body`` (a body id), ``group`` (a physical curve: the automata within d/2 of it, a
+    group of that name) or ``surface`` (the name of a [[rigid]] entry). ``kind = "spring"``
+    (SpringDrive: a point moving at ``velocity`` (t) along ``direction`` pulls the target's
+    mass-weighted mean through a spring ``stiffness`` and a dashpot ``damping``), ``"velocity"``
+    (VelocityDrive: prescribed ``vx`` / ``vy`` (t), unset components free) or ``"force"``
+    (ForceDrive: ``force`` (fx, fy) times ``value`` (t), or a ``pressure`` (t) on a face of
+    ``length`` pushing along ``direction``)."""
+
+    kind: str = key(MISSING, help="drive", choices=("spring", "velocity", "force"))
+    name: str = key("", help="label (default: mca_drives[k])")
+    body: Optional[int] = key(None, help="target body id", sign="nonnegative")
+    group: str = key("", help="target: physical curve (automata within d/2)")
+    surface: str = key("", help="target: name of a [[rigid]] entry")
+    direction: Optional[list[float]] = key(None, help="spring / force direction (default (1, 0) spring, "
+                                                      "(0, -1) force)")
+    stiffness: Optional[float] = key(None, "N/m", "spring stiffness k (spring: required)", sign="positive")
+    velocity: Optional[TimeFunction] = key(None, "m/s", "spring point speed V(t) (spring: required)")
+    damping: float = key(0.0, "N s/m", "spring dashpot c", sign="nonnegative")
+    vx: Optional[TimeFunction] = key(None, "m/s", "velocity drive x component (unset: free)")
+    vy: Optional[TimeFunction] = key(None, "m/s", "velocity drive y component (unset: free)")
+    force: Optional[list[float]] = key(None, "N/m", "force drive vector (fx, fy), times value(t)")
+    value: Optional[TimeFunction] = key(None, "", "factor of force (default 1)")
+    pressure: Optional[TimeFunction] = key(None, "Pa", "force drive pressure p(t) instead of force")
+    length: Optional[float] = key(None, "m", "pressure face length (default: the x period, or the "
+                                             "target's extent across direction + d)", sign="positive")
+
+
+@dataclass(kw_only=True)
 class Output:
     """What is written to the output directory and how often (in coupled steps; 0: off)."""
 
@@ -313,6 +343,7 @@ class Output:
     fields_every: int = key(0, "steps", "FE fields -> fields.xdmf", sign="nonnegative")
     automata_every: int = key(0, "steps", "automata -> mca.pvd + mca_*.vtu", sign="nonnegative")
     rigid_every: int = key(0, "steps", "rigid surface forces -> rigid.csv", sign="nonnegative")
+    drives_every: int = key(0, "steps", "MCA drive reactions -> drives.csv", sign="nonnegative")
     summary: bool = key(True, help="summary.json")
 
 
@@ -350,6 +381,7 @@ class Study:
     receivers: Receivers = key(factory=Receivers, help="")
     contacts: list[Contact] = key(factory=list, help="[[contacts]]")
     rigid: list[Rigid] = key(factory=list, help="[[rigid]]")
+    mca_drives: list[MCADrive] = key(factory=list, help="[[mca_drives]]")
     output: Output = key(factory=Output, help="")
 
 
@@ -520,6 +552,40 @@ def _cross_checks(study: Study, err: _Errors) -> None:
     for k, c in enumerate(study.contacts):
         if len(c.bodies) != 2:
             err.add(f"contacts[{k}].bodies", c.bodies, "must be two body ids")
+    rigid_names = [r.name for r in study.rigid]
+    for k, dr in enumerate(study.mca_drives):
+        p = f"mca_drives[{k}]"
+        targets = [t for t, given in (("body", dr.body is not None), ("group", bool(dr.group)),
+                                      ("surface", bool(dr.surface))) if given]
+        if len(targets) != 1:
+            err.add(f"{p}.{targets[1] if len(targets) > 1 else 'body'}", None if not targets else targets,
+                    "give exactly one target: body, group (a physical curve) or surface (a [[rigid]] name)")
+        if dr.surface and dr.surface not in rigid_names:
+            err.add(f"{p}.surface", dr.surface, f"not a [[rigid]] name; defined: {', '.join(rigid_names) or 'none'}")
+        if dr.surface and dr.kind == "velocity":
+            err.add(f"{p}.surface", dr.surface, "a velocity drive acts on automata (body or group); "
+                                                 "prescribe a rigid surface's velocity with its vx, vy")
+        if not study.mca.surfaces:
+            err.add(f"{p}.kind", dr.kind, "MCA drives need [[mca.surfaces]]")
+        if dr.direction is not None and (len(dr.direction) != 2 or not any(dr.direction)):
+            err.add(f"{p}.direction", dr.direction, "must be a non-zero (x, y) pair")
+        if dr.kind == "spring":
+            for name in ("stiffness", "velocity"):
+                if getattr(dr, name) is None:
+                    err.add(f"{p}.{name}", None, "a spring drive needs stiffness and velocity")
+        elif dr.kind == "velocity":
+            if dr.vx is None and dr.vy is None:
+                err.add(f"{p}.vx", None, "a velocity drive needs vx or vy (or both)")
+        elif (dr.force is None) == (dr.pressure is None):
+            err.add(f"{p}.force", dr.force, "a force drive needs exactly one of force and pressure")
+        elif dr.force is not None and len(dr.force) != 2:
+            err.add(f"{p}.force", dr.force, "must be an (fx, fy) pair")
+        unused = {"spring": ("vx", "vy", "force", "value", "pressure", "length"),
+                  "velocity": ("stiffness", "velocity", "force", "value", "pressure", "length", "direction"),
+                  "force": ("stiffness", "velocity", "vx", "vy")}[dr.kind]
+        for name in unused:
+            if getattr(dr, name) is not None:
+                err.add(f"{p}.{name}", _fmt(getattr(dr, name)), f"not used by a {dr.kind} drive")
     for k, p in enumerate(study.receivers.points):
         if p is not None and len(p) != 2:
             err.add(f"receivers.points[{k}]", p, "must be an (x, y) pair")
@@ -543,6 +609,10 @@ def _time_functions(study: Study):
         for c in ("vx", "vy"):
             if getattr(r, c) is not None:
                 yield f"rigid[{k}].{c}", getattr(r, c)
+    for k, dr in enumerate(study.mca_drives):
+        for c in ("velocity", "vx", "vy", "value", "pressure"):
+            if getattr(dr, c) is not None:
+                yield f"mca_drives[{k}].{c}", getattr(dr, c)
 
 
 _FUNCS = {n: getattr(math, n) for n in ("sqrt", "ceil", "floor", "sin", "cos", "tan", "exp", "log", "pi", "inf")}

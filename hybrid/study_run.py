@@ -63,6 +63,7 @@ def _required_groups(study: Study) -> dict[str, int]:
     req.update({s.name: 2 for s in study.mca.surfaces})
     req.update({c: 1 for c in study.coupling.interfaces})
     req.update({bc.group: 1 for bc in study.bcs})
+    req.update({dr.group: 1 for dr in study.mca_drives if dr.group})
     for p in study.fe.periodic:
         req.update({p.master: 1, p.slave: 1})
     return req
@@ -106,6 +107,7 @@ class Built:
     sim: object | None
     geometry: object
     rigid: list = field(default_factory=list)
+    drives: list = field(default_factory=list)
     info: dict = field(default_factory=dict)
 
 
@@ -218,7 +220,7 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
                          band_step_fraction=c.band_step_fraction, half_interface_pairs=c.half_interface_pairs,
                          rotation=c.rotation, mca_options=mca_options)
     sim = model.mca
-    rigid = []
+    rigid, drives = [], []
     if sim is not None:
         from discrete.bodies import set_contact_law
         for ct in study.contacts:
@@ -236,10 +238,59 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
                 sim.prescribe_velocity(idx, vx=f if 0 in comps else None, vy=f if 1 in comps else None)
         for r in study.rigid:
             rigid.append(_rigid(r, sim))
+        for k, dr in enumerate(study.mca_drives):
+            drives.append(_mca_drive(dr, k, sim, geo, packing, {r.name: s for r, s in zip(study.rigid, rigid)}))
     info.update(automata=len(packing), bodies=sorted(set(int(b) for b in packing.body)))
     if study.receivers.points:
         model.add_receivers(np.asarray(study.receivers.points, float))
-    return Built(model, solid, sim, geo, rigid, info)
+    return Built(model, solid, sim, geo, rigid, drives, info)
+
+
+def drive_reaction(drive) -> tuple[float, float]:
+    """The force (N/m) a drive of discrete.drives applies to its target, as an (x, y) vector."""
+    r = drive.reaction
+    if np.ndim(r) == 0:
+        return tuple(float(r) * drive.direction)
+    return float(r[0]), float(r[1])
+
+
+def _mca_drive(dr, k: int, sim, geo, packing, surfaces: dict):
+    """A discrete.drives object of an [[mca_drives]] entry, added to ``sim``."""
+    from discrete import drives as D
+    from discrete.bodies import define_group
+    from meshes import gmsh_file
+    name = dr.name or f"mca_drives[{k}]"
+    target = {}
+    if dr.body is not None:
+        target["body"] = dr.body
+    elif dr.group:
+        d = float(np.min(packing.sizes))
+        idx = np.flatnonzero(gmsh_file.near_curve(sim.aut.x, geo.curves[dr.group], 0.5 * d + 1e-9 * d))
+        if not len(idx):
+            raise StudyError(f"mca_drives[{k}].group = {dr.group!r}: no automaton within d/2 of the curve")
+        define_group(sim, dr.group, idx)
+        target["group"] = dr.group
+    else:
+        target["surface"] = surfaces[dr.surface]
+    fn = lambda tf: time_function(tf) if tf is not None else None
+    try:
+        if dr.kind == "spring":
+            drive = D.SpringDrive(dr.stiffness, fn(dr.velocity), tuple(dr.direction or (1.0, 0.0)), dr.damping,
+                                  name=name, **target)
+        elif dr.kind == "velocity":
+            drive = D.VelocityDrive(fn(dr.vx), fn(dr.vy), name=name, **target)
+        elif dr.force is not None:
+            f = fn(dr.value) or (lambda t: 1.0)
+            fx, fy = (float(c) for c in dr.force)
+            drive = D.ForceDrive(force=(lambda t: fx * f(t), lambda t: fy * f(t)),
+                                 direction=tuple(dr.direction or (0.0, -1.0)), length=dr.length, name=name, **target)
+        else:
+            drive = D.ForceDrive(pressure=fn(dr.pressure), direction=tuple(dr.direction or (0.0, -1.0)),
+                                 length=dr.length, name=name, **target)
+        sim.add_interaction(drive)
+    except ValueError as exc:
+        raise StudyError(f"mca_drives[{k}] ({name!r}): {exc}") from None
+    return drive
 
 
 def rigid_time_step(packing, materials, stiffness_scale: float, cfl: float, mca_options: dict) -> float:
@@ -277,7 +328,8 @@ def _rigid(r, sim):
 def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_every: int = 0,
         restart: str | Path | None = None, comm: MPI.Comm = MPI.COMM_WORLD, progress: bool = False) -> dict:
     """Build and run the study; write its outputs into ``out``. Returns {"built", "steps", "dt",
-    "seismogram" (if receivers), "ledger", "rigid" (rows t, F_x, F_y, u_x, u_y per surface), "wall"}."""
+    "seismogram" (if receivers), "ledger", "rigid" (rows t, F_x, F_y, u_x, u_y per surface),
+    "drives" (rows t, R_x, R_y, spring extension per [[mca_drives]] entry), "wall"}."""
     if checkpoint_every < 0:
         raise StudyError(f"--checkpoint-every = {checkpoint_every} must be >= 0")
     from hybrid import checkpoint
@@ -305,6 +357,7 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         from discrete.output import VTKSeries
         automata = VTKSeries(Path(out), "mca")
     rigid_rows = [[] for _ in built.rigid]
+    drive_rows = [[] for _ in built.drives]
     ledger_rows = model.ledger if sim is not None else solid.ledger.rows
     ledger_columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total") if sim is not None \
         else solid.ledger.columns
@@ -330,6 +383,9 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         if o.rigid_every and done % o.rigid_every == 0:
             for rows, r in zip(rigid_rows, built.rigid):
                 rows.append((model.t, *r.contact_force, *r.displacement))
+        if o.drives_every and done % o.drives_every == 0:
+            for rows, dr in zip(drive_rows, built.drives):
+                rows.append((model.t, *drive_reaction(dr), getattr(dr, "extension", 0.0)))
         if ck is not None and checkpoint_every and done % checkpoint_every == 0 and out is not None:
             ck.write_checkpoint(model, Path(out) / "checkpoints" / f"step_{done:08d}.h5",
                                 {"step": done, "t": float(model.t)})
@@ -339,7 +395,8 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
     if stream is not None:
         stream.close()
     res = {"built": built, "steps": n_total - step0, "dt": model.dt, "t": model.t,
-           "rigid": [np.array(r).reshape(-1, 5) for r in rigid_rows]}
+           "rigid": [np.array(r).reshape(-1, 5) for r in rigid_rows],
+           "drives": [np.array(r).reshape(-1, 4) for r in drive_rows]}
     if study.receivers.points:
         res["seismogram"] = model.seismogram()
     ledger = model.energy_array() if sim is not None else solid.ledger.array()
@@ -354,6 +411,11 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         if o.rigid_every:
             for r, rows in zip(built.rigid, res["rigid"]):
                 np.savetxt(out / f"rigid_{r.name}.csv", rows, delimiter=",", header="t,F_x,F_y,u_x,u_y", comments="")
+        if o.drives_every:
+            for k, (dr, rows) in enumerate(zip(built.drives, res["drives"])):
+                stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in dr.name)
+                np.savetxt(out / f"drive_{stem}.csv", rows, delimiter=",", header="t,R_x,R_y,extension",
+                           comments="")
         if o.summary:
             summary = {"study": study.study.name, "steps": res["steps"], "dt": model.dt, "t_end": model.t,
                        "loop_seconds": loop_time, "wall_seconds": res["wall"], "ranks": comm.size, **built.info}

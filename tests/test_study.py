@@ -50,6 +50,7 @@ def test_every_constructor_keyword_is_a_study_key():
     from continuum.materials import LinearElastic, WilkinsPlastic
     from continuum.periodic import Periodic
     from continuum.solver import ExplicitSolid
+    from discrete.drives import ForceDrive as DForce, SpringDrive as DSpring, VelocityDrive as DVelocity
     from discrete.friction import ContactLaw, RateState
     from discrete.materials import Material
     from discrete.rigid import RigidSurface
@@ -64,6 +65,8 @@ def test_every_constructor_keyword_is_a_study_key():
         (SpringDrive, S.BoundaryCondition, ()), (PointSource, S.Source, ()), (Periodic, S.Periodicity, ()),
         (ContactLaw, S.ContactLawTable, ()), (RateState, S.RateStateLaw, ()), (Ricker, S.TimeFunction, ()),
         (RigidSurface.__init__, S.Rigid, ("kind", "geometry", "velocity")),
+        (DSpring, S.MCADrive, ("automata",)), (DVelocity, S.MCADrive, ("automata",)),
+        (DForce, S.MCADrive, ("automata",)),
     ]
     for api, schema, skip in checks:
         missing = _params(api, skip) - _keys(schema)
@@ -433,3 +436,60 @@ def test_lamb_study_restart_equals_uninterrupted(lamb_one_rank, tmp_path):
         assert np.array_equal(first["seismogram"][key], second["seismogram"][key])
         assert np.array_equal(first["seismogram"][key], res["seismogram"][key])
     assert np.array_equal(first["ledger"], second["ledger"])
+
+
+# ------------------------------------------------------------------ MCA drives
+def test_mca_drive_validation_errors():
+    data = _data("lamb_hybrid.toml")
+    data["mca_drives"] = [{"kind": "spring", "group": "x", "body": 0, "velocity": {"value": 1.0}},
+                          {"kind": "velocity", "body": 0, "stiffness": 1.0},
+                          {"kind": "force", "surface": "wheel", "pressure": {"value": 1.0}, "force": [1.0, 0.0]},
+                          {"kind": "sprung", "body": 0}]
+    msg = _error(data)
+    assert "x.toml: mca_drives[3].kind = 'sprung': not allowed (did you mean 'spring'?); allowed: 'spring', " \
+           "'velocity', 'force'" in msg
+    data["mca_drives"] = data["mca_drives"][:3]
+    msg = _error(data)
+    assert "mca_drives[0].group = ['body', 'group']: give exactly one target: body, group" in msg
+    assert "mca_drives[0].stiffness = None: a spring drive needs stiffness and velocity" in msg
+    assert "mca_drives[1].vx = None: a velocity drive needs vx or vy" in msg
+    assert "mca_drives[1].stiffness = '1.0': not used by a velocity drive" in msg
+    assert "mca_drives[2].surface = 'wheel': not a [[rigid]] name; defined: none" in msg
+    assert "mca_drives[2].force = [1.0, 0.0]: a force drive needs exactly one of force and pressure" in msg
+    assert "[[mca_drives]]" in study.defaults_text()
+
+
+def test_mca_spring_drive_reaction_and_ledger(tmp_path):
+    """An [[mca_drives]] spring on the automata of the top curve of the square study (point moving
+    up at V, k = 2e8 N/m per m) pulls with k (V t - s_G), s_G the mass-weighted mean displacement of
+    the group measured from the automata positions (before each step; within 1e-9 of the force),
+    the force grows while the block stretches, the drive's CSV holds it (R_y of a step = k x the extension
+    after the step before), and the ledger balances
+    within 2% of the external work."""
+    from hybrid import study_run
+    k, V = 2e8, 0.05
+    data = _square_study(tmp_path, **{
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": k, "direction": [0.0, 1.0],
+                        "velocity": {"kind": "constant", "value": V}}],
+        "output": {"ledger_every": 1, "drives_every": 1}, "time.duration": 2e-3})
+    s = study.validate(data, "sq.toml")
+    built = study_run.build(s, tmp_path)
+    sim, (drive,) = built.sim, built.drives
+    idx = sim.groups["top"]
+    assert len(idx) == 5 and np.allclose(sim.aut.x[idx, 1], 4.0)
+    m = sim.aut.mass[idx] / sim.aut.mass[idx].sum()
+    y0 = sim.aut.x[idx, 1].copy()
+    worst = 0.0
+    for _ in range(60):
+        expected = k * (V * built.model.t - m @ (sim.aut.x[idx, 1] - y0))
+        built.model.step()
+        worst = max(worst, abs(drive.reaction - expected) / abs(expected) if expected else abs(drive.reaction))
+    assert worst < 1e-9 and drive.reaction > 0
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    rows = np.loadtxt(tmp_path / "out" / "drive_pull.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (res["steps"], 4) and np.all(rows[:, 1] == 0.0)
+    assert np.allclose(rows[1:, 2], k * rows[:-1, 3], rtol=1e-9)     # force of step n+1: extension after n
+    assert rows[-1, 2] > rows[len(rows) // 2, 2] > 0
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    work = led[-1, 4]
+    assert work > 0 and abs(led[-1, 5] - led[0, 5]) < 0.02 * work
