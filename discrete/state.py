@@ -127,14 +127,15 @@ class Pairs:
         return self.h / self.r0
 
 
-def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None) -> dict:
-    """Constants of pairs (i, j): r0 (given, else (d_i + d_j)/2), S, weights and stiffnesses
-    of the equal-stress series split (THEORY.md T1)."""
+def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None, S=None) -> dict:
+    """Constants of pairs (i, j): r0 (given, else (d_i + d_j)/2), S (given per pair, else
+    width_factor min(d_i, d_j)), weights and stiffnesses of the equal-stress series split
+    (THEORY.md T1)."""
     di, dj = d[pi], d[pj]
     if r0 is None:
         r0 = 0.5 * (di + dj)
     r0 = np.asarray(r0, dtype=np.float64)
-    S = width_factor * np.minimum(di, dj)
+    S = width_factor * np.minimum(di, dj) if S is None else np.asarray(S, dtype=np.float64)
     q0i = r0 * di / (di + dj)
     q0j = r0 - q0i
     mi, mj = mat[pi], mat[pj]
@@ -244,7 +245,8 @@ def check_packing(packing: Packing, n_materials: int):
 def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.02,
           allow_disconnected=False, skin=0.3):
     """Automata and pairs of a packing: neighbours closer than ``(d_i+d_j)/2 (1 + bond_tolerance)``
-    are linked with r0 = their distance (stress free); a pair closer than
+    (or, if the packing has its own ``links``, those pairs with their ``widths`` as contact widths
+    S) are linked with r0 = their distance (stress free); a pair closer than
     ``(1 - overlap_tolerance) (d_i+d_j)/2`` is an overlap and refused; several linked
     components are refused unless ``allow_disconnected``."""
     table = M.material_table(materials)
@@ -257,6 +259,9 @@ def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.
     dmin = float(d.min())
     skin_abs = skin * dmin
     pi, pj = candidate_pairs(x, d, max(skin_abs, bond_tolerance * float(d.max())), period)
+    if packing.links is not None and len(packing.links):
+        keys = np.union1d(pi.astype(np.int64) * n + pj, packing.links[:, 0] * n + packing.links[:, 1])
+        pi, pj = (keys // n).astype(np.int32), (keys % n).astype(np.int32)
     dx = x[pj] - x[pi]
     if period > 0:
         dx[:, 0] -= period * np.floor(dx[:, 0] / period + 0.5)
@@ -278,7 +283,18 @@ def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.
         raise ValueError(f"automata {pi[k]} and {pj[k]} overlap: centre distance {r[k]:.6g} m is below "
                          f"{1.0 - overlap_tolerance:g} x the contact distance {contact[k]:.6g} m "
                          f"({len(over)} overlapping pairs)")
-    linked = ((r <= (1.0 + bond_tolerance) * contact) & ~between).astype(np.int8)
+    S = None
+    if packing.links is not None:
+        key = pi.astype(np.int64) * n + pj
+        key_l = packing.links[:, 0] * n + packing.links[:, 1]
+        pos = np.searchsorted(key, key_l)
+        own = np.zeros(len(pi), bool)
+        own[pos] = True
+        linked = (own & ~between).astype(np.int8)
+        S = packing.width_factor * np.minimum(d[pi], d[pj])
+        S[pos] = packing.widths
+    else:
+        linked = ((r <= (1.0 + bond_tolerance) * contact) & ~between).astype(np.int8)
     lk = linked == 1
     labels = connected_components(n, pi[lk], pj[lk])
     n_comp = len(np.unique(labels))
@@ -291,7 +307,7 @@ def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.
                          f"({n_bodies} bodies); give separate bodies their own body id "
                          f"(discrete.bodies.combine) or pass allow_disconnected=True")
     r0 = np.where(lk, r, contact)
-    const = pair_constants(pi, pj, x, d, mat, table, packing.width_factor, period, r0=r0)
+    const = pair_constants(pi, pj, x, d, mat, table, packing.width_factor, period, r0=r0, S=S)
     const["adh"] = np.where(between, 0.0, const["adh"])
     pairs = new_pairs(pi, pj, const, linked)
     area = packing.cell_area.copy()

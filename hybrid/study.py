@@ -166,12 +166,17 @@ class Profile:
 @dataclass(kw_only=True)
 class MCASurface:
     """An MCA surface: lattice sites inside the surface's boundary (carved, boundary included:
-    the boundary passes through the centres of the surface automata, whose cells are clipped)."""
+    the boundary passes through the centres of the surface automata, whose cells are clipped), or
+    ``lattice = "random"``: a random dense packing of the surface (automata on its boundary at
+    steps of d, Voronoi cells and contact widths; ``origin``, ``angle``, ``periodic_x`` and
+    ``profile`` do not apply)."""
 
     name: str = key(MISSING, help="physical surface")
     material: str = key(MISSING, help="name of an [materials] entry of kind mca")
     size: float = key(MISSING, "m", "automaton size d", sign="positive")
-    lattice: str = key("hex", help="packing lattice", choices=("hex", "square"))
+    lattice: str = key("hex", help="packing lattice, or a random dense packing (discrete.packing.random_fill)",
+                       choices=("hex", "square", "random"))
+    seed: int = key(0, help="random packing: seed (the same seed gives the same packing)", sign="nonnegative")
     origin: Optional[list[float]] = key(None, "m", "a lattice site (default: first node of its first interface)")
     angle: float = key(0.0, "rad", "lattice rotation")
     body: Optional[int] = key(None, help="body id (default: order of the surface)", sign="nonnegative")
@@ -533,6 +538,15 @@ def _cross_checks(study: Study, err: _Errors) -> None:
         elif m.kind not in fe_kinds:
             err.add("fe.material", study.fe.material, f"is of kind {m.kind!r}; FE needs one of {fe_kinds}")
     for k, s in enumerate(study.mca.surfaces):
+        if s.lattice == "random":
+            for name in ("origin", "profile"):
+                if getattr(s, name) is not None:
+                    err.add(f"mca.surfaces[{k}].{name}", _fmt(getattr(s, name)),
+                            "not used by a random packing (lattice = \"random\")")
+            if s.periodic_x:
+                err.add(f"mca.surfaces[{k}].periodic_x", True, "a random packing is not periodic")
+            if s.angle != 0.0:
+                err.add(f"mca.surfaces[{k}].angle", s.angle, "not used by a random packing (lattice = \"random\")")
         m = study.materials.get(s.material)
         if m is None:
             err.add(f"mca.surfaces[{k}].material", s.material,

@@ -113,8 +113,8 @@ class Built:
 
 def packing_of(study: Study, geo, base_dir: Path, interface_of: dict):
     """The carved packing of all MCA surfaces (body per surface), and the list of their materials."""
-    from discrete.bodies import combine
-    from discrete.packing import carve
+    from dataclasses import replace
+    from discrete.packing import carve, concatenate, random_fill
     names = list(dict.fromkeys(s.material for s in study.mca.surfaces))
     packs, bodies = [], []
     for k, s in enumerate(study.mca.surfaces):
@@ -125,12 +125,18 @@ def packing_of(study: Study, geo, base_dir: Path, interface_of: dict):
             origin = geo.curves[mine[0]][0, 0] if mine else loops[0][0]
         keep = _profile_mask(s.profile, s.size, loops, base_dir, s.periodic_x) if s.profile is not None else None
         try:
-            packs.append(carve(loops, s.size, s.lattice, tuple(origin), s.angle, names.index(s.material),
-                               s.periodic_x, keep))
+            if s.lattice == "random":
+                packs.append(random_fill(loops, s.size, s.seed, names.index(s.material)))
+            else:
+                packs.append(carve(loops, s.size, s.lattice, tuple(origin), s.angle, names.index(s.material),
+                                   s.periodic_x, keep))
         except ValueError as exc:
             raise StudyError(f"mca.surfaces[{k}] ({s.name!r}): {exc}") from None
         bodies.append(k if s.body is None else s.body)
-    packing = combine(*packs, bodies=bodies)
+    try:
+        packing = concatenate(*(replace(p, body=np.full(len(p), b, np.int32)) for p, b in zip(packs, bodies)))
+    except ValueError as exc:
+        raise StudyError(f"mca.surfaces: {exc}") from None
     return packing, [mca_material(study.materials[n]) for n in names]
 
 

@@ -493,3 +493,34 @@ def test_mca_spring_drive_reaction_and_ledger(tmp_path):
     led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
     work = led[-1, 4]
     assert work > 0 and abs(led[-1, 5] - led[0, 5]) < 0.02 * work
+
+
+# ------------------------------------------------------------------ random packing of a gmsh surface
+def test_random_packing_surface_builds_couples_and_runs(tmp_path):
+    """``lattice = "random"`` fills the MCA square of the gmsh file with a random dense packing
+    (discrete.packing.random_fill, seed from the study: the same automata twice): automata on every
+    interface node (the coupling map holds 5 nodes), none closer than d, the engine's clipped cells
+    adding up to the square's area within one hexagonal cell per corner, and a short coupled run
+    pushing the side stays finite with the ledger balanced within 2% of the work; keys that do not
+    apply to a random packing are refused."""
+    from scipy.spatial import cKDTree
+    from hybrid import study_run
+    surf = {"name": "mca", "material": "a", "size": 1.0, "lattice": "random", "seed": 4}
+    data = _square_study(tmp_path, **{"mca.surfaces": [surf], "output": {"ledger_every": 1}, "time.duration": 3e-3,
+                                      "bcs": [{"kind": "fixed", "group": "bottom"},
+                                              {"kind": "velocity", "group": "side", "component": 0,
+                                               "value": {"kind": "ramp", "value": 0.5, "ramp": 1e-3}}]})
+    s = study.validate(data, "sq.toml")
+    built = study_run.build(s, tmp_path)
+    pk = built.sim.packing
+    assert pk.kind == "random" and len(built.model.map.node_automata) == 5
+    assert np.array_equal(pk.centres, study_run.build(s, tmp_path).sim.packing.centres)
+    assert len(cKDTree(pk.centres).query_pairs(1.0 - 1e-12)) == 0
+    assert abs(built.sim.aut.area.sum() / 16.0 - 1.0) < 4 * 0.5 * math.sqrt(3) / 16.0
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(led)) and led[-1, 4] > 0 and abs(led[-1, 5] - led[0, 5]) < 0.02 * led[-1, 4]
+    bad = dict(surf, periodic_x=True, origin=[0.0, 0.0])
+    msg = _error(_square_study(tmp_path, **{"mca.surfaces": [bad]}))
+    assert "mca.surfaces[0].periodic_x = True: a random packing is not periodic" in msg
+    assert "mca.surfaces[0].origin = '[0.0, 0.0]': not used by a random packing" in msg
