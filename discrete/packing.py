@@ -425,25 +425,30 @@ def _relax(bnd: np.ndarray, xi: np.ndarray, loops, spacing: float, sweeps: int, 
     from scipy.spatial import cKDTree
 
     nb = len(bnd)
+    n = nb + len(xi)
     bnd_tree = cKDTree(bnd)
-    for _ in range(sweeps):
+    near = np.zeros(len(xi), bool)
+    for sweep in range(sweeps):
+        if sweep % 8 == 0:
+            near = bnd_tree.query(xi, distance_upper_bound=4.0 * d)[0] < 4.0 * d
         x = np.vstack([bnd, xi])
         pr = cKDTree(x).query_pairs(spacing, output_type="ndarray")
         if len(pr) == 0:
             break
-        pr = pr[np.lexsort((pr[:, 1], pr[:, 0]))]
         dx = x[pr[:, 1]] - x[pr[:, 0]]
         r = np.maximum(np.hypot(dx[:, 0], dx[:, 1]), 1e-9 * d)
+        if float(np.max(spacing - r)) < 1e-9 * d:
+            break
         free_i, free_j = pr[:, 0] >= nb, pr[:, 1] >= nb
         share = np.where(free_i & free_j, 0.5, 1.0)
         push = ((spacing - r) * share / r)[:, None] * dx
-        disp = np.zeros_like(x)
-        np.add.at(disp, pr[:, 0], -push * free_i[:, None])
-        np.add.at(disp, pr[:, 1], push * free_j[:, None])
+        disp = np.empty_like(x)
+        for c in range(2):
+            disp[:, c] = (np.bincount(pr[:, 1], push[:, c] * free_j, n)
+                          - np.bincount(pr[:, 0], push[:, c] * free_i, n))
         moved = xi + 0.5 * disp[nb:]
-        check = bnd_tree.query(moved)[0] < 2.0 * d
         out = np.zeros(len(xi), bool)
-        out[check] = ~inside_loops(moved[check], loops, 0.0)
+        out[near] = ~inside_loops(moved[near], loops, 0.0)
         moved[out] = xi[out]
         xi = moved
     return xi
