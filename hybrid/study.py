@@ -541,7 +541,8 @@ def _cross_checks(study: Study, err: _Errors) -> None:
         if s.lattice == "random":
             for name in ("origin", "profile"):
                 if getattr(s, name) is not None:
-                    err.add(f"mca.surfaces[{k}].{name}", _fmt(getattr(s, name)),
+                    value = getattr(s, name)
+                    err.add(f"mca.surfaces[{k}].{name}", _fmt(value) if is_dataclass(value) else value,
                             "not used by a random packing (lattice = \"random\")")
             if s.periodic_x:
                 err.add(f"mca.surfaces[{k}].periodic_x", True, "a random packing is not periodic")
@@ -599,7 +600,8 @@ def _cross_checks(study: Study, err: _Errors) -> None:
                   "force": ("stiffness", "velocity", "vx", "vy")}[dr.kind]
         for name in unused:
             if getattr(dr, name) is not None:
-                err.add(f"{p}.{name}", _fmt(getattr(dr, name)), f"not used by a {dr.kind} drive")
+                value = getattr(dr, name)
+                err.add(f"{p}.{name}", _fmt(value) if is_dataclass(value) else value, f"not used by a {dr.kind} drive")
     for k, p in enumerate(study.receivers.points):
         if p is not None and len(p) != 2:
             err.add(f"receivers.points[{k}]", p, "must be an (x, y) pair")

@@ -120,8 +120,8 @@ def _uniaxial(pk, mat, sigma=1e7, steps=4000):
 def test_random_block_elastic_constants():
     """A 20 d x 20 d random block under quasi-static uniaxial compression gives the material's plane-strain
     modulus E / (1 - nu^2) within 15% and Poisson ratio nu / (1 - nu) within 15% (the accuracy the MCA with
-    Voronoi-weighted pairs reaches on a random packing; measured -5.1% and +8.1% here, seeds 1-4:
-    E' -2.7..-5.1%, nu' +3.6..+8.1%). The same procedure on the hexagonal box of the same size
+    Voronoi-weighted pairs reaches on a random packing; measured -5.2% and +7.9% here, seeds 1-4:
+    E' -2.6..-5.2%, nu' +3.6..+7.9%; 30 d blocks -1.3..-4.6%, +1.6..+7.3%). The same procedure on the hexagonal box of the same size
     gives -2.9% and -0.5% (within 5%: the procedure's own error, surface rows and finite size)."""
     mat = Material(young=200e9, poisson=0.25, density=7800.0)
     e_th, nu_th = mat.young / (1 - mat.poisson ** 2), mat.poisson / (1 - mat.poisson)

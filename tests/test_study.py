@@ -453,7 +453,7 @@ def test_mca_drive_validation_errors():
     assert "mca_drives[0].group = ['body', 'group']: give exactly one target: body, group" in msg
     assert "mca_drives[0].stiffness = None: a spring drive needs stiffness and velocity" in msg
     assert "mca_drives[1].vx = None: a velocity drive needs vx or vy" in msg
-    assert "mca_drives[1].stiffness = '1.0': not used by a velocity drive" in msg
+    assert "mca_drives[1].stiffness = 1.0: not used by a velocity drive" in msg
     assert "mca_drives[2].surface = 'wheel': not a [[rigid]] name; defined: none" in msg
     assert "mca_drives[2].force = [1.0, 0.0]: a force drive needs exactly one of force and pressure" in msg
     assert "[[mca_drives]]" in study.defaults_text()
@@ -523,4 +523,4 @@ def test_random_packing_surface_builds_couples_and_runs(tmp_path):
     bad = dict(surf, periodic_x=True, origin=[0.0, 0.0])
     msg = _error(_square_study(tmp_path, **{"mca.surfaces": [bad]}))
     assert "mca.surfaces[0].periodic_x = True: a random packing is not periodic" in msg
-    assert "mca.surfaces[0].origin = '[0.0, 0.0]': not used by a random packing" in msg
+    assert "mca.surfaces[0].origin = [0.0, 0.0]: not used by a random packing" in msg
