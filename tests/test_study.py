@@ -524,3 +524,25 @@ def test_random_packing_surface_builds_couples_and_runs(tmp_path):
     msg = _error(_square_study(tmp_path, **{"mca.surfaces": [bad]}))
     assert "mca.surfaces[0].periodic_x = True: a random packing is not periodic" in msg
     assert "mca.surfaces[0].origin = [0.0, 0.0]: not used by a random packing" in msg
+
+
+def test_mca_drive_restart_equals_uninterrupted(tmp_path):
+    """A study with an [[mca_drives]] spring (its point position, work and dissipation are drive
+    state in the checkpoint): run to the end in one go and restarted from its middle checkpoint,
+    the drive's reaction history and the automata positions are bitwise equal (one rank)."""
+    from hybrid import study_run
+    data = _square_study(tmp_path, **{
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": 2e8, "damping": 1e3,
+                        "direction": [0.3, 1.0], "velocity": {"kind": "ramp", "value": 0.05, "ramp": 1e-3}}],
+        "output": {"ledger_every": 1, "drives_every": 1}, "time.duration": 2e-3})
+    s = study.validate(data, "sq.toml")
+    first = study_run.run(s, tmp_path, tmp_path / "a", checkpoint_every=4)
+    n = first["steps"]
+    files = sorted((tmp_path / "a" / "checkpoints").glob("step_*.h5"))
+    middle = files[len(files) // 2]
+    second = study_run.run(s, tmp_path, tmp_path / "b", restart=middle)
+    k = n - second["steps"]
+    assert 0 < k < n and second["t"] == first["t"]
+    assert np.array_equal(first["drives"][0][k:], second["drives"][0])
+    assert np.array_equal(first["built"].sim.aut.x, second["built"].sim.aut.x)
+    assert first["drives"][0][-1, 2] > 0
