@@ -546,3 +546,30 @@ def test_mca_drive_restart_equals_uninterrupted(tmp_path):
     assert np.array_equal(first["drives"][0][k:], second["drives"][0])
     assert np.array_equal(first["built"].sim.aut.x, second["built"].sim.aut.x)
     assert first["drives"][0][-1, 2] > 0
+
+
+@pytest.mark.mpi
+def test_random_packing_and_drive_two_ranks_equal_one(tmp_path):
+    """The square study with a random MCA packing and an MCA spring drive on 2 ranks gives the
+    1-rank drive history exactly (the MCA is advanced on rank 0 from the same packing: the fill
+    is deterministic per seed) and the seismograms within 1e-12 of their peak (measured 1.3e-19)."""
+    from continuum.verification import mpirun
+    from hybrid import study_run
+    surf = {"name": "mca", "material": "a", "size": 1.0, "lattice": "random", "seed": 4}
+    data = _square_study(tmp_path, **{
+        "mca.surfaces": [surf], "time.duration": 3e-3, "receivers.points": [[2.0, -2.0], [2.0, 2.0]],
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": 2e8,
+                        "direction": [0.0, 1.0], "velocity": {"kind": "constant", "value": 0.05}}],
+        "output": {"ledger_every": 1, "drives_every": 1}})
+    one = study_run.run(study.validate(data, "sq.toml"), tmp_path, tmp_path / "one")
+    code = textwrap.dedent(f"""
+        from pathlib import Path
+        from hybrid import study, study_run
+        study_run.run(study.validate({data!r}, "sq.toml"), Path({str(tmp_path)!r}), Path({str(tmp_path / 'two')!r}))
+    """)
+    proc = mpirun(2, code, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [np.loadtxt(tmp_path / o / "drive_pull.csv", delimiter=",", skiprows=1) for o in ("one", "two")]
+    assert rows[0].shape == (one["steps"], 4) and np.array_equal(rows[0], rows[1])
+    u1, u2 = one["seismogram"]["u"], np.load(tmp_path / "two" / "seismograms.npz")["u"]
+    assert np.abs(u1).max() > 0 and np.max(np.abs(u1 - u2)) <= 1e-12 * np.abs(u1).max()
