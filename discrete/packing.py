@@ -288,10 +288,12 @@ def carve(loops: Sequence[np.ndarray], d: float, kind: str = "hex", origin=(0.0,
     return Packing(pts, d, material, kind, period_x=period)
 
 
-def loop_points(loop: np.ndarray, d: float, corner_angle: float = math.radians(15.0)) -> np.ndarray:
-    """Points along a closed polyline: its corners (direction change above ``corner_angle``) and, on
-    every run between two corners, equal arc-length steps ``L / floor(L / d)`` (>= d, = d on a run
-    that is a whole number of d long, as the interface commensurability check requires)."""
+def loop_points(loop: np.ndarray, d: float, corner_angle: float = math.radians(15.0),
+                anchors: np.ndarray | None = None) -> np.ndarray:
+    """Points along a closed polyline: its corners (direction change above ``corner_angle``) and the
+    vertices at ``anchors`` (e.g. the FE nodes of an interface), and on every run between two of
+    them equal arc-length steps ``L / floor(L / d)`` (>= d, = d on a run that is a whole number of d
+    long, as the interface commensurability check requires)."""
     a = np.asarray(loop, dtype=np.float64).reshape(-1, 2)
     if len(a) > 1 and np.allclose(a[0], a[-1]):
         a = a[:-1]
@@ -301,7 +303,12 @@ def loop_points(loop: np.ndarray, d: float, corner_angle: float = math.radians(1
     e_in = a - np.roll(a, 1, axis=0)
     e_out = np.roll(a, -1, axis=0) - a
     turn = np.abs(np.arctan2(e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0], np.sum(e_in * e_out, axis=1)))
-    corners = np.flatnonzero(turn > corner_angle)
+    brk = turn > corner_angle
+    if anchors is not None and len(anchors):
+        from scipy.spatial import cKDTree
+        dist, _ = cKDTree(np.asarray(anchors, dtype=np.float64).reshape(-1, 2)).query(a)
+        brk |= dist <= 1e-9 * max(d, float(np.ptp(a)))
+    corners = np.flatnonzero(brk)
     if len(corners) == 0:
         corners = np.array([0])
     pts = []
@@ -490,11 +497,11 @@ def _void_centres(x: np.ndarray, loops, clearance: float) -> np.ndarray:
 
 def random_fill(loops: Sequence[np.ndarray], d: float, seed: int = 0, material: int = 0, start: float = 0.5,
                 cycles: int = 8, insert: float = 0.8, margin: float = 0.06, sweeps: int = 40,
-                lloyd: int = 20, bond: float = 2.0) -> Packing:
+                lloyd: int = 20, bond: float = 2.0, anchors: np.ndarray | None = None) -> Packing:
     """A random dense packing of equal automata (size d) in the region of closed polylines ``loops``.
 
-    Points on the boundary (:func:`loop_points`: corners and steps >= d, d on runs of whole d)
-    stay fixed. ``start`` x the hexagonal number of automata (area / (sqrt(3)/2 d^2)) are placed
+    Points on the boundary (:func:`loop_points`: corners, the loop vertices at ``anchors``, and
+    steps >= d between them, d on runs of whole d) stay fixed. ``start`` x the hexagonal number of automata (area / (sqrt(3)/2 d^2)) are placed
     uniformly at random (``numpy.random.default_rng(seed)``: the same seed gives the same packing);
     then ``cycles`` times: ``sweeps`` sweeps of pairwise repulsion to the spacing (1 + ``margin``) d
     (:func:`_relax`) and a new point in every hole (Delaunay circumcentre with circumradius >=
@@ -526,7 +533,7 @@ def random_fill(loops: Sequence[np.ndarray], d: float, seed: int = 0, material: 
         raise ValueError("random_fill needs at least one closed loop")
     loops = [np.asarray(lp, dtype=np.float64).reshape(-1, 2) for lp in loops]
     rng = np.random.default_rng(seed)
-    bnd = np.vstack([loop_points(lp, d) for lp in loops])
+    bnd = np.vstack([loop_points(lp, d, anchors=anchors) for lp in loops])
     bnd_tree = cKDTree(bnd)
     n_int = max(0, int(round(start * region_area(loops) / (0.5 * math.sqrt(3.0) * d * d))))
     allpts = np.vstack(loops)

@@ -126,7 +126,9 @@ def packing_of(study: Study, geo, base_dir: Path, interface_of: dict):
         keep = _profile_mask(s.profile, s.size, loops, base_dir, s.periodic_x) if s.profile is not None else None
         try:
             if s.lattice == "random":
-                packs.append(random_fill(loops, s.size, s.seed, names.index(s.material)))
+                mine = [c for c, (_, m) in interface_of.items() if m == s.name]
+                nodes = np.concatenate([geo.curves[c].reshape(-1, 2) for c in mine]) if mine else None
+                packs.append(random_fill(loops, s.size, s.seed, names.index(s.material), anchors=nodes))
             else:
                 packs.append(carve(loops, s.size, s.lattice, tuple(origin), s.angle, names.index(s.material),
                                    s.periodic_x, keep))

@@ -499,7 +499,8 @@ def test_mca_spring_drive_reaction_and_ledger(tmp_path):
 def test_random_packing_surface_builds_couples_and_runs(tmp_path):
     """``lattice = "random"`` fills the MCA square of the gmsh file with a random dense packing
     (discrete.packing.random_fill, seed from the study: the same automata twice): automata on every
-    interface node (the coupling map holds 5 nodes), none closer than d, the engine's clipped cells
+    interface node (the coupling map holds 5 nodes), none closer than d (up to the round-off of the
+    gmsh node coordinates the boundary points sit on), the engine's clipped cells
     adding up to the square's area within one hexagonal cell per corner, and a short coupled run
     pushing the side stays finite with the ledger balanced within 2% of the work; keys that do not
     apply to a random packing are refused."""
@@ -515,7 +516,7 @@ def test_random_packing_surface_builds_couples_and_runs(tmp_path):
     pk = built.sim.packing
     assert pk.kind == "random" and len(built.model.map.node_automata) == 5
     assert np.array_equal(pk.centres, study_run.build(s, tmp_path).sim.packing.centres)
-    assert len(cKDTree(pk.centres).query_pairs(1.0 - 1e-12)) == 0
+    assert len(cKDTree(pk.centres).query_pairs(1.0 - 1e-9)) == 0     # gmsh node coordinates: 1e-12 round-off
     assert abs(built.sim.aut.area.sum() / 16.0 - 1.0) < 4 * 0.5 * math.sqrt(3) / 16.0
     res = study_run.run(s, tmp_path, tmp_path / "out")
     led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
@@ -573,3 +574,33 @@ def test_random_packing_and_drive_two_ranks_equal_one(tmp_path):
     assert rows[0].shape == (one["steps"], 4) and np.array_equal(rows[0], rows[1])
     u1, u2 = one["seismogram"]["u"], np.load(tmp_path / "two" / "seismograms.npz")["u"]
     assert np.abs(u1).max() > 0 and np.max(np.abs(u1 - u2)) <= 1e-12 * np.abs(u1).max()
+
+
+GEO_PART = """
+DefineConstant[ d = 1.0 ];
+Point(1) = {0, -4, 0, d}; Point(2) = {4, -4, 0, d}; Point(3) = {4, 0, 0, d}; Point(4) = {0, 0, 0, d};
+Point(5) = {5.5, 0, 0, d}; Point(6) = {5.5, 4, 0, d}; Point(7) = {0, 4, 0, d};
+Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};
+Line(5) = {3, 5}; Line(6) = {5, 6}; Line(7) = {6, 7}; Line(8) = {7, 4};
+Transfinite Curve{1, 2, 3, 4} = 5;
+Curve Loop(1) = {1, 2, 3, 4}; Plane Surface(1) = {1}; Transfinite Surface{1};
+Curve Loop(2) = {-3, 5, 6, 7, 8}; Plane Surface(2) = {2};
+Physical Surface("fe") = {1}; Physical Surface("mca") = {2};
+Physical Curve("interface") = {3}; Physical Curve("bottom") = {1};
+"""
+
+
+def test_random_packing_anchored_on_a_partial_interface(tmp_path):
+    """The interface covers only part of a straight edge of the random MCA surface (total length
+    5.5 d, not a whole number of d): the interface's FE nodes anchor the boundary points, so every
+    interface node carries an automaton and the model couples (5 nodes)."""
+    from hybrid import study_run
+    (tmp_path / "part.geo").write_text(GEO_PART)
+    data = _square_study(tmp_path, **{"geometry": {"file": "part.geo"},
+                                      "mca.surfaces": [{"name": "mca", "material": "a", "size": 1.0,
+                                                        "lattice": "random", "seed": 1}]})
+    built = study_run.build(study.validate(data, "part.toml"), tmp_path)
+    c = built.sim.packing.centres
+    for x in range(5):
+        assert np.min(np.hypot(c[:, 0] - x, c[:, 1])) < 1e-9
+    assert len(built.model.map.node_automata) == 5
