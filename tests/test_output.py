@@ -191,7 +191,12 @@ def test_jit_build_log_hidden_unless_verbose(tmp_path, verbose):
 def test_xdmf_appends_constant_bytes_per_frame(tmp_path):
     """The XDMF text grows by appending: every frame of the same automata count and fields adds the
     same number of bytes (frames 1 and 200 alike, nothing earlier is rewritten: the first 200 frames'
-    bytes are unchanged by later ones), and the file parses as XDMF with all frames after each one."""
+    bytes are unchanged by later ones), and the file parses as XDMF with all frames after each one
+    (ElementTree against the HDF5 datasets, and meshio's TimeSeriesReader)."""
+    try:
+        import meshio
+    except ImportError:
+        meshio = None
     n = 6
     series = XDMFSeries(tmp_path, "mca")
     rng = np.random.default_rng(0)
@@ -204,6 +209,11 @@ def test_xdmf_appends_constant_bytes_per_frame(tmp_path):
         if k in (0, 1, 9, 199):
             head = series.xdmf_path.read_bytes()
             _check_xdmf(series.xdmf_path, series.h5_path, k + 1)
+            if meshio is not None:
+                with meshio.xdmf.TimeSeriesReader(series.xdmf_path) as reader:
+                    reader.read_points_cells()
+                    assert reader.num_steps == k + 1
+                    assert reader.read_data(k)[1]["f0"].shape == (n,)
             if k == 199:
                 head200 = head[:-len(XDMFSeries.TAIL)]
     growth = np.diff(sizes)
