@@ -397,7 +397,7 @@ def _cells(x: np.ndarray, loops, d: float):
     return vor, area, np.column_stack([cx, cy]), open_cell
 
 
-def voronoi_cells(x: np.ndarray, loops, d: float, bond: float = 1.2):
+def voronoi_cells(x: np.ndarray, loops, d: float, bond: float = 2.0):
     """Voronoi cells of the points ``x`` in the region of ``loops``, the region's boundary made a
     mirror plane (the points near it reflected across it): per point the area of its cell (a
     surface point on a straight boundary gets the full, mirror-symmetric cell: twice the part inside,
