@@ -50,6 +50,7 @@ def test_every_constructor_keyword_is_a_study_key():
     from continuum.materials import LinearElastic, WilkinsPlastic
     from continuum.periodic import Periodic
     from continuum.solver import ExplicitSolid
+    from discrete.drives import ForceDrive as DForce, SpringDrive as DSpring, VelocityDrive as DVelocity
     from discrete.friction import ContactLaw, RateState
     from discrete.materials import Material
     from discrete.rigid import RigidSurface
@@ -64,6 +65,8 @@ def test_every_constructor_keyword_is_a_study_key():
         (SpringDrive, S.BoundaryCondition, ()), (PointSource, S.Source, ()), (Periodic, S.Periodicity, ()),
         (ContactLaw, S.ContactLawTable, ()), (RateState, S.RateStateLaw, ()), (Ricker, S.TimeFunction, ()),
         (RigidSurface.__init__, S.Rigid, ("kind", "geometry", "velocity")),
+        (DSpring, S.MCADrive, ("automata",)), (DVelocity, S.MCADrive, ("automata",)),
+        (DForce, S.MCADrive, ("automata",)),
     ]
     for api, schema, skip in checks:
         missing = _params(api, skip) - _keys(schema)
@@ -433,3 +436,171 @@ def test_lamb_study_restart_equals_uninterrupted(lamb_one_rank, tmp_path):
         assert np.array_equal(first["seismogram"][key], second["seismogram"][key])
         assert np.array_equal(first["seismogram"][key], res["seismogram"][key])
     assert np.array_equal(first["ledger"], second["ledger"])
+
+
+# ------------------------------------------------------------------ MCA drives
+def test_mca_drive_validation_errors():
+    data = _data("lamb_hybrid.toml")
+    data["mca_drives"] = [{"kind": "spring", "group": "x", "body": 0, "velocity": {"value": 1.0}},
+                          {"kind": "velocity", "body": 0, "stiffness": 1.0},
+                          {"kind": "force", "surface": "wheel", "pressure": {"value": 1.0}, "force": [1.0, 0.0]},
+                          {"kind": "sprung", "body": 0}]
+    msg = _error(data)
+    assert "x.toml: mca_drives[3].kind = 'sprung': not allowed (did you mean 'spring'?); allowed: 'spring', " \
+           "'velocity', 'force'" in msg
+    data["mca_drives"] = data["mca_drives"][:3]
+    msg = _error(data)
+    assert "mca_drives[0].group = ['body', 'group']: give exactly one target: body, group" in msg
+    assert "mca_drives[0].stiffness = None: a spring drive needs stiffness and velocity" in msg
+    assert "mca_drives[1].vx = None: a velocity drive needs vx or vy" in msg
+    assert "mca_drives[1].stiffness = 1.0: not used by a velocity drive" in msg
+    assert "mca_drives[2].surface = 'wheel': not a [[rigid]] name; defined: none" in msg
+    assert "mca_drives[2].force = [1.0, 0.0]: a force drive needs exactly one of force and pressure" in msg
+    assert "[[mca_drives]]" in study.defaults_text()
+
+
+def test_mca_spring_drive_reaction_and_ledger(tmp_path):
+    """An [[mca_drives]] spring on the automata of the top curve of the square study (point moving
+    up at V, k = 2e8 N/m per m) pulls with k (V t - s_G), s_G the mass-weighted mean displacement of
+    the group measured from the automata positions (before each step; within 1e-9 of the force),
+    the force grows while the block stretches, the drive's CSV holds it (R_y of a step = k x the extension
+    after the step before), and the ledger balances
+    within 2% of the external work."""
+    from hybrid import study_run
+    k, V = 2e8, 0.05
+    data = _square_study(tmp_path, **{
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": k, "direction": [0.0, 1.0],
+                        "velocity": {"kind": "constant", "value": V}}],
+        "output": {"ledger_every": 1, "drives_every": 1}, "time.duration": 2e-3})
+    s = study.validate(data, "sq.toml")
+    built = study_run.build(s, tmp_path)
+    sim, (drive,) = built.sim, built.drives
+    idx = sim.groups["top"]
+    assert len(idx) == 5 and np.allclose(sim.aut.x[idx, 1], 4.0)
+    m = sim.aut.mass[idx] / sim.aut.mass[idx].sum()
+    y0 = sim.aut.x[idx, 1].copy()
+    worst = 0.0
+    for _ in range(60):
+        expected = k * (V * built.model.t - m @ (sim.aut.x[idx, 1] - y0))
+        built.model.step()
+        worst = max(worst, abs(drive.reaction - expected) / abs(expected) if expected else abs(drive.reaction))
+    assert worst < 1e-9 and drive.reaction > 0
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    rows = np.loadtxt(tmp_path / "out" / "drive_pull.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (res["steps"], 4) and np.all(rows[:, 1] == 0.0)
+    assert np.allclose(rows[1:, 2], k * rows[:-1, 3], rtol=1e-9)     # force of step n+1: extension after n
+    assert rows[-1, 2] > rows[len(rows) // 2, 2] > 0
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    work = led[-1, 4]
+    assert work > 0 and abs(led[-1, 5] - led[0, 5]) < 0.02 * work
+
+
+# ------------------------------------------------------------------ random packing of a gmsh surface
+def test_random_packing_surface_builds_couples_and_runs(tmp_path):
+    """``lattice = "random"`` fills the MCA square of the gmsh file with a random dense packing
+    (discrete.packing.random_fill, seed from the study: the same automata twice): automata on every
+    interface node (the coupling map holds 5 nodes), none closer than d (up to the round-off of the
+    gmsh node coordinates the boundary points sit on), the engine's clipped cells
+    adding up to the square's area within one hexagonal cell per corner, and a short coupled run
+    pushing the side stays finite with the ledger balanced within 2% of the work; keys that do not
+    apply to a random packing are refused."""
+    from scipy.spatial import cKDTree
+    from hybrid import study_run
+    surf = {"name": "mca", "material": "a", "size": 1.0, "lattice": "random", "seed": 4}
+    data = _square_study(tmp_path, **{"mca.surfaces": [surf], "output": {"ledger_every": 1}, "time.duration": 3e-3,
+                                      "bcs": [{"kind": "fixed", "group": "bottom"},
+                                              {"kind": "velocity", "group": "side", "component": 0,
+                                               "value": {"kind": "ramp", "value": 0.5, "ramp": 1e-3}}]})
+    s = study.validate(data, "sq.toml")
+    built = study_run.build(s, tmp_path)
+    pk = built.sim.packing
+    assert pk.kind == "random" and len(built.model.map.node_automata) == 5
+    assert np.array_equal(pk.centres, study_run.build(s, tmp_path).sim.packing.centres)
+    assert len(cKDTree(pk.centres).query_pairs(1.0 - 1e-9)) == 0     # gmsh node coordinates: 1e-12 round-off
+    assert abs(built.sim.aut.area.sum() / 16.0 - 1.0) < 4 * 0.5 * math.sqrt(3) / 16.0
+    res = study_run.run(s, tmp_path, tmp_path / "out")
+    led = np.loadtxt(tmp_path / "out" / "ledger.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(led)) and led[-1, 4] > 0 and abs(led[-1, 5] - led[0, 5]) < 0.02 * led[-1, 4]
+    bad = dict(surf, periodic_x=True, origin=[0.0, 0.0])
+    msg = _error(_square_study(tmp_path, **{"mca.surfaces": [bad]}))
+    assert "mca.surfaces[0].periodic_x = True: a random packing is not periodic" in msg
+    assert "mca.surfaces[0].origin = [0.0, 0.0]: not used by a random packing" in msg
+
+
+def test_mca_drive_restart_equals_uninterrupted(tmp_path):
+    """A study with an [[mca_drives]] spring (its point position, work and dissipation are drive
+    state in the checkpoint): run to the end in one go and restarted from its middle checkpoint,
+    the drive's reaction history and the automata positions are bitwise equal (one rank)."""
+    from hybrid import study_run
+    data = _square_study(tmp_path, **{
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": 2e8, "damping": 1e3,
+                        "direction": [0.3, 1.0], "velocity": {"kind": "ramp", "value": 0.05, "ramp": 1e-3}}],
+        "output": {"ledger_every": 1, "drives_every": 1}, "time.duration": 2e-3})
+    s = study.validate(data, "sq.toml")
+    first = study_run.run(s, tmp_path, tmp_path / "a", checkpoint_every=4)
+    n = first["steps"]
+    files = sorted((tmp_path / "a" / "checkpoints").glob("step_*.h5"))
+    middle = files[len(files) // 2]
+    second = study_run.run(s, tmp_path, tmp_path / "b", restart=middle)
+    k = n - second["steps"]
+    assert 0 < k < n and second["t"] == first["t"]
+    assert np.array_equal(first["drives"][0][k:], second["drives"][0])
+    assert np.array_equal(first["built"].sim.aut.x, second["built"].sim.aut.x)
+    assert first["drives"][0][-1, 2] > 0
+
+
+@pytest.mark.mpi
+def test_random_packing_and_drive_two_ranks_equal_one(tmp_path):
+    """The square study with a random MCA packing and an MCA spring drive on 2 ranks gives the
+    1-rank drive history exactly (the MCA is advanced on rank 0 from the same packing: the fill
+    is deterministic per seed) and the seismograms within 1e-12 of their peak (measured 1.3e-19)."""
+    from continuum.verification import mpirun
+    from hybrid import study_run
+    surf = {"name": "mca", "material": "a", "size": 1.0, "lattice": "random", "seed": 4}
+    data = _square_study(tmp_path, **{
+        "mca.surfaces": [surf], "time.duration": 3e-3, "receivers.points": [[2.0, -2.0], [2.0, 2.0]],
+        "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": 2e8,
+                        "direction": [0.0, 1.0], "velocity": {"kind": "constant", "value": 0.05}}],
+        "output": {"ledger_every": 1, "drives_every": 1}})
+    one = study_run.run(study.validate(data, "sq.toml"), tmp_path, tmp_path / "one")
+    code = textwrap.dedent(f"""
+        from pathlib import Path
+        from hybrid import study, study_run
+        study_run.run(study.validate({data!r}, "sq.toml"), Path({str(tmp_path)!r}), Path({str(tmp_path / 'two')!r}))
+    """)
+    proc = mpirun(2, code, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [np.loadtxt(tmp_path / o / "drive_pull.csv", delimiter=",", skiprows=1) for o in ("one", "two")]
+    assert rows[0].shape == (one["steps"], 4) and np.array_equal(rows[0], rows[1])
+    u1, u2 = one["seismogram"]["u"], np.load(tmp_path / "two" / "seismograms.npz")["u"]
+    assert np.abs(u1).max() > 0 and np.max(np.abs(u1 - u2)) <= 1e-12 * np.abs(u1).max()
+
+
+GEO_PART = """
+DefineConstant[ d = 1.0 ];
+Point(1) = {0, -4, 0, d}; Point(2) = {4, -4, 0, d}; Point(3) = {4, 0, 0, d}; Point(4) = {0, 0, 0, d};
+Point(5) = {5.5, 0, 0, d}; Point(6) = {5.5, 4, 0, d}; Point(7) = {0, 4, 0, d};
+Line(1) = {1, 2}; Line(2) = {2, 3}; Line(3) = {3, 4}; Line(4) = {4, 1};
+Line(5) = {3, 5}; Line(6) = {5, 6}; Line(7) = {6, 7}; Line(8) = {7, 4};
+Transfinite Curve{1, 2, 3, 4} = 5;
+Curve Loop(1) = {1, 2, 3, 4}; Plane Surface(1) = {1}; Transfinite Surface{1};
+Curve Loop(2) = {-3, 5, 6, 7, 8}; Plane Surface(2) = {2};
+Physical Surface("fe") = {1}; Physical Surface("mca") = {2};
+Physical Curve("interface") = {3}; Physical Curve("bottom") = {1};
+"""
+
+
+def test_random_packing_anchored_on_a_partial_interface(tmp_path):
+    """The interface covers only part of a straight edge of the random MCA surface (total length
+    5.5 d, not a whole number of d): the interface's FE nodes anchor the boundary points, so every
+    interface node carries an automaton and the model couples (5 nodes)."""
+    from hybrid import study_run
+    (tmp_path / "part.geo").write_text(GEO_PART)
+    data = _square_study(tmp_path, **{"geometry": {"file": "part.geo"},
+                                      "mca.surfaces": [{"name": "mca", "material": "a", "size": 1.0,
+                                                        "lattice": "random", "seed": 1}]})
+    built = study_run.build(study.validate(data, "part.toml"), tmp_path)
+    c = built.sim.packing.centres
+    for x in range(5):
+        assert np.min(np.hypot(c[:, 0] - x, c[:, 1])) < 1e-9
+    assert len(built.model.map.node_automata) == 5
