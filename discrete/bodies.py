@@ -7,6 +7,7 @@ link by the distance rule of ``state.build``; pairs between bodies are created u
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Sequence
 
 import numpy as np
@@ -25,8 +26,7 @@ def combine(*packings: Packing, bodies: Sequence[int] | None = None) -> Packing:
         raise ValueError(f"combine: {len(packings)} packings but {len(ids)} body ids")
     if min(ids) < 0:
         raise ValueError(f"combine: body ids must be >= 0, got {ids}")
-    tagged = [Packing(p.centres, p.sizes, p.material, p.kind, p.period_x, body=b)
-              for p, b in zip(packings, ids)]
+    tagged = [dataclasses.replace(p, body=np.full(len(p), b, np.int32)) for p, b in zip(packings, ids)]
     return concatenate(*tagged)
 
 

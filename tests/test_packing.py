@@ -143,3 +143,17 @@ def test_bad_arguments_named():
         P.Packing(np.zeros((2, 2)), D, 0, "random")
     with pytest.raises(ValueError, match="links must be pairs"):
         P.Packing(np.zeros((2, 2)), D, 0, "hex", links=[[1, 0]], widths=[D])
+
+
+def test_combine_keeps_cell_areas_and_links_of_random_packings():
+    """discrete.bodies.combine of two random packings keeps every cell area and link (with its
+    width), the second packing's links renumbered, and gives each packing its body id."""
+    from discrete.bodies import combine
+
+    a = P.random_fill(_square(8), D, seed=1)
+    b = P.random_fill(_square(8), D, seed=2).shifted(0.0, 12 * D)
+    both = combine(a, b, bodies=[3, 5])
+    assert np.array_equal(both.area, np.concatenate([a.area, b.area]))
+    assert np.array_equal(both.links, np.vstack([a.links, b.links + len(a)]))
+    assert np.array_equal(both.widths, np.concatenate([a.widths, b.widths]))
+    assert np.array_equal(both.body, np.repeat([3, 5], [len(a), len(b)]))
