@@ -1,14 +1,19 @@
-"""Performance of the full MCA model on >= 200k automata, single core (``python -m hybrid bench --only mca``).
+"""Performance of the full MCA model on >= 200k automata (``python -m hybrid bench --only mca``).
 
 Full model: many-body normal term, shear with rotation, pair damping, a break criterion
 evaluated on every linked pair, unlinked contacts with friction, the Verlet / cell-list contact
-search, leapfrog. A pair update is one pair processed in one step.
+search, leapfrog. A pair update is one pair processed in one step. The ``mca_*`` figures are
+single-thread (comparable with earlier runs and with single-core LAMMPS); ``thread_scaling``
+times the same model at 1 and 2 threads (THEORY.md T-threads), interleaved repetitions.
 """
 from __future__ import annotations
 
 import math
+import os
+import statistics
 import time
 
+import numba
 import numpy as np
 
 from . import packing as P
@@ -34,9 +39,94 @@ def build_problem(n_target: int = 200_000, d: float = 1e-3) -> Simulation:
     return sim
 
 
-def run(quick: bool = False) -> dict:
+def _timed_steps(sim: Simulation, steps: int) -> tuple[float, float, int]:
+    pair_count = 0
+    t0 = time.perf_counter()
+    c0 = time.process_time()
+    for _ in range(steps):
+        pair_count += len(sim.pairs)
+        sim.step()
+    return time.perf_counter() - t0, time.process_time() - c0, pair_count
+
+
+@numba.njit(parallel=True, cache=True)
+def _control_work(n: int) -> float:
+    """Compute-bound, perfectly parallel control loop (no memory traffic, no reductions across
+    threads): its speed-up is what the machine offers the threads at the time of the test."""
+    part = np.zeros(64)
+    for b in numba.prange(64):
+        acc = 0.0
+        for i in range(n):
+            acc += math.sin(1e-3 * i + b)
+        part[b] = acc
+    return float(part.sum())
+
+
+def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(1, 2)) -> dict:
+    """Step time of ``sim`` at each thread count: ``repeats`` rounds, each timing ``steps`` steps
+    at every count in turn (interleaved, so that a noisy machine affects all counts alike);
+    median and range of the step time, pair updates/s at the median, speed-up
+    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; also the
+    process CPU time per step (all threads: on a machine shared with other jobs the wall-time
+    speed-up is bounded by the cores the threads actually get, ``load_average`` at the start).
+    Each round also times ``_control_work`` at every count: ``control_speedup_*`` is the
+    speed-up the machine offered then, ``speedup_*_over_control`` the kernels' share of it.
+    Counts above Numba's pool (``NUMBA_NUM_THREADS``) are left out. Restores the thread count."""
+    pool = int(numba.config.NUMBA_NUM_THREADS)
+    counts = [n for n in threads if 1 <= n <= pool]
+    before = numba.get_num_threads()
+    step_s: dict = {n: [] for n in counts}
+    cpu_s: dict = {n: [] for n in counts}
+    rate: dict = {n: [] for n in counts}
+    control: dict = {n: [] for n in counts}
+    _control_work(10)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    try:
+        for _ in range(repeats):
+            for n in counts:
+                numba.set_num_threads(n)
+                wall, cpu, pairs = _timed_steps(sim, steps)
+                step_s[n].append(wall / steps)
+                cpu_s[n].append(cpu / steps)
+                t0 = time.perf_counter()
+                _control_work(100_000)
+                control[n].append(time.perf_counter() - t0)
+                rate[n].append(pairs / wall / 1e6)
+    finally:
+        numba.set_num_threads(before)
+    out = {"threads": counts, "repeats": repeats, "steps_per_repeat": steps, "n_automata": len(sim.aut),
+           "n_pairs": len(sim.pairs), "threading_layer": numba.threading_layer(), "numba_pool": pool,
+           "step_s_median": {str(n): statistics.median(step_s[n]) for n in counts},
+           "step_s_range": {str(n): [min(step_s[n]), max(step_s[n])] for n in counts},
+           "step_s_all": {str(n): step_s[n] for n in counts},
+           "cpu_s_per_step_median": {str(n): statistics.median(cpu_s[n]) for n in counts},
+           "mpair_updates_per_s_median": {str(n): statistics.median(rate[n]) for n in counts},
+           "load_average": load, "cores": os.cpu_count(),
+           "target_speedup_2_threads": 1.8}
+    base = 1 if 1 in counts else None
+    for n in counts:
+        if base is None or n == base:
+            continue
+        ratios = [a / b for a, b in zip(step_s[base], step_s[n])]
+        out[f"speedup_{n}_threads_median"] = statistics.median(step_s[base]) / statistics.median(step_s[n])
+        out[f"speedup_{n}_threads_range"] = [min(ratios), max(ratios)]
+        ctrl = [a / b for a, b in zip(control[base], control[n])]
+        out[f"control_speedup_{n}_threads_median"] = statistics.median(ctrl)
+        out[f"control_speedup_{n}_threads_range"] = [min(ctrl), max(ctrl)]
+        out[f"speedup_{n}_threads_over_control"] = out[f"speedup_{n}_threads_median"] / statistics.median(ctrl)
+    return out
+
+
+def run(quick: bool = False, threads: int = 1) -> dict:
+    """The ``mca_*`` figures at ``threads`` threads (1: single core, the default) and
+    ``thread_scaling`` (1 and 2 threads, 3 interleaved repetitions) on the same model."""
+    pool = int(numba.config.NUMBA_NUM_THREADS)
+    if not 1 <= threads <= pool:
+        raise ValueError(f"threads = {threads!r} must be in 1..{pool} (Numba's pool, NUMBA_NUM_THREADS)")
     n_target = 20_000 if quick else 200_000
     steps = 20 if quick else 100
+    before = numba.get_num_threads()
+    numba.set_num_threads(threads)
     t0 = time.perf_counter()
     sim = build_problem(n_target)
     sim.run(3)
@@ -56,7 +146,7 @@ def run(quick: bool = False) -> dict:
         sim.rebuild_contacts()
     rebuild_s = (time.perf_counter() - t2) / n_rebuild
     step_every = wall / steps + rebuild_s
-    return {
+    out = {
         "mca_mpair_updates_per_s": pair_count / wall / 1e6,
         "mca_n_automata": len(sim.aut),
         "mca_n_pairs": len(sim.pairs),
@@ -69,5 +159,8 @@ def run(quick: bool = False) -> dict:
         "mca_mpair_updates_per_s_rebuild_every_step": len(sim.pairs) / step_every / 1e6,
         "mca_setup_and_compile_s": t_setup,
         "mca_dt_s": sim.dt,
-        "mca_threads": 1,
+        "mca_threads": threads,
     }
+    numba.set_num_threads(before)
+    out["thread_scaling"] = thread_scaling(sim, steps=10 if quick else 20)
+    return out

@@ -8,7 +8,9 @@ since the last build, and the list is rebuilt before that happens.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from .threads import prange_only
 
 
 @njit(cache=True)
@@ -51,41 +53,67 @@ def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
 
 
 @njit(cache=True)
-def _scan(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, count_only):
-    n = x.shape[0]
-    m = 0
-    for i in range(n):
-        c = cid[i]
-        cx = c % ncx
-        cy = c // ncx
-        for oy in range(-1, 2):
-            ny = cy + oy
-            if ny < 0 or ny >= ncy:
-                continue
-            for ox in range(-1, 2):
-                nx = cx + ox
-                if period_x > 0.0:
-                    if ncx < 3 and ox != 0:
-                        continue
-                    nx = nx % ncx
-                elif nx < 0 or nx >= ncx:
+def _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m, count_only):
+    """Partners j > i of automaton i closer than (d_i + d_j)/2 + skin, written from ``pi[m]``
+    on (unless ``count_only``); returns the end position."""
+    c = cid[i]
+    cx = c % ncx
+    cy = c // ncx
+    for oy in range(-1, 2):
+        ny = cy + oy
+        if ny < 0 or ny >= ncy:
+            continue
+        for ox in range(-1, 2):
+            nx = cx + ox
+            if period_x > 0.0:
+                if ncx < 3 and ox != 0:
                     continue
-                nc = ny * ncx + nx
-                for s in range(start[nc], start[nc + 1]):
-                    j = order[s]
-                    if j <= i:
-                        continue
-                    dx = x[j, 0] - x[i, 0]
-                    if period_x > 0.0:
-                        dx -= period_x * np.floor(dx / period_x + 0.5)
-                    dy = x[j, 1] - x[i, 1]
-                    cut = 0.5 * (d[i] + d[j]) + skin
-                    if dx * dx + dy * dy < cut * cut:
-                        if not count_only:
-                            pi[m] = i
-                            pj[m] = j
-                        m += 1
+                nx = nx % ncx
+            elif nx < 0 or nx >= ncx:
+                continue
+            nc = ny * ncx + nx
+            for s in range(start[nc], start[nc + 1]):
+                j = order[s]
+                if j <= i:
+                    continue
+                dx = x[j, 0] - x[i, 0]
+                if period_x > 0.0:
+                    dx -= period_x * np.floor(dx / period_x + 0.5)
+                dy = x[j, 1] - x[i, 1]
+                cut = 0.5 * (d[i] + d[j]) + skin
+                if dx * dx + dy * dy < cut * cut:
+                    if not count_only:
+                        pi[m] = i
+                        pj[m] = j
+                    m += 1
     return m
+
+
+@njit(parallel=prange_only(), cache=True)
+def _scan_counts(x, d, skin, period_x, cell, ncx, ncy, cid, start, order):
+    n = x.shape[0]
+    counts = np.empty(n, np.int64)
+    dummy = np.zeros(1, np.int32)
+    for i in prange(n):
+        counts[i] = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, dummy, dummy, 0,
+                              True)
+    return counts
+
+
+@njit(parallel=prange_only(), cache=True)
+def _scan_fill(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, offset, pi, pj):
+    """Fill the partners of every automaton i into ``offset[i]:offset[i + 1]``, sorted by j
+    (each automaton writes only its own segment: thread-count independent)."""
+    for i in prange(x.shape[0]):
+        m0 = offset[i]
+        m1 = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m0, False)
+        for s in range(m0 + 1, m1):
+            v = pj[s]
+            t = s - 1
+            while t >= m0 and pj[t] > v:
+                pj[t + 1] = pj[t]
+                t -= 1
+            pj[t + 1] = v
 
 
 class ContactSearchError(RuntimeError):
@@ -119,14 +147,14 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
             f"particle or an unstable step)")
     xmin, ymin, cell_use = float(xmin), float(ymin), cell
     cid, start, order = _cell_sort(x, period_x, cell_use, ncx, ncy, xmin, ymin)
-    dummy = np.zeros(1, np.int32)
-    m = _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, dummy, dummy, True)
+    counts = _scan_counts(x, d, float(skin), period_x, cell_use, ncx, ncy, cid, start, order)
+    offset = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=offset[1:])
+    m = int(offset[-1])
     pi = np.empty(m, np.int32)
     pj = np.empty(m, np.int32)
-    _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, pi, pj, False)
-    key = pi.astype(np.int64) * n + pj
-    idx = np.argsort(key, kind="stable")
-    return pi[idx], pj[idx]
+    _scan_fill(x, d, float(skin), period_x, cell_use, ncx, ncy, cid, start, order, offset, pi, pj)
+    return pi, pj
 
 
 @njit(cache=True)

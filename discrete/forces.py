@@ -20,16 +20,23 @@ The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; to
 ``r0/r`` and ``q0 = w r0`` instead (T3a; the shear dashpot keeps the current ``q_ij``).
 Unlinked pair: only compression ``kc h`` (h < 0) and the stick-slip friction of
 ``friction.stick_slip`` (static mu_s, kinetic mu_k, optional weakening; THEORY.md C2-C3).
+
+Threads (THEORY.md T-threads): the pair kernels run over the regions of ``pair_blocks`` in two
+colours (colour A in parallel, then colour B: the regions of one colour touch disjoint
+automata), the automaton kernels over fixed blocks of ``BLOCK`` automata; every sum has an order
+fixed by the pair list alone, so that results are bitwise independent of the thread count
+(``discrete.threads``: default count, set on import).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .friction import stick_slip
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
+from .threads import prange_only, use_default_threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
@@ -43,26 +50,78 @@ RETURN_FABRIC_MIN = 0.5
 responds elastically; THEORY.md T16)."""
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
+BLOCK = 2048
+use_default_threads()
+
+
+REGIONS = 16
+FAR_SHARE_QUANTILE = 0.99
+
+
+def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
+    """Two-colour partition of a pair list sorted by ``pi`` with ``pi < pj`` for the threaded pair
+    kernels (THEORY.md T-threads). The automata are cut into consecutive regions, alternately
+    wide (colour A, about n / REGIONS automata, at least 4 W) and narrow separators (colour B,
+    W automata, W - 1 the index reach ``pj - pi`` that 99 % of the pairs stay within, so that at
+    most 1 % are far); region r holds the pairs whose ``pi`` lies in it. A pair is *far* when
+    its ``pj`` reaches region r + 2: then the regions of one colour touch disjoint automata, and
+    the far pairs are done serially afterwards. Depends on the pair list only (never on the
+    thread count). Returns (pair bounds of the regions (nreg + 1,), per-pair far flags, far
+    count per region, far pairs ascending)."""
+    pi = np.asarray(pi)
+    pj = np.asarray(pj)
+    if len(pi) and (np.any(pj <= pi) or np.any(np.diff(pi) < 0)):
+        raise ValueError("pair_blocks: the pair list must be sorted by its first automaton, with pi < pj")
+    reach = pj.astype(np.int64) - pi
+    q = int(FAR_SHARE_QUANTILE * (len(reach) - 1))
+    w = int(np.partition(reach, q)[q]) + 1 if len(reach) else 1
+    wide = max(4 * w, -(-n // REGIONS), 1)
+    starts = []
+    u = 0
+    while u < n:
+        starts.append(u)
+        u += wide if len(starts) % 2 == 1 else w
+    starts.append(n)
+    ub = np.array(starts, np.int64)
+    bounds = np.searchsorted(pi, ub[:-1], side="left").astype(np.int64)
+    bounds = np.append(bounds, len(pi)).astype(np.int64)
+    far, region_far, far_pairs = _far_pairs(pi, pj, ub, bounds)
+    return bounds, far, region_far, far_pairs
 
 
 @njit(cache=True)
-def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
-                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
-                    events, ledger, slip):
-    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
+def _far_pairs(pi, pj, ub, bounds):
+    nreg = bounds.shape[0] - 1
+    far = np.zeros(pi.shape[0], np.int8)
+    region_far = np.zeros(nreg, np.int64)
+    nfar = 0
+    for r in range(nreg):
+        if r + 2 >= nreg:
+            continue
+        for k in range(bounds[r], bounds[r + 1]):
+            if pj[k] >= ub[r + 2]:
+                far[k] = 1
+                region_far[r] += 1
+                nfar += 1
+    far_pairs = np.empty(nfar, np.int64)
+    s = 0
+    for k in range(pi.shape[0]):
+        if far[k] == 1:
+            far_pairs[s] = k
+            s += 1
+    return far, region_far, far_pairs
 
-    Switching uses the pair / automaton stresses of the previous step. Returns the number of
-    pairs that switched (their indices in ``events``). ``theta`` is accumulated over the
-    pairs linked before switching; ``refresh_weights`` fixes the automata involved.
-    Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
-    ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
-    An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
-    friction) and its slip state.
-    """
-    npair = pi.shape[0]
-    theta[:] = 0.0
+
+@njit(cache=True)
+def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period_rate, dt, pi, pj, linked,
+                          r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
+                          adh, sint, smean, theta, events, ledger, slip):
+    """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
+    switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row."""
     nev = 0
-    for k in range(npair):
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        if skip_far and far[k] != 0:
+            continue
         i = pi[k]
         j = pj[k]
         dx = x[j, 0] - x[i, 0]
@@ -105,7 +164,7 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
                 linked[k] = 0
                 hp[k] = 0.0
                 ut[k] = 0.0
-                events[nev] = k
+                events[e0 + nev] = k
                 nev += 1
             else:
                 # total-formulation shear increment (THEORY.md T3a): the exact change of the
@@ -123,12 +182,67 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
                     linked[k] = 1
                     hp[k] = hk * (1.0 - kc[k] / kn[k])
-                    events[nev] = k
+                    events[e0 + nev] = k
                     nev += 1
             elif ut[k] != 0.0 or slip[k] != 0:
                 ledger[L_FRICTION] += 0.5 * kt[k] * ut[k] * ut[k]
                 ut[k] = 0.0
                 slip[k] = 0
+    return nev
+
+
+@njit(parallel=prange_only(), cache=True)
+def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
+                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
+                    events, ledger, slip, bounds, far, region_far, far_pairs):
+    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
+
+    Switching uses the pair / automaton stresses of the previous step. Returns the number of
+    pairs that switched (their indices, ascending, in ``events``). ``theta`` is accumulated over
+    the pairs linked before switching; ``refresh_weights`` fixes the automata involved.
+    Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
+    ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
+    An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
+    friction) and its slip state.
+
+    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair:
+    ``pair_kinematics_range``), colour A in parallel, then colour B, then the far pairs in order;
+    ledger sums per region, added in region order: bitwise independent of the thread count.
+    """
+    nblock = bounds.shape[0] - 1
+    counts = np.zeros(nblock, np.int64)
+    rows = np.zeros((nblock + 1, N_LEDGER))
+    for i in range(theta.shape[0]):
+        theta[i] = 0.0
+    for colour in range(2):
+        for c in prange((nblock + 1 - colour) // 2):
+            b = 2 * c + colour
+            k0 = bounds[b]
+            counts[b] = pair_kinematics_range(k0, bounds[b + 1], region_far[b] > 0, far, k0, x, v, omg, period_x,
+                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
+                                              sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
+                                              theta, events, rows[b], slip)
+    far_events = np.empty(far_pairs.shape[0], np.int64)
+    nfar = 0
+    for s in range(far_pairs.shape[0]):
+        k = far_pairs[s]
+        nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x, v, omg, period_x, period_rate, dt, pi,
+                                      pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h,
+                                      wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
+                                      rows[nblock], slip)
+    nev = 0
+    for b in range(nblock + 1):
+        if b < nblock:
+            for s in range(counts[b]):
+                events[nev] = events[bounds[b] + s]
+                nev += 1
+        ledger[L_BROKEN] += rows[b, L_BROKEN]
+        ledger[L_FRICTION] += rows[b, L_FRICTION]
+    for s in range(nfar):
+        events[nev] = far_events[s]
+        nev += 1
+    if nfar > 0:
+        events[:nev] = np.sort(events[:nev])
     return nev
 
 
@@ -249,10 +363,10 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
         vol[i] = min(max(vol[i], 0.0), A[i])
 
 
-@njit(cache=True)
+@njit(parallel=prange_only(), cache=True)
 def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
-    """theta_i = sum over linked pairs of c_ik h_k, for the given automata."""
-    for a in range(automata.shape[0]):
+    """theta_i = sum over linked pairs of c_ik h_k, for the given (distinct) automata."""
+    for a in prange(automata.shape[0]):
         i = automata[a]
         th = 0.0
         for s in range(adj_start[i], adj_start[i + 1]):
@@ -272,19 +386,15 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 
 
 @njit(cache=True)
-def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
-                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
-    """Pair stresses and forces.
-
-    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
-    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
-    mode 2: forces, accumulate ``tsum`` (elastic path).
-    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
-    """
-    npair = pi.shape[0]
+def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
+                      kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
+    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
+    ``ledger`` is this block's row."""
     e_pair = 0.0
-    for k in range(npair):
+    for k in range(np.uint64(k0), np.uint64(k1)):
+        if skip_far and far[k] != 0:
+            continue
         i = pi[k]
         j = pj[k]
         ex = nx[k]
@@ -357,7 +467,7 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
             continue
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
-        if mode != 1:
+        if mode == 0 or mode == 2:
             a = qi[k]
             b = qj[k]
             tsum[i, 0] += a * ex * fx
@@ -393,14 +503,56 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         ledger[L_ELASTIC_PAIR] = e_pair
 
 
+@njit(parallel=prange_only(), cache=True)
+def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
+                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
+                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip,
+                bounds, far, region_far, far_pairs):
+    """Pair stresses and forces.
+
+    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
+    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
+    mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
+    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
+    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair: ``pair_forces_range``),
+    colour A in parallel, then colour B (the regions of one colour add to disjoint automata), then
+    the far pairs in order; ledger sums per region, added in region order.
+    """
+    nblock = bounds.shape[0] - 1
+    rows = np.zeros((nblock + 1, N_LEDGER))
+    for colour in range(2):
+        for c in prange((nblock + 1 - colour) // 2):
+            b = 2 * c + colour
+            pair_forces_range(bounds[b], bounds[b + 1], region_far[b] > 0, far, mode, v, omg, d, dt, pi, pj,
+                              linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
+                              tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
+                              smean, f, trq, tsum, rows[b], mus, vw, slip)
+    one = np.zeros(N_LEDGER)
+    for s in range(far_pairs.shape[0]):
+        k = far_pairs[s]
+        one[:] = 0.0
+        pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn,
+                          kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap,
+                          period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, one, mus, vw,
+                          slip)
+        for slot in (L_DAMP, L_FRICTION, L_PLASTIC, L_ELASTIC_PAIR):
+            rows[nblock, slot] += one[slot]
+    e_pair = 0.0
+    for b in range(nblock + 1):
+        ledger[L_DAMP] += rows[b, L_DAMP]
+        ledger[L_FRICTION] += rows[b, L_FRICTION]
+        ledger[L_PLASTIC] += rows[b, L_PLASTIC]
+        e_pair += rows[b, L_ELASTIC_PAIR]
+    if mode != 0:
+        ledger[L_ELASTIC_PAIR] = e_pair
+
+
 @njit(cache=True)
-def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
-                       ledger):
-    """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
-    mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
-    (fig. 1.6 b-d)."""
-    n = tsum.shape[0]
-    for i in range(n):
+def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret,
+                             do_return, ledger):
+    """``automaton_response`` of the automata i0 <= i < i1 (writes only their entries;
+    ``ledger`` is this block's row)."""
+    for i in range(np.uint64(i0), np.uint64(i1)):
         a = finv[i, 0]
         b = finv[i, 1]
         c = finv[i, 2]
@@ -448,3 +600,21 @@ def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean
         stress[i, 2] = mfac * sxy
         sint[i] = mfac * si
         smean[i] = sm
+
+
+@njit(parallel=prange_only(), cache=True)
+def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
+                       ledger):
+    """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
+    mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
+    (fig. 1.6 b-d). Threads: parallel over fixed blocks of automata, the degradation energy
+    summed per block, added in block order (THEORY.md T-threads)."""
+    n = tsum.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        i0 = b * BLOCK
+        automaton_response_range(i0, min(i0 + BLOCK, n), tsum, finv, mat, props, A, dmg, epsp, stress,
+                                 sint, smean, mret, do_return, rows[b])
+    for b in range(nblock):
+        ledger[L_DEGRADATION] += rows[b, L_DEGRADATION]

@@ -10,41 +10,53 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from .forces import L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING
+from .forces import BLOCK, L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING, N_LEDGER
+from .threads import prange_only
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
 FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
 
 
 @njit(cache=True)
-def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
-    """Index of the first automaton whose force or next velocity is not finite, else -1."""
-    for i in range(f.shape[0]):
+def first_nonfinite_range(i0, i1, f, fext, trq, v, omg, m, J, dt):
+    """``first_nonfinite`` over the automata i0 <= i < i1."""
+    for i in range(np.uint64(i0), np.uint64(i1)):
         a = v[i, 0] + dt * (f[i, 0] + fext[i, 0]) / m[i]
         b = v[i, 1] + dt * (f[i, 1] + fext[i, 1]) / m[i]
         c = omg[i] + dt * trq[i] / J[i]
         if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-            return i
+            return np.int64(i)
+    return -1
+
+
+@njit(parallel=prange_only(), cache=True)
+def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
+    """Index of the first automaton whose force or next velocity is not finite, else -1
+    (threads: per fixed block, the first block with one wins)."""
+    n = f.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    first = np.empty(nblock, np.int64)
+    for b in prange(nblock):
+        first[b] = first_nonfinite_range(b * BLOCK, min(b * BLOCK + BLOCK, n), f, fext, trq, v, omg, m, J, dt)
+    for b in range(nblock):
+        if first[b] >= 0:
+            return first[b]
     return -1
 
 
 @njit(cache=True)
-def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
-    """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
-    work of their reaction goes to the external-work slot, as does that of ``fext``: the work
-    F^n (v^{n-1/2} + v^{n+1/2}) dt / 2, whose second half belongs after t_n and is kept in the
-    pending slot (the balance at t_n, with the leapfrog kinetic energy, excludes it).
-    Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal)."""
-    n = x.shape[0]
+def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
+    """``leapfrog`` of the automata i0 <= i < i1 (writes only their entries; ``ke`` and
+    ``ledger`` are this block's rows)."""
     k_t = 0.0
     k_r = 0.0
     work = 0.0
     work_new = 0.0
     dmass = 0.0
     ca = 0.5 * alpha * dt
-    for i in range(n):
+    for i in range(np.uint64(i0), np.uint64(i1)):
         if flag[i] == 4:
             continue
         mi = m[i]
@@ -85,15 +97,44 @@ def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, k
     ledger[L_MASSDAMP] += dmass
 
 
+@njit(parallel=prange_only(), cache=True)
+def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
+    """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
+    work of their reaction goes to the external-work slot, as does that of ``fext``: the work
+    F^n (v^{n-1/2} + v^{n+1/2}) dt / 2, whose second half belongs after t_n and is kept in the
+    pending slot (the balance at t_n, with the leapfrog kinetic energy, excludes it).
+    Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal).
+    Threads: parallel over fixed blocks of automata, the energies summed per block and added
+    in block order (THEORY.md T-threads)."""
+    n = x.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    kes = np.zeros((nblock, 2))
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        i0 = b * BLOCK
+        leapfrog_range(i0, min(i0 + BLOCK, n), dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
+                       alpha, kes[b], rows[b])
+    k_t = 0.0
+    k_r = 0.0
+    work_new = 0.0
+    for b in range(nblock):
+        k_t += kes[b, 0]
+        k_r += kes[b, 1]
+        ledger[L_WORK] += rows[b, L_WORK]
+        work_new += rows[b, L_WORK_PENDING]
+        ledger[L_MASSDAMP] += rows[b, L_MASSDAMP]
+    ke[0] = k_t
+    ke[1] = k_r
+    ledger[L_WORK_PENDING] = work_new
+
+
 @njit(cache=True)
-def wall_forces(walls, x, v, d, f, dt, ledger):
-    """Elastic / viscoelastic half-plane walls: row (px, py, nx, ny, k, c); an automaton whose
-    disc crosses the wall line gets ``(k g - c v.n) n`` with g the penetration depth.
-    Returns the elastic wall energy ``sum k g^2 / 2``."""
+def wall_forces_range(i0, i1, walls, x, v, d, f, dt, ledger):
+    """``wall_forces`` on the automata i0 <= i < i1 (``ledger`` is this block's row)."""
     e = 0.0
     for w in range(walls.shape[0]):
         px, py, wx, wy, k, c = walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3], walls[w, 4], walls[w, 5]
-        for i in range(x.shape[0]):
+        for i in range(np.uint64(i0), np.uint64(i1)):
             g = 0.5 * d[i] - ((x[i, 0] - px) * wx + (x[i, 1] - py) * wy)
             if g > 0.0:
                 vn = v[i, 0] * wx + v[i, 1] * wy
@@ -102,6 +143,25 @@ def wall_forces(walls, x, v, d, f, dt, ledger):
                 f[i, 1] += fw * wy
                 e += 0.5 * k * g * g
                 ledger[L_DAMP] += c * vn * vn * dt
+    return e
+
+
+@njit(parallel=prange_only(), cache=True)
+def wall_forces(walls, x, v, d, f, dt, ledger):
+    """Elastic / viscoelastic half-plane walls: row (px, py, nx, ny, k, c); an automaton whose
+    disc crosses the wall line gets ``(k g - c v.n) n`` with g the penetration depth.
+    Returns the elastic wall energy ``sum k g^2 / 2``. Threads: parallel over fixed blocks of
+    automata (each adds its walls in wall order), energies per block, blocks in order."""
+    n = x.shape[0]
+    nblock = (n + BLOCK - 1) // BLOCK
+    part = np.zeros(nblock)
+    rows = np.zeros((nblock, N_LEDGER))
+    for b in prange(nblock):
+        part[b] = wall_forces_range(b * BLOCK, min(b * BLOCK + BLOCK, n), walls, x, v, d, f, dt, rows[b])
+    e = 0.0
+    for b in range(nblock):
+        e += part[b]
+        ledger[L_DAMP] += rows[b, L_DAMP]
     return e
 
 

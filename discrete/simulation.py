@@ -144,6 +144,7 @@ class Simulation:
         self.adj_start, self.adj_pairs = adjacency(p.pi, p.pj, len(a))
         if len(self._events) < len(p):
             self._events = np.zeros(len(p), np.int64)
+        self._pair_blocks()
         self._geometry()
         if full:
             everyone = np.arange(len(a), dtype=np.int64)
@@ -154,6 +155,12 @@ class Simulation:
                 a.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * a.coverage)
             K.areal_strain(everyone, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
                            a.theta)
+
+    def _pair_blocks(self):
+        """Two-colour block partition of the current pair list for the threaded pair kernels
+        (``forces.pair_blocks``, THEORY.md T-threads)."""
+        self._blocks = K.pair_blocks(self.pairs.pi, self.pairs.pj, len(self.aut))
+        self._blocks_for = self.pairs
 
     def _geometry(self):
         p, a = self.pairs, self.aut
@@ -329,6 +336,7 @@ class Simulation:
             self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(a))
             if len(self._events) < len(self.pairs):
                 self._events = np.zeros(len(self.pairs), np.int64)
+            self._pair_blocks()
             self._x_build = a.x.copy()
             self.rebuilds += 1
 
@@ -346,6 +354,8 @@ class Simulation:
         self._book_dashpot_half()
         td = _time.perf_counter() - td
         self._maybe_rebuild()
+        if self._blocks_for is not self.pairs:
+            self._pair_blocks()
         t1 = _time.perf_counter()
         p, a = self.pairs, self.aut
         log = self._break_log
@@ -354,7 +364,7 @@ class Simulation:
         nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
                                 p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
-                                a.mean_stress, a.theta, self._events, self.ledger, p.slip)
+                                a.mean_stress, a.theta, self._events, self.ledger, p.slip, *self._blocks)
         if nev:
             ev = self._events[:nev]
             p.ever_linked[ev[p.linked[ev] == 1]] = 1
@@ -371,12 +381,12 @@ class Simulation:
                 self._log_breaks(ev, hp0, ut0, e_old - e_new)
         a.force[:] = 0.0
         a.torque[:] = 0.0
-        tsum = np.zeros((len(a), 4))
+        tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
                 a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger, p.mus, p.vw,
-                p.slip)
+                p.slip, *self._blocks)
         if self.needs_return:
             K.pair_forces(0, *args)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
@@ -384,7 +394,7 @@ class Simulation:
                                  a.return_factor, True, self.ledger)
             K.pair_forces(1, *args)
         else:
-            K.pair_forces(2, *args)
+            K.pair_forces(2 if self.needs_stress else 3, *args)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -594,11 +604,13 @@ class Simulation:
         scratch_t = np.zeros_like(a.torque)
         ledger = np.zeros(K.N_LEDGER)
         sig, tau = p.sig.copy(), p.tau.copy()
+        if self._blocks_for is not p:
+            self._pair_blocks()
         K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
                       a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      tsum, ledger, p.mus, p.vw, p.slip.copy())
+                      tsum, ledger, p.mus, p.vw, p.slip.copy(), *self._blocks)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress
