@@ -8,9 +8,9 @@ since the last build, and the list is rebuilt before that happens.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .threads import prange_only
+from . import threads
 
 
 @njit(cache=True)
@@ -52,7 +52,7 @@ def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
     return cid, start, order
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m, count_only):
     """Partners j > i of automaton i closer than (d_i + d_j)/2 + skin, written from ``pi[m]``
     on (unless ``count_only``); returns the end position."""
@@ -89,22 +89,20 @@ def _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj
     return m
 
 
-@njit(parallel=prange_only(), cache=True)
-def _scan_counts(x, d, skin, period_x, cell, ncx, ncy, cid, start, order):
-    n = x.shape[0]
-    counts = np.empty(n, np.int64)
+@njit(nogil=True, cache=True)
+def _scan_counts(i0, i1, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, counts):
+    """Partner count of every automaton i0 <= i < i1 to ``counts[i]``."""
     dummy = np.zeros(1, np.int32)
-    for i in prange(n):
+    for i in range(i0, i1):
         counts[i] = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, dummy, dummy, 0,
                               True)
-    return counts
 
 
-@njit(parallel=prange_only(), cache=True)
-def _scan_fill(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, offset, pi, pj):
-    """Fill the partners of every automaton i into ``offset[i]:offset[i + 1]``, sorted by j
-    (each automaton writes only its own segment: thread-count independent)."""
-    for i in prange(x.shape[0]):
+@njit(nogil=True, cache=True)
+def _scan_fill(i0, i1, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, offset, pi, pj):
+    """Fill the partners of every automaton i0 <= i < i1 into ``offset[i]:offset[i + 1]``, sorted
+    by j (each automaton writes only its own segment: thread-count independent)."""
+    for i in range(i0, i1):
         m0 = offset[i]
         m1 = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m0, False)
         for s in range(m0 + 1, m1):
@@ -121,7 +119,8 @@ class ContactSearchError(RuntimeError):
 
 
 def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float = 0.0):
-    """All pairs (i < j, int32 arrays sorted by i then j) closer than (d_i+d_j)/2 + skin."""
+    """All pairs (i < j, int32 arrays sorted by i then j) closer than (d_i+d_j)/2 + skin.
+    Threads: contiguous shares of the automata, each filling its automata's own segments."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     n = len(x)
     if n == 0:
@@ -147,13 +146,16 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
             f"particle or an unstable step)")
     xmin, ymin, cell_use = float(xmin), float(ymin), cell
     cid, start, order = _cell_sort(x, period_x, cell_use, ncx, ncy, xmin, ymin)
-    counts = _scan_counts(x, d, float(skin), period_x, cell_use, ncx, ncy, cid, start, order)
+    shares = threads.split(n, min(threads.get_threads(), -(-n // 2048)))
+    grid = (x, d, float(skin), float(period_x), cell_use, ncx, ncy, cid, start, order)
+    counts = np.empty(n, np.int64)
+    threads.run([(_scan_counts, (i0, i1) + grid + (counts,)) for i0, i1 in shares])
     offset = np.zeros(n + 1, np.int64)
     np.cumsum(counts, out=offset[1:])
     m = int(offset[-1])
     pi = np.empty(m, np.int32)
     pj = np.empty(m, np.int32)
-    _scan_fill(x, d, float(skin), period_x, cell_use, ncx, ncy, cid, start, order, offset, pi, pj)
+    threads.run([(_scan_fill, (i0, i1) + grid + (offset, pi, pj)) for i0, i1 in shares])
     return pi, pj
 
 

@@ -21,22 +21,23 @@ The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; to
 Unlinked pair: only compression ``kc h`` (h < 0) and the stick-slip friction of
 ``friction.stick_slip`` (static mu_s, kinetic mu_k, optional weakening; THEORY.md C2-C3).
 
-Threads (THEORY.md T-threads): the pair kernels run over the regions of ``pair_blocks`` in two
-colours (colour A in parallel, then colour B: the regions of one colour touch disjoint
-automata), the automaton kernels over fixed blocks of ``BLOCK`` automata; every sum has an order
-fixed by the pair list alone, so that results are bitwise independent of the thread count
-(``discrete.threads``: default count, set on import).
+Threads (THEORY.md T-threads): given a ``PairSchedule`` the pair kernels run over its regions
+in two colours (colour A on the threads of ``discrete.threads``, then colour B: the regions of
+one colour touch disjoint automata), the automaton kernels over fixed blocks of ``BLOCK``
+automata; every sum has an order fixed by the pair list alone, so that results are bitwise
+independent of the thread count. Without a schedule the pair kernels run serially in ascending
+pair order.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .friction import stick_slip
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
-from .threads import prange_only, use_default_threads
+from . import threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
@@ -51,7 +52,6 @@ responds elastically; THEORY.md T16)."""
 CRIT_NONE, CRIT_DISTANCE, CRIT_NORMAL, CRIT_INTENSITY, CRIT_DP = range(5)
 SQRT3 = math.sqrt(3.0)
 BLOCK = 2048
-use_default_threads()
 
 
 REGIONS = 16
@@ -89,6 +89,49 @@ def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
     return bounds, far, region_far, far_pairs
 
 
+class PairSchedule:
+    """The regions of ``pair_blocks`` and their share-out over threads: per colour, the regions
+    cut into contiguous groups of near-equal pair count, one group per thread (the grouping
+    changes with the thread count, the result does not)."""
+
+    def __init__(self, bounds: np.ndarray, far: np.ndarray, region_far: np.ndarray, far_pairs: np.ndarray):
+        self.bounds, self.far, self.region_far, self.far_pairs = bounds, far, region_far, far_pairs
+        self.nreg = len(bounds) - 1
+        self._groups: dict = {}
+
+    def groups(self, colour: int, parts: int) -> list[np.ndarray]:
+        """Region indices of ``colour`` (0: A, even; 1: B, odd) in at most ``parts`` contiguous groups."""
+        key = (colour, parts)
+        if key not in self._groups:
+            ids = np.arange(colour, self.nreg, 2, dtype=np.int64)
+            load = np.cumsum(self.bounds[ids + 1] - self.bounds[ids])
+            parts = max(1, min(parts, len(ids)))
+            cuts = np.searchsorted(load, load[-1] * np.arange(1, parts) / parts, side="right") if len(ids) else []
+            self._groups[key] = [g for g in np.split(ids, cuts) if len(g)]
+        return self._groups[key]
+
+
+def pair_schedule(pi: np.ndarray, pj: np.ndarray, n: int) -> PairSchedule:
+    """``PairSchedule`` of a pair list (sorted by ``pi``, ``pi < pj``) over ``n`` automata."""
+    return PairSchedule(*pair_blocks(pi, pj, n))
+
+
+def serial_schedule(npair: int) -> PairSchedule:
+    """One region holding all pairs, no far pairs: the serial kernels (ascending pair order)."""
+    return PairSchedule(np.array([0, npair], np.int64), np.zeros(1, np.int8), np.zeros(1, np.int64),
+                        np.zeros(0, np.int64))
+
+
+def _run_colours(schedule: PairSchedule, kernel, args: tuple) -> None:
+    """``kernel(regions, *args)`` for colour A's groups on the threads, then colour B's, then
+    the far pairs (region index ``nreg``) on the calling thread."""
+    nt = threads.get_threads()
+    for colour in (0, 1):
+        threads.run([(kernel, (g,) + args) for g in schedule.groups(colour, nt)])
+    if len(schedule.far_pairs):
+        kernel(np.array([schedule.nreg], np.int64), *args)
+
+
 @njit(cache=True)
 def _far_pairs(pi, pj, ub, bounds):
     nreg = bounds.shape[0] - 1
@@ -112,7 +155,7 @@ def _far_pairs(pi, pj, ub, bounds):
     return far, region_far, far_pairs
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period_rate, dt, pi, pj, linked,
                           r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
                           adh, sint, smean, theta, events, ledger, slip):
@@ -191,10 +234,54 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period
     return nev
 
 
-@njit(parallel=prange_only(), cache=True)
+@njit(nogil=True, cache=True)
+def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x, v, omg,
+                            period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig,
+                            qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip):
+    """``pair_kinematics_range`` over the listed regions in order (index ``nreg``: the far pairs,
+    ascending, events to ``far_events``); region r's event count to ``counts[r]``, its ledger
+    sums to ``rows[r]``."""
+    nreg = bounds.shape[0] - 1
+    for s in range(regions.shape[0]):
+        r = regions[s]
+        if r < nreg:
+            k0 = bounds[r]
+            counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x, v, omg, period_x,
+                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
+                                              sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
+                                              theta, events, rows[r], slip)
+        else:
+            nfar = 0
+            for t in range(far_pairs.shape[0]):
+                k = far_pairs[t]
+                nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x, v, omg, period_x, period_rate, dt,
+                                              pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
+                                              ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
+                                              rows[nreg], slip)
+            counts[nreg] = nfar
+
+
+@njit(nogil=True, cache=True)
+def gather_events(events, bounds, counts, far_events):
+    """Move the events of region r from ``events[bounds[r]:]`` into one ascending list (regions in
+    order, then the far pairs' events, then sorted if there were any); returns the count."""
+    nreg = bounds.shape[0] - 1
+    nev = 0
+    for r in range(nreg):
+        for s in range(counts[r]):
+            events[nev] = events[bounds[r] + s]
+            nev += 1
+    for s in range(counts[nreg]):
+        events[nev] = far_events[s]
+        nev += 1
+    if counts[nreg] > 0:
+        events[:nev] = np.sort(events[:nev])
+    return nev
+
+
 def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
                     hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
-                    events, ledger, slip, bounds, far, region_far, far_pairs):
+                    events, ledger, slip, schedule: PairSchedule | None = None) -> int:
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
 
     Switching uses the pair / automaton stresses of the previous step. Returns the number of
@@ -205,45 +292,25 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
     An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
     friction) and its slip state.
 
-    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair:
-    ``pair_kinematics_range``), colour A in parallel, then colour B, then the far pairs in order;
-    ledger sums per region, added in region order: bitwise independent of the thread count.
+    Threads (THEORY.md T-threads): with ``schedule`` its regions, colour A on the threads, then
+    colour B, then the far pairs in order; ledger sums per region, added in region order: bitwise
+    independent of the thread count. Without, one region (ascending pairs, calling thread).
     """
-    nblock = bounds.shape[0] - 1
-    counts = np.zeros(nblock, np.int64)
-    rows = np.zeros((nblock + 1, N_LEDGER))
-    for i in range(theta.shape[0]):
-        theta[i] = 0.0
-    for colour in range(2):
-        for c in prange((nblock + 1 - colour) // 2):
-            b = 2 * c + colour
-            k0 = bounds[b]
-            counts[b] = pair_kinematics_range(k0, bounds[b + 1], region_far[b] > 0, far, k0, x, v, omg, period_x,
-                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
-                                              sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
-                                              theta, events, rows[b], slip)
-    far_events = np.empty(far_pairs.shape[0], np.int64)
-    nfar = 0
-    for s in range(far_pairs.shape[0]):
-        k = far_pairs[s]
-        nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x, v, omg, period_x, period_rate, dt, pi,
-                                      pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h,
-                                      wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
-                                      rows[nblock], slip)
-    nev = 0
-    for b in range(nblock + 1):
-        if b < nblock:
-            for s in range(counts[b]):
-                events[nev] = events[bounds[b] + s]
-                nev += 1
-        ledger[L_BROKEN] += rows[b, L_BROKEN]
-        ledger[L_FRICTION] += rows[b, L_FRICTION]
-    for s in range(nfar):
-        events[nev] = far_events[s]
-        nev += 1
-    if nfar > 0:
-        events[:nev] = np.sort(events[:nev])
-    return nev
+    if schedule is None:
+        schedule = serial_schedule(len(pi))
+    nreg = schedule.nreg
+    counts = np.zeros(nreg + 1, np.int64)
+    rows = np.zeros((nreg + 1, N_LEDGER))
+    far_events = np.empty(len(schedule.far_pairs), np.int64)
+    theta[:] = 0.0
+    _run_colours(schedule, pair_kinematics_regions,
+                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, counts, rows, far_events,
+                  x, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, wi, ci, cj, kn, kt,
+                  kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip))
+    total = rows.sum(axis=0)
+    ledger[L_BROKEN] += total[L_BROKEN]
+    ledger[L_FRICTION] += total[L_FRICTION]
+    return int(gather_events(events, schedule.bounds, counts, far_events))
 
 
 @njit(cache=True)
@@ -363,10 +430,10 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
         vol[i] = min(max(vol[i], 0.0), A[i])
 
 
-@njit(parallel=prange_only(), cache=True)
-def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
-    """theta_i = sum over linked pairs of c_ik h_k, for the given (distinct) automata."""
-    for a in prange(automata.shape[0]):
+@njit(nogil=True, cache=True)
+def areal_strain_range(a0, a1, automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
+    """``areal_strain`` of ``automata[a0:a1]``."""
+    for a in range(a0, a1):
         i = automata[a]
         th = 0.0
         for s in range(adj_start[i], adj_start[i + 1]):
@@ -374,6 +441,14 @@ def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
             if linked[k] == 1:
                 th += ci[k] * h[k] if pi[k] == i else cj[k] * h[k]
         theta[i] = th
+
+
+def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta) -> None:
+    """theta_i = sum over linked pairs of c_ik h_k (ascending adjacency order), for the given
+    (distinct) automata; threads over contiguous shares of ``automata`` (each writes its own)."""
+    shares = threads.split(len(automata), min(threads.get_threads(), -(-len(automata) // BLOCK)))
+    threads.run([(areal_strain_range, (a0, a1, automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta))
+                 for a0, a1 in shares])
 
 
 @njit(cache=True)
@@ -385,12 +460,12 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
     return e
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
                       kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
                       theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
     """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
-    ``ledger`` is this block's row."""
+    ``ledger`` is this region's row (its elastic pair energy is added to the row's slot)."""
     e_pair = 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
@@ -499,55 +574,69 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
         f[j, 1] -= fy
         trq[i] += ai * ft + qi[k] * fdt
         trq[j] += aj * ft + qj[k] * fdt
-    if mode != 0:
-        ledger[L_ELASTIC_PAIR] = e_pair
+    ledger[L_ELASTIC_PAIR] += e_pair
 
 
-@njit(parallel=prange_only(), cache=True)
+@njit(nogil=True, cache=True)
+def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, v, omg, d, dt, pi, pj, linked, r0,
+                        S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
+                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, mus, vw,
+                        slip):
+    """``pair_forces_range`` over the listed regions in order (index ``nreg``: the far pairs,
+    ascending); region r's ledger sums to ``rows[r]``."""
+    nreg = bounds.shape[0] - 1
+    for s in range(regions.shape[0]):
+        r = regions[s]
+        if r < nreg:
+            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, v, omg, d, dt, pi, pj,
+                              linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
+                              tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
+                              smean, f, trq, tsum, rows[r], mus, vw, slip)
+        else:
+            for t in range(far_pairs.shape[0]):
+                k = far_pairs[t]
+                pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
+                                  kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
+                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum,
+                                  rows[nreg], mus, vw, slip)
+
+
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
                 theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip,
-                bounds, far, region_far, far_pairs):
+                schedule: PairSchedule | None = None) -> None:
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
-    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate.
-    Threads (THEORY.md T-threads): the regions of ``pair_blocks`` (per pair: ``pair_forces_range``),
-    colour A in parallel, then colour B (the regions of one colour add to disjoint automata), then
-    the far pairs in order; ledger sums per region, added in region order.
+    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate (the
+    elastic pair energy slot is set, modes 1-3).
+    Threads (THEORY.md T-threads): with ``schedule`` its regions (per pair: ``pair_forces_range``),
+    colour A on the threads, then colour B (the regions of one colour add to disjoint automata),
+    then the far pairs in order; ledger sums per region, added in region order. Without, one
+    region (ascending pairs, calling thread).
     """
-    nblock = bounds.shape[0] - 1
-    rows = np.zeros((nblock + 1, N_LEDGER))
-    for colour in range(2):
-        for c in prange((nblock + 1 - colour) // 2):
-            b = 2 * c + colour
-            pair_forces_range(bounds[b], bounds[b + 1], region_far[b] > 0, far, mode, v, omg, d, dt, pi, pj,
-                              linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
-                              tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
-                              smean, f, trq, tsum, rows[b], mus, vw, slip)
-    one = np.zeros(N_LEDGER)
-    for s in range(far_pairs.shape[0]):
-        k = far_pairs[s]
-        one[:] = 0.0
-        pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn,
-                          kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap,
-                          period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, one, mus, vw,
-                          slip)
-        for slot in (L_DAMP, L_FRICTION, L_PLASTIC, L_ELASTIC_PAIR):
-            rows[nblock, slot] += one[slot]
-    e_pair = 0.0
-    for b in range(nblock + 1):
-        ledger[L_DAMP] += rows[b, L_DAMP]
-        ledger[L_FRICTION] += rows[b, L_FRICTION]
-        ledger[L_PLASTIC] += rows[b, L_PLASTIC]
-        e_pair += rows[b, L_ELASTIC_PAIR]
+    if mode not in (0, 1, 2, 3):
+        raise ValueError(f"pair_forces: mode {mode!r} is not one of 0 (trial), 1 (return), 2 (forces + tsum), "
+                         f"3 (forces)")
+    if schedule is None:
+        schedule = serial_schedule(len(pi))
+    rows = np.zeros((schedule.nreg + 1, N_LEDGER))
+    _run_colours(schedule, pair_forces_regions,
+                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode), v, omg, d,
+                  float(dt), pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
+                  tau, qi, qj, nx, ny, h, wrap, float(period_rate), theta, lam_eff, vol, gmod, dmg, mret, smean, f,
+                  trq, tsum, mus, vw, slip))
+    total = rows.sum(axis=0)
+    ledger[L_DAMP] += total[L_DAMP]
+    ledger[L_FRICTION] += total[L_FRICTION]
+    ledger[L_PLASTIC] += total[L_PLASTIC]
     if mode != 0:
-        ledger[L_ELASTIC_PAIR] = e_pair
+        ledger[L_ELASTIC_PAIR] = total[L_ELASTIC_PAIR]
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret,
                              do_return, ledger):
     """``automaton_response`` of the automata i0 <= i < i1 (writes only their entries;
@@ -602,19 +691,27 @@ def automaton_response_range(i0, i1, tsum, finv, mat, props, A, dmg, epsp, stres
         smean[i] = sm
 
 
-@njit(parallel=prange_only(), cache=True)
+@njit(nogil=True, cache=True)
+def automaton_response_blocks(b0, b1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
+                              rows):
+    """``automaton_response_range`` of the blocks b0 <= b < b1 of ``BLOCK`` automata, block b's
+    ledger sums to ``rows[b]``."""
+    n = tsum.shape[0]
+    for b in range(b0, b1):
+        i0 = b * BLOCK
+        automaton_response_range(i0, min(i0 + BLOCK, n), tsum, finv, mat, props, A, dmg, epsp, stress, sint,
+                                 smean, mret, do_return, rows[b])
+
+
 def automaton_response(tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean, mret, do_return,
-                       ledger):
+                       ledger) -> None:
     """Automaton stress (fabric-corrected Love-Weber average, THEORY.md T10), stress intensity,
     mean stress; with ``do_return`` the plastic radial-return factor and degradation damage
-    (fig. 1.6 b-d). Threads: parallel over fixed blocks of automata, the degradation energy
-    summed per block, added in block order (THEORY.md T-threads)."""
-    n = tsum.shape[0]
-    nblock = (n + BLOCK - 1) // BLOCK
+    (fig. 1.6 b-d). Threads: contiguous shares of fixed blocks of automata, the degradation
+    energy summed per block, added in block order (THEORY.md T-threads)."""
+    nblock = -(-len(tsum) // BLOCK)
     rows = np.zeros((nblock, N_LEDGER))
-    for b in prange(nblock):
-        i0 = b * BLOCK
-        automaton_response_range(i0, min(i0 + BLOCK, n), tsum, finv, mat, props, A, dmg, epsp, stress,
-                                 sint, smean, mret, do_return, rows[b])
-    for b in range(nblock):
-        ledger[L_DEGRADATION] += rows[b, L_DEGRADATION]
+    threads.run([(automaton_response_blocks, (b0, b1, tsum, finv, mat, props, A, dmg, epsp, stress, sint, smean,
+                                              mret, bool(do_return), rows))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
+    ledger[L_DEGRADATION] += rows[:, L_DEGRADATION].sum()

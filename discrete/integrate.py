@@ -10,16 +10,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .forces import BLOCK, L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING, N_LEDGER
-from .threads import prange_only
+from . import threads
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
 FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def first_nonfinite_range(i0, i1, f, fext, trq, v, omg, m, J, dt):
     """``first_nonfinite`` over the automata i0 <= i < i1."""
     for i in range(np.uint64(i0), np.uint64(i1)):
@@ -31,22 +31,26 @@ def first_nonfinite_range(i0, i1, f, fext, trq, v, omg, m, J, dt):
     return -1
 
 
-@njit(parallel=prange_only(), cache=True)
-def first_nonfinite(f, fext, trq, v, omg, m, J, dt):
+@njit(nogil=True, cache=True)
+def first_nonfinite_blocks(b0, b1, f, fext, trq, v, omg, m, J, dt, first):
+    """``first_nonfinite_range`` of the blocks b0 <= b < b1 of ``BLOCK`` automata to ``first[b]``."""
+    n = f.shape[0]
+    for b in range(b0, b1):
+        first[b] = first_nonfinite_range(b * BLOCK, min(b * BLOCK + BLOCK, n), f, fext, trq, v, omg, m, J, dt)
+
+
+def first_nonfinite(f, fext, trq, v, omg, m, J, dt) -> int:
     """Index of the first automaton whose force or next velocity is not finite, else -1
     (threads: per fixed block, the first block with one wins)."""
-    n = f.shape[0]
-    nblock = (n + BLOCK - 1) // BLOCK
+    nblock = -(-len(f) // BLOCK)
     first = np.empty(nblock, np.int64)
-    for b in prange(nblock):
-        first[b] = first_nonfinite_range(b * BLOCK, min(b * BLOCK + BLOCK, n), f, fext, trq, v, omg, m, J, dt)
-    for b in range(nblock):
-        if first[b] >= 0:
-            return first[b]
-    return -1
+    threads.run([(first_nonfinite_blocks, (b0, b1, f, fext, trq, v, omg, m, J, float(dt), first))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
+    bad = np.flatnonzero(first >= 0)
+    return int(first[bad[0]]) if len(bad) else -1
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
     """``leapfrog`` of the automata i0 <= i < i1 (writes only their entries; ``ke`` and
     ``ledger`` are this block's rows)."""
@@ -97,38 +101,41 @@ def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, 
     ledger[L_MASSDAMP] += dmass
 
 
-@njit(parallel=prange_only(), cache=True)
-def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
+@njit(nogil=True, cache=True)
+def leapfrog_blocks(b0, b1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, kes, rows):
+    """``leapfrog_range`` of the blocks b0 <= b < b1 of ``BLOCK`` automata, block b's energies
+    to ``kes[b]`` and ``rows[b]``."""
+    n = x.shape[0]
+    for b in range(b0, b1):
+        i0 = b * BLOCK
+        leapfrog_range(i0, min(i0 + BLOCK, n), dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha,
+                       kes[b], rows[b])
+
+
+def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger) -> None:
     """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
     work of their reaction goes to the external-work slot, as does that of ``fext``: the work
     F^n (v^{n-1/2} + v^{n+1/2}) dt / 2, whose second half belongs after t_n and is kept in the
     pending slot (the balance at t_n, with the leapfrog kinetic energy, excludes it).
     Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal).
-    Threads: parallel over fixed blocks of automata, the energies summed per block and added
-    in block order (THEORY.md T-threads)."""
-    n = x.shape[0]
-    nblock = (n + BLOCK - 1) // BLOCK
+    Threads: contiguous shares of fixed blocks of automata, the energies summed per block and
+    added in block order (THEORY.md T-threads)."""
+    nblock = -(-len(x) // BLOCK)
     kes = np.zeros((nblock, 2))
     rows = np.zeros((nblock, N_LEDGER))
-    for b in prange(nblock):
-        i0 = b * BLOCK
-        leapfrog_range(i0, min(i0 + BLOCK, n), dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
-                       alpha, kes[b], rows[b])
-    k_t = 0.0
-    k_r = 0.0
-    work_new = 0.0
-    for b in range(nblock):
-        k_t += kes[b, 0]
-        k_r += kes[b, 1]
-        ledger[L_WORK] += rows[b, L_WORK]
-        work_new += rows[b, L_WORK_PENDING]
-        ledger[L_MASSDAMP] += rows[b, L_MASSDAMP]
-    ke[0] = k_t
-    ke[1] = k_r
-    ledger[L_WORK_PENDING] = work_new
+    threads.run([(leapfrog_blocks, (b0, b1, float(dt), x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
+                                    float(alpha), kes, rows))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
+    k = kes.sum(axis=0)
+    total = rows.sum(axis=0)
+    ke[0] = k[0]
+    ke[1] = k[1]
+    ledger[L_WORK] += total[L_WORK]
+    ledger[L_MASSDAMP] += total[L_MASSDAMP]
+    ledger[L_WORK_PENDING] = total[L_WORK_PENDING]
 
 
-@njit(cache=True)
+@njit(nogil=True, cache=True)
 def wall_forces_range(i0, i1, walls, x, v, d, f, dt, ledger):
     """``wall_forces`` on the automata i0 <= i < i1 (``ledger`` is this block's row)."""
     e = 0.0
@@ -146,23 +153,29 @@ def wall_forces_range(i0, i1, walls, x, v, d, f, dt, ledger):
     return e
 
 
-@njit(parallel=prange_only(), cache=True)
-def wall_forces(walls, x, v, d, f, dt, ledger):
+@njit(nogil=True, cache=True)
+def wall_forces_blocks(b0, b1, walls, x, v, d, f, dt, part, rows):
+    """``wall_forces_range`` of the blocks b0 <= b < b1 of ``BLOCK`` automata, block b's
+    energy to ``part[b]``, its damping to ``rows[b]``."""
+    n = x.shape[0]
+    for b in range(b0, b1):
+        part[b] = wall_forces_range(b * BLOCK, min(b * BLOCK + BLOCK, n), walls, x, v, d, f, dt, rows[b])
+
+
+def wall_forces(walls, x, v, d, f, dt, ledger) -> float:
     """Elastic / viscoelastic half-plane walls: row (px, py, nx, ny, k, c); an automaton whose
     disc crosses the wall line gets ``(k g - c v.n) n`` with g the penetration depth.
-    Returns the elastic wall energy ``sum k g^2 / 2``. Threads: parallel over fixed blocks of
-    automata (each adds its walls in wall order), energies per block, blocks in order."""
-    n = x.shape[0]
-    nblock = (n + BLOCK - 1) // BLOCK
+    Returns the elastic wall energy ``sum k g^2 / 2``. Threads: contiguous shares of fixed
+    blocks of automata (each adds its walls in wall order), energies per block, blocks in order."""
+    if len(walls) == 0:
+        return 0.0
+    nblock = -(-len(x) // BLOCK)
     part = np.zeros(nblock)
     rows = np.zeros((nblock, N_LEDGER))
-    for b in prange(nblock):
-        part[b] = wall_forces_range(b * BLOCK, min(b * BLOCK + BLOCK, n), walls, x, v, d, f, dt, rows[b])
-    e = 0.0
-    for b in range(nblock):
-        e += part[b]
-        ledger[L_DAMP] += rows[b, L_DAMP]
-    return e
+    threads.run([(wall_forces_blocks, (b0, b1, walls, x, v, d, f, float(dt), part, rows))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
+    ledger[L_DAMP] += rows[:, L_DAMP].sum()
+    return float(part.sum())
 
 
 @njit(cache=True)

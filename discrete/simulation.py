@@ -157,9 +157,9 @@ class Simulation:
                            a.theta)
 
     def _pair_blocks(self):
-        """Two-colour block partition of the current pair list for the threaded pair kernels
-        (``forces.pair_blocks``, THEORY.md T-threads)."""
-        self._blocks = K.pair_blocks(self.pairs.pi, self.pairs.pj, len(self.aut))
+        """Two-colour region schedule of the current pair list for the threaded pair kernels
+        (``forces.pair_schedule``, THEORY.md T-threads)."""
+        self._schedule = K.pair_schedule(self.pairs.pi, self.pairs.pj, len(self.aut))
         self._blocks_for = self.pairs
 
     def _geometry(self):
@@ -364,7 +364,8 @@ class Simulation:
         nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
                                 p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
-                                a.mean_stress, a.theta, self._events, self.ledger, p.slip, *self._blocks)
+                                a.mean_stress, a.theta, self._events, self.ledger, p.slip,
+                                schedule=self._schedule)
         if nev:
             ev = self._events[:nev]
             p.ever_linked[ev[p.linked[ev] == 1]] = 1
@@ -386,15 +387,15 @@ class Simulation:
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
                 a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger, p.mus, p.vw,
-                p.slip, *self._blocks)
+                p.slip)
         if self.needs_return:
-            K.pair_forces(0, *args)
+            K.pair_forces(0, *args, schedule=self._schedule)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
-            K.pair_forces(1, *args)
+            K.pair_forces(1, *args, schedule=self._schedule)
         else:
-            K.pair_forces(2 if self.needs_stress else 3, *args)
+            K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -610,7 +611,7 @@ class Simulation:
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
                       a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      tsum, ledger, p.mus, p.vw, p.slip.copy(), *self._blocks)
+                      tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress

@@ -1,19 +1,23 @@
-"""Thread count of the MCA kernels (Numba ``prange``, THEORY.md T-threads).
+"""Thread pool of the MCA kernels (THEORY.md T-threads).
 
-Results do not depend on the thread count (fixed blocks, per-automaton gathers), so the count
-is a performance choice only. Default: ``NUMBA_NUM_THREADS`` when set; otherwise the cores this
-process may run on, divided by the MPI ranks on this node (``mpirun`` runs keep one core per
-rank and do not oversubscribe). ``numba.set_num_threads(n)`` changes it at any time. Threading
-layer: Numba's default (OpenMP here; with one thread its regions run inline, no overhead).
+The kernels are plain ``@njit(nogil=True)`` functions over a range of pairs or automata; a
+Python driver hands each thread one call per phase (a list of regions or a range of blocks) on
+a persistent ``ThreadPoolExecutor`` and runs the first share on the calling thread. No Numba
+``parallel=True``: no threading layer, and each big kernel is compiled once, serially.
+Results do not depend on the thread count (fixed regions and blocks, sums in their order), so
+the count is a performance choice only. Default: ``NUMBA_NUM_THREADS`` when set; otherwise the
+cores this process may run on, divided by the MPI ranks on this node (``mpirun`` runs keep one
+core per rank and do not oversubscribe). ``set_threads(n)`` changes it at any time.
 """
 from __future__ import annotations
 
 import os
-
-import numba
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Callable, Sequence
 
 LOCAL_RANK_VARIABLES = ("OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "MV2_COMM_WORLD_LOCAL_SIZE",
                         "PMI_LOCAL_SIZE")
+THREADS_VARIABLE = "NUMBA_NUM_THREADS"
 
 
 def local_ranks() -> int:
@@ -35,30 +39,63 @@ def available_cores() -> int:
 
 
 def default_threads() -> int:
-    """``NUMBA_NUM_THREADS`` if set, else min(affinity cores, node cores / local ranks), at
-    least 1 and at most Numba's thread pool."""
-    pool = int(numba.config.NUMBA_NUM_THREADS)
-    if os.environ.get("NUMBA_NUM_THREADS"):
-        return pool
+    """``NUMBA_NUM_THREADS`` if set (a positive integer), else min(affinity cores, node cores /
+    local ranks), at least 1."""
+    value = os.environ.get(THREADS_VARIABLE, "").strip()
+    if value:
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"{THREADS_VARIABLE}={value!r}: the MCA thread count must be a positive integer")
+        return int(value)
     per_rank = max(1, (os.cpu_count() or 1) // local_ranks())
-    return max(1, min(available_cores(), per_rank, pool))
+    return max(1, min(available_cores(), per_rank))
 
 
-def use_default_threads() -> int:
-    """Set Numba's thread count to ``default_threads()`` if below the pool (no thread pool is
-    started otherwise) and, unless set, ``OMP_WAIT_POLICY=PASSIVE`` for the OpenMP layer: idle
-    workers then block instead of spinning (on the shared 2-core machine, with more runnable
-    processes than cores, spinning workers made the 2-thread step slower than 1 thread;
-    effective only if libgomp is not loaded yet). Returns the count the kernels will use."""
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    n = default_threads()
-    if n < int(numba.config.NUMBA_NUM_THREADS):
-        numba.set_num_threads(n)
-    return n
+_threads = default_threads()
+_pool: ThreadPoolExecutor | None = None
 
 
-def prange_only() -> dict:
-    """Numba ``parallel`` options that parallelise the explicit ``prange`` loops only (no implicit
-    parallel regions for array expressions and allocations: every region is a barrier)."""
-    return dict(comprehension=False, reduction=False, inplace_binop=False, setitem=False, numpy=False,
-                stencil=False, fusion=False, prange=True)
+def set_threads(n: int) -> None:
+    """Thread count of the MCA kernels from now on (the pool is resized on next use)."""
+    global _threads, _pool
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"set_threads: the thread count must be a positive integer, got {n!r}")
+    if n != _threads and _pool is not None:
+        _pool.shutdown(wait=True)
+        _pool = None
+    _threads = n
+
+
+def get_threads() -> int:
+    """Thread count of the MCA kernels."""
+    return _threads
+
+
+def run(calls: Sequence[tuple[Callable, tuple]]) -> list[Any]:
+    """Run ``f(*args)`` for every ``(f, args)`` of ``calls`` concurrently (the first on the calling
+    thread, the others on the pool, at most ``get_threads()`` at once) and return the results in
+    order. The callables must release the GIL (``nogil`` kernels) and touch disjoint data."""
+    global _pool
+    if len(calls) == 0:
+        return []
+    if len(calls) == 1:
+        f, args = calls[0]
+        return [f(*args)]
+    if len(calls) > _threads:
+        raise ValueError(f"threads.run: {len(calls)} calls for {_threads} threads (split the work into at most "
+                         f"get_threads() shares)")
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=max(1, _threads - 1), thread_name_prefix="mca")
+    futures = [_pool.submit(f, *args) for f, args in calls[1:]]
+    try:
+        f, args = calls[0]
+        first = f(*args)
+    finally:
+        rest = [fu.result() for fu in futures]
+    return [first] + rest
+
+
+def split(count: int, parts: int) -> list[tuple[int, int]]:
+    """``count`` items cut into at most ``parts`` contiguous, non-empty ranges of near-equal size."""
+    parts = max(1, min(parts, count))
+    edges = [count * p // parts for p in range(parts + 1)]
+    return [(edges[p], edges[p + 1]) for p in range(parts) if edges[p + 1] > edges[p]]

@@ -12,7 +12,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numba
 import numpy as np
 import pytest
 
@@ -24,7 +23,6 @@ from discrete.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 300
-needs_two = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="Numba's pool has one thread")
 
 
 def threaded_problem(kind: str = "elastic") -> Simulation:
@@ -112,17 +110,16 @@ def test_pair_blocks_regions_of_one_colour_touch_disjoint_automata():
         pair_blocks(pi[::-1].copy(), pj[::-1].copy(), n)
 
 
-@needs_two
 @pytest.mark.parametrize("kind", ["elastic", "plastic", "renumbered"])
 def test_one_and_two_threads_bitwise_in_process(kind):
-    before = numba.get_num_threads()
+    before = threads.get_threads()
     try:
-        numba.set_num_threads(1)
+        threads.set_threads(1)
         one, feat1 = run_state(kind)
-        numba.set_num_threads(2)
+        threads.set_threads(2)
         two, feat2 = run_state(kind)
     finally:
-        numba.set_num_threads(before)
+        threads.set_threads(before)
     assert feat1 == feat2
     # the run exercises what threads could break: several blocks, switches, contacts
     assert feat1["regions"] >= 8 and feat1["rebuilds"] >= 1
@@ -136,16 +133,16 @@ def test_one_and_two_threads_bitwise_in_process(kind):
 
 
 CHILD = """
-import json, sys, numba, numpy as np
+import json, sys, numpy as np
 sys.path.insert(0, {tests!r})
 from test_threads import run_state
+from discrete import threads
 state, feat = run_state("elastic")
 np.savez({out!r}, **state)
-print(json.dumps({{"threads": numba.get_num_threads(), "layer": numba.threading_layer(), **feat}}))
+print(json.dumps({{"threads": threads.get_threads(), **feat}}))
 """
 
 
-@needs_two
 def test_one_and_two_threads_bitwise_in_subprocesses(tmp_path):
     results = {}
     for n in (1, 2):
@@ -168,16 +165,20 @@ def test_default_threads_divides_the_node_among_local_ranks(monkeypatch):
     for name in threads.LOCAL_RANK_VARIABLES:
         monkeypatch.delenv(name, raising=False)
     cores = os.cpu_count()
-    pool = numba.config.NUMBA_NUM_THREADS
     assert threads.local_ranks() == 1
-    assert threads.default_threads() == max(1, min(threads.available_cores(), cores, pool))
+    assert threads.default_threads() == max(1, min(threads.available_cores(), cores))
     monkeypatch.setenv("OMPI_COMM_WORLD_LOCAL_SIZE", str(2 * cores))
     assert threads.local_ranks() == 2 * cores
     assert threads.default_threads() == 1
     monkeypatch.setenv("OMPI_COMM_WORLD_LOCAL_SIZE", "2")
-    assert threads.default_threads() == max(1, min(threads.available_cores(), cores // 2, pool))
-    monkeypatch.setenv("NUMBA_NUM_THREADS", str(pool))
-    assert threads.default_threads() == pool
+    assert threads.default_threads() == max(1, min(threads.available_cores(), cores // 2))
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "3")
+    assert threads.default_threads() == 3
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "0")
+    with pytest.raises(ValueError, match="positive integer"):
+        threads.default_threads()
+    with pytest.raises(ValueError, match="positive integer"):
+        threads.set_threads(0)
 
 
 def _mpirun(n: int, code: str, extra_env: dict) -> subprocess.CompletedProcess:
@@ -190,14 +191,13 @@ def _mpirun(n: int, code: str, extra_env: dict) -> subprocess.CompletedProcess:
 
 @pytest.mark.skipif(os.system("command -v mpirun > /dev/null") != 0, reason="no mpirun")
 def test_mpirun_ranks_do_not_oversubscribe_and_env_overrides():
-    code = "import numba, discrete.simulation; print('threads', numba.get_num_threads())"
+    code = "import discrete.simulation; from discrete import threads; print('threads', threads.get_threads())"
     proc = _mpirun(2, code, {})
     assert proc.returncode == 0, proc.stderr[-3000:]
     counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
     assert len(counts) == 2
     assert all(1 <= c <= max(1, os.cpu_count() // 2) for c in counts)
-    if numba.config.NUMBA_NUM_THREADS >= 2:
-        proc = _mpirun(2, code, {"NUMBA_NUM_THREADS": "2"})
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
-        assert counts == [2, 2]
+    proc = _mpirun(2, code, {"NUMBA_NUM_THREADS": "2"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
+    assert counts == [2, 2]
