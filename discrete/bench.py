@@ -17,6 +17,7 @@ import numba
 import numpy as np
 
 from . import packing as P
+from . import threads as mca_threads
 from .materials import Material
 from .simulation import Simulation
 
@@ -49,16 +50,21 @@ def _timed_steps(sim: Simulation, steps: int) -> tuple[float, float, int]:
     return time.perf_counter() - t0, time.process_time() - c0, pair_count
 
 
-@numba.njit(parallel=True, cache=True)
-def _control_work(n: int) -> float:
-    """Compute-bound, perfectly parallel control loop (no memory traffic, no reductions across
-    threads): its speed-up is what the machine offers the threads at the time of the test."""
-    part = np.zeros(64)
-    for b in numba.prange(64):
+@numba.njit(nogil=True, cache=True)
+def _control_chunks(b0: int, b1: int, n: int, part: np.ndarray) -> None:
+    for b in range(b0, b1):
         acc = 0.0
         for i in range(n):
             acc += math.sin(1e-3 * i + b)
         part[b] = acc
+
+
+def _control_work(n: int) -> float:
+    """Compute-bound, perfectly parallel control loop on the MCA threads (64 chunks shared out
+    like the kernels' blocks; no memory traffic, no reductions across threads): its speed-up is
+    what the machine offers the threads at the time of the test."""
+    part = np.zeros(64)
+    mca_threads.run([(_control_chunks, (b0, b1, n, part)) for b0, b1 in mca_threads.split(64, mca_threads.get_threads())])
     return float(part.sum())
 
 
@@ -66,26 +72,30 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     """Step time of ``sim`` at each thread count: ``repeats`` rounds, each timing ``steps`` steps
     at every count in turn (interleaved, so that a noisy machine affects all counts alike);
     median and range of the step time, pair updates/s at the median, speed-up
-    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; also the
-    process CPU time per step (all threads: on a machine shared with other jobs the wall-time
-    speed-up is bounded by the cores the threads actually get, ``load_average`` at the start).
-    Each round also times ``_control_work`` at every count: ``control_speedup_*`` is the
-    speed-up the machine offered then, ``speedup_*_over_control`` the kernels' share of it.
-    Counts above Numba's pool (``NUMBA_NUM_THREADS``) are left out. Restores the thread count."""
-    pool = int(numba.config.NUMBA_NUM_THREADS)
-    counts = [n for n in threads if 1 <= n <= pool]
-    before = numba.get_num_threads()
+    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; the median
+    time per step of each part of the step (``Simulation.timing``: what scales and what does
+    not); also the process CPU time per step (all threads: on a machine shared with other jobs
+    the wall-time speed-up is bounded by the cores the threads actually get, ``load_average``
+    at the start). Each round also times ``_control_work`` at every count:
+    ``control_speedup_*`` is the speed-up the machine offered then,
+    ``speedup_*_over_control`` the kernels' share of it. Restores the thread count."""
+    counts = [n for n in threads if n >= 1]
+    before = mca_threads.get_threads()
     step_s: dict = {n: [] for n in counts}
     cpu_s: dict = {n: [] for n in counts}
     rate: dict = {n: [] for n in counts}
     control: dict = {n: [] for n in counts}
+    split: dict = {n: [] for n in counts}
     _control_work(10)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     try:
         for _ in range(repeats):
             for n in counts:
-                numba.set_num_threads(n)
+                mca_threads.set_threads(n)
+                for key in sim.timing:
+                    sim.timing[key] = 0.0
                 wall, cpu, pairs = _timed_steps(sim, steps)
+                split[n].append({k: v / steps for k, v in sim.timing.items()})
                 step_s[n].append(wall / steps)
                 cpu_s[n].append(cpu / steps)
                 t0 = time.perf_counter()
@@ -93,14 +103,17 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
                 control[n].append(time.perf_counter() - t0)
                 rate[n].append(pairs / wall / 1e6)
     finally:
-        numba.set_num_threads(before)
+        mca_threads.set_threads(before)
     out = {"threads": counts, "repeats": repeats, "steps_per_repeat": steps, "n_automata": len(sim.aut),
-           "n_pairs": len(sim.pairs), "threading_layer": numba.threading_layer(), "numba_pool": pool,
+           "n_pairs": len(sim.pairs), "scheme": "nogil kernels on a ThreadPoolExecutor (THEORY.md T-threads)",
            "step_s_median": {str(n): statistics.median(step_s[n]) for n in counts},
            "step_s_range": {str(n): [min(step_s[n]), max(step_s[n])] for n in counts},
            "step_s_all": {str(n): step_s[n] for n in counts},
+           "split_s_median": {str(n): {k: statistics.median([r[k] for r in split[n]]) for k in split[n][0]}
+                              for n in counts},
            "cpu_s_per_step_median": {str(n): statistics.median(cpu_s[n]) for n in counts},
            "mpair_updates_per_s_median": {str(n): statistics.median(rate[n]) for n in counts},
+           "control_s_median": {str(n): statistics.median(control[n]) for n in counts},
            "load_average": load, "cores": os.cpu_count(),
            "target_speedup_2_threads": 1.8}
     base = 1 if 1 in counts else None
@@ -120,13 +133,12 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
 def run(quick: bool = False, threads: int = 1) -> dict:
     """The ``mca_*`` figures at ``threads`` threads (1: single core, the default) and
     ``thread_scaling`` (1 and 2 threads, 3 interleaved repetitions) on the same model."""
-    pool = int(numba.config.NUMBA_NUM_THREADS)
-    if not 1 <= threads <= pool:
-        raise ValueError(f"threads = {threads!r} must be in 1..{pool} (Numba's pool, NUMBA_NUM_THREADS)")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads = {threads!r} must be a positive integer")
     n_target = 20_000 if quick else 200_000
     steps = 20 if quick else 100
-    before = numba.get_num_threads()
-    numba.set_num_threads(threads)
+    before = mca_threads.get_threads()
+    mca_threads.set_threads(threads)
     t0 = time.perf_counter()
     sim = build_problem(n_target)
     sim.run(3)
@@ -161,6 +173,6 @@ def run(quick: bool = False, threads: int = 1) -> dict:
         "mca_dt_s": sim.dt,
         "mca_threads": threads,
     }
-    numba.set_num_threads(before)
+    mca_threads.set_threads(before)
     out["thread_scaling"] = thread_scaling(sim, steps=10 if quick else 20)
     return out
