@@ -56,6 +56,9 @@ BLOCK = 2048
 
 REGIONS = 16
 FAR_SHARE_QUANTILE = 0.99
+MIN_PAIRS_PER_THREAD = 4096
+"""Pair kernels use at most one thread per this many pairs (below it the pool's dispatch costs
+more than it saves; the result is the same for any count)."""
 
 
 def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
@@ -98,6 +101,9 @@ class PairSchedule:
         self.bounds, self.far, self.region_far, self.far_pairs = bounds, far, region_far, far_pairs
         self.nreg = len(bounds) - 1
         self._groups: dict = {}
+        tail = [self.nreg] if len(far_pairs) else []
+        self.serial_order = np.array(list(range(0, self.nreg, 2)) + list(range(1, self.nreg, 2)) + tail, np.int64)
+        """All regions in the order of one thread: colour A, colour B, the far pairs."""
 
     def groups(self, colour: int, parts: int) -> list[np.ndarray]:
         """Region indices of ``colour`` (0: A, even; 1: B, odd) in at most ``parts`` contiguous groups."""
@@ -124,8 +130,12 @@ def serial_schedule(npair: int) -> PairSchedule:
 
 def _run_colours(schedule: PairSchedule, kernel, args: tuple) -> None:
     """``kernel(regions, *args)`` for colour A's groups on the threads, then colour B's, then
-    the far pairs (region index ``nreg``) on the calling thread."""
-    nt = threads.get_threads()
+    the far pairs (region index ``nreg``) on the calling thread; one thread (or fewer than
+    2 ``MIN_PAIRS_PER_THREAD`` pairs): a single call in the same region order."""
+    nt = min(threads.get_threads(), int(schedule.bounds[-1]) // MIN_PAIRS_PER_THREAD)
+    if nt <= 1:
+        kernel(schedule.serial_order, *args)
+        return
     for colour in (0, 1):
         threads.run([(kernel, (g,) + args) for g in schedule.groups(colour, nt)])
     if len(schedule.far_pairs):

@@ -17,7 +17,7 @@ import pytest
 
 from discrete import packing as P
 from discrete import threads
-from discrete.forces import pair_blocks
+from discrete.forces import MIN_PAIRS_PER_THREAD, BLOCK, pair_blocks, pair_schedule
 from discrete.materials import Material
 from discrete.simulation import Simulation
 
@@ -70,6 +70,9 @@ def run_state(kind: str, steps: int = STEPS) -> tuple[dict, dict]:
                 "plastic": float(sim.aut.plastic_strain.max()), "rebuilds": sim.rebuilds,
                 "pairs": len(p), "regions": len(pair_blocks(p.pi, p.pj, len(sim.aut))[0]) - 1,
                 "far": len(pair_blocks(p.pi, p.pj, len(sim.aut))[3]),
+                "pair_shares_2": len(pair_schedule(p.pi, p.pj, len(sim.aut)).groups(0, 2))
+                if len(p) >= 2 * MIN_PAIRS_PER_THREAD else 1,
+                "automaton_blocks": -(-len(sim.aut) // BLOCK),
                 "friction": sim.energy()["dissipated"]["friction"]}
     return {k: np.array(v, copy=True) for k, v in final_state(sim).items()}, features
 
@@ -111,18 +114,30 @@ def test_pair_blocks_regions_of_one_colour_touch_disjoint_automata():
 
 
 @pytest.mark.parametrize("kind", ["elastic", "plastic", "renumbered"])
-def test_one_and_two_threads_bitwise_in_process(kind):
+def test_one_and_two_threads_bitwise_in_process(kind, monkeypatch):
     before = threads.get_threads()
+    shares = []
+    run = threads.run
+
+    def counted(calls):
+        shares.append(len(calls))
+        return run(calls)
+
+    monkeypatch.setattr(threads, "run", counted)
     try:
         threads.set_threads(1)
         one, feat1 = run_state(kind)
+        assert max(shares) == 1
+        shares.clear()
         threads.set_threads(2)
         two, feat2 = run_state(kind)
+        assert shares.count(2) >= 2 * STEPS, "the 2-thread run did not share the kernels out"
     finally:
         threads.set_threads(before)
     assert feat1 == feat2
     # the run exercises what threads could break: several blocks, switches, contacts
     assert feat1["regions"] >= 8 and feat1["rebuilds"] >= 1
+    assert feat1["pair_shares_2"] == 2 and feat1["automaton_blocks"] >= 2
     assert feat1["broken"] > 0 and feat1["contacts"] > 0 and feat1["friction"] > 0.0
     if kind == "plastic":
         assert feat1["plastic"] > 0.0
