@@ -159,11 +159,10 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
     return pi, pj
 
 
-@njit(cache=True)
-def max_displacement(x, x_ref, period_x):
-    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x)."""
+@njit(nogil=True, cache=True)
+def _max_displacement2(i0, i1, x, x_ref, period_x):
     best = 0.0
-    for i in range(x.shape[0]):
+    for i in range(i0, i1):
         dx = x[i, 0] - x_ref[i, 0]
         if period_x > 0.0:
             dx -= period_x * np.floor(dx / period_x + 0.5)
@@ -171,4 +170,12 @@ def max_displacement(x, x_ref, period_x):
         r2 = dx * dx + dy * dy
         if r2 > best:
             best = r2
-    return np.sqrt(best)
+    return best
+
+
+def max_displacement(x, x_ref, period_x) -> float:
+    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x); threads
+    over contiguous shares of the automata (a maximum: exact in any order)."""
+    shares = threads.split(len(x), min(threads.get_threads(), len(x) // 16384))
+    best = threads.run([(_max_displacement2, (i0, i1, x, x_ref, float(period_x))) for i0, i1 in shares])
+    return float(np.sqrt(max(best))) if best else 0.0
