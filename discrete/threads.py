@@ -54,6 +54,16 @@ _threads = default_threads()
 _pool: ThreadPoolExecutor | None = None
 
 
+def _forget_pool_in_child() -> None:
+    """A forked child has none of the parent's worker threads: it starts its own pool."""
+    global _pool
+    _pool = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool_in_child)
+
+
 def set_threads(n: int) -> None:
     """Thread count of the MCA kernels from now on (the pool is resized on next use)."""
     global _threads, _pool

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -216,3 +217,24 @@ def test_mpirun_ranks_do_not_oversubscribe_and_env_overrides():
     assert proc.returncode == 0, proc.stderr[-3000:]
     counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
     assert counts == [2, 2]
+
+
+def test_run_returns_in_order_propagates_errors_and_survives_fork():
+    before = threads.get_threads()
+    try:
+        threads.set_threads(2)
+        assert threads.run([(lambda a: a + 1, (1,)), (lambda a: a * 10, (3,))]) == [2, 30]
+        with pytest.raises(ZeroDivisionError):
+            threads.run([(lambda: 1, ()), (lambda: 1 / 0, ())])
+        with pytest.raises(ValueError, match="at most"):
+            threads.run([(abs, (1,))] * 3)
+        assert threads.split(10, 3) == [(0, 3), (3, 6), (6, 10)] and threads.split(2, 5) == [(0, 1), (1, 2)]
+        pid = os.fork()
+        if pid == 0:
+            signal.alarm(30)
+            ok = threads.run([(abs, (-1,)), (abs, (-2,))]) == [1, 2]
+            os._exit(0 if ok else 1)
+        _, status = os.waitpid(pid, 0)
+        assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+    finally:
+        threads.set_threads(before)
