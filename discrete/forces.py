@@ -64,7 +64,7 @@ more than it saves; the result is the same for any count)."""
 def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
     """Two-colour partition of a pair list sorted by ``pi`` with ``pi < pj`` for the threaded pair
     kernels (THEORY.md T-threads). The automata are cut into consecutive regions, alternately
-    wide (colour A, about n / REGIONS automata, at least 4 W) and narrow separators (colour B,
+    wide (colour A, REGIONS of equal width, at least 4 W) and narrow separators (colour B,
     W automata, W - 1 the index reach ``pj - pi`` that 99 % of the pairs stay within, so that at
     most 1 % are far); region r holds the pairs whose ``pi`` lies in it. A pair is *far* when
     its ``pj`` reaches region r + 2: then the regions of one colour touch disjoint automata, and
@@ -78,7 +78,7 @@ def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
     reach = pj.astype(np.int64) - pi
     q = int(FAR_SHARE_QUANTILE * (len(reach) - 1))
     w = int(np.partition(reach, q)[q]) + 1 if len(reach) else 1
-    wide = max(4 * w, -(-n // REGIONS), 1)
+    wide = max(4 * w, -(-(n - (REGIONS - 1) * w) // REGIONS), 1)
     starts = []
     u = 0
     while u < n:
@@ -112,7 +112,13 @@ class PairSchedule:
             ids = np.arange(colour, self.nreg, 2, dtype=np.int64)
             load = np.cumsum(self.bounds[ids + 1] - self.bounds[ids])
             parts = max(1, min(parts, len(ids)))
-            cuts = np.searchsorted(load, load[-1] * np.arange(1, parts) / parts, side="right") if len(ids) else []
+            cuts = []
+            if len(ids):
+                target = load[-1] * np.arange(1, parts) / parts
+                right = np.clip(np.searchsorted(load, target), 0, len(ids) - 1)
+                left = np.maximum(right - 1, 0)
+                nearest = np.where(np.abs(load[left] - target) <= np.abs(load[right] - target), left, right)
+                cuts = np.unique(nearest + 1)
             self._groups[key] = [g for g in np.split(ids, cuts) if len(g)]
         return self._groups[key]
 

@@ -238,3 +238,22 @@ def test_run_returns_in_order_propagates_errors_and_survives_fork():
         assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
     finally:
         threads.set_threads(before)
+
+
+def test_schedule_groups_cover_each_colour_in_order_and_balance_the_pairs():
+    rng = np.random.default_rng(5)
+    n = 20_000
+    pi = np.sort(rng.integers(0, n - 60, 60_000))
+    pj = pi + 1 + rng.integers(0, 50, len(pi))
+    sch = pair_schedule(pi.astype(np.int32), pj.astype(np.int32), n)
+    load = np.diff(sch.bounds)
+    for colour in (0, 1):
+        ids = np.arange(colour, sch.nreg, 2)
+        for parts in (1, 2, 3, 4):
+            groups = sch.groups(colour, parts)
+            assert 1 <= len(groups) <= parts
+            assert np.array_equal(np.concatenate(groups), ids)
+            share = [int(load[g].sum()) for g in groups]
+            assert max(share) - load[ids].sum() / len(groups) <= load[ids].max()
+    wide = load[0::2]
+    assert wide[:-1].max() - wide[:-1].min() <= 0.05 * wide.mean()
