@@ -18,7 +18,7 @@ import pytest
 
 from discrete import packing as P
 from discrete import threads
-from discrete.forces import MIN_PAIRS_PER_THREAD, BLOCK, pair_blocks, pair_schedule
+from discrete.forces import BLOCK, MIN_PAIRS_PER_THREAD, REGIONS, pair_blocks, pair_schedule
 from discrete.materials import Material
 from discrete.simulation import Simulation
 
@@ -255,5 +255,11 @@ def test_schedule_groups_cover_each_colour_in_order_and_balance_the_pairs():
             assert np.array_equal(np.concatenate(groups), ids)
             share = [int(load[g].sum()) for g in groups]
             assert max(share) - load[ids].sum() / len(groups) <= load[ids].max()
-    wide = load[0::2]
-    assert wide[:-1].max() - wide[:-1].min() <= 0.05 * wide.mean()
+    # the wide regions have equal widths in automata (the last one up to REGIONS fewer)
+    m = n - 40
+    pi = np.repeat(np.arange(m), 3).astype(np.int32)
+    pj = (pi + np.tile([1, 2, 40], m)).astype(np.int32)
+    bounds = pair_schedule(pi, pj, n).bounds
+    starts = np.append(pi[bounds[:-1]], n)
+    width = np.diff(starts)[0::2]
+    assert np.all(width[:-1] == width[0]) and 0 <= width[0] - width[-1] <= REGIONS
