@@ -72,7 +72,8 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     """Step time of ``sim`` at each thread count: ``repeats`` rounds, each timing ``steps`` steps
     at every count in turn (interleaved, so that a noisy machine affects all counts alike);
     median and range of the step time, pair updates/s at the median, speed-up
-    t(1 thread) / t(n threads) of the medians and the range of the per-round ratios; the median
+    t(1 thread) / t(n threads) of the medians, the range of the per-round ratios and the ratio of
+    the fastest rounds (the least disturbed on a shared machine); the median
     time per step of each part of the step (``Simulation.timing``: what scales and what does
     not); also the process CPU time per step (all threads: on a machine shared with other jobs
     the wall-time speed-up is bounded by the cores the threads actually get, ``load_average``
@@ -123,6 +124,7 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
         ratios = [a / b for a, b in zip(step_s[base], step_s[n])]
         out[f"speedup_{n}_threads_median"] = statistics.median(step_s[base]) / statistics.median(step_s[n])
         out[f"speedup_{n}_threads_range"] = [min(ratios), max(ratios)]
+        out[f"speedup_{n}_threads_of_minima"] = min(step_s[base]) / min(step_s[n])
         ctrl = [a / b for a, b in zip(control[base], control[n])]
         out[f"control_speedup_{n}_threads_median"] = statistics.median(ctrl)
         out[f"control_speedup_{n}_threads_range"] = [min(ctrl), max(ctrl)]
