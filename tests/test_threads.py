@@ -263,3 +263,33 @@ def test_schedule_groups_cover_each_colour_in_order_and_balance_the_pairs():
     starts = np.append(pi[bounds[:-1]], n)
     width = np.diff(starts)[0::2]
     assert np.all(width[:-1] == width[0]) and 0 <= width[0] - width[-1] <= REGIONS
+
+
+def test_scheduled_pair_forces_equal_the_serial_kernel_to_round_off():
+    """Every pair is processed exactly once by the region schedule (far pairs included): the
+    forces equal those of the serial kernel (no schedule, ascending pairs) to round-off."""
+    from discrete import forces as K
+    sim = threaded_problem("renumbered")
+    sim.run(20)
+    p, a = sim.pairs, sim.aut
+    sch = pair_schedule(p.pi, p.pj, len(a))
+    assert len(sch.far_pairs) > 0
+
+    def call(schedule):
+        f, trq, tsum, ledger = np.zeros_like(a.force), np.zeros_like(a.torque), np.zeros((len(a), 4)), np.zeros(K.N_LEDGER)
+        K.pair_forces(2, a.v, a.omg, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn, p.kt,
+                      p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(), p.sig.copy(),
+                      p.tau.copy(), p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, sim.period_rate, a.theta, a.lam_eff, a.vol,
+                      a.gmod, a.damage, a.return_factor, a.mean_stress, f, trq, tsum, ledger, p.mus, p.vw,
+                      p.slip.copy(), schedule=schedule)
+        return f, trq, tsum, ledger
+
+    before = threads.get_threads()
+    try:
+        threads.set_threads(2)
+        serial, scheduled = call(None), call(sch)
+    finally:
+        threads.set_threads(before)
+    for s, t in zip(serial, scheduled):
+        assert np.allclose(s, t, rtol=1e-12, atol=1e-12 * np.max(np.abs(s))), np.max(np.abs(s - t))
+    assert np.max(np.abs(serial[0])) > 0.0
