@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from . import threads
+
 
 @njit(cache=True)
 def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
@@ -50,42 +52,66 @@ def _cell_sort(x, period_x, cell, ncx, ncy, xmin, ymin):
     return cid, start, order
 
 
-@njit(cache=True)
-def _scan(x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, count_only):
-    n = x.shape[0]
-    m = 0
-    for i in range(n):
-        c = cid[i]
-        cx = c % ncx
-        cy = c // ncx
-        for oy in range(-1, 2):
-            ny = cy + oy
-            if ny < 0 or ny >= ncy:
-                continue
-            for ox in range(-1, 2):
-                nx = cx + ox
-                if period_x > 0.0:
-                    if ncx < 3 and ox != 0:
-                        continue
-                    nx = nx % ncx
-                elif nx < 0 or nx >= ncx:
+@njit(nogil=True, cache=True)
+def _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m, count_only):
+    """Partners j > i of automaton i closer than (d_i + d_j)/2 + skin, written from ``pi[m]``
+    on (unless ``count_only``); returns the end position."""
+    c = cid[i]
+    cx = c % ncx
+    cy = c // ncx
+    for oy in range(-1, 2):
+        ny = cy + oy
+        if ny < 0 or ny >= ncy:
+            continue
+        for ox in range(-1, 2):
+            nx = cx + ox
+            if period_x > 0.0:
+                if ncx < 3 and ox != 0:
                     continue
-                nc = ny * ncx + nx
-                for s in range(start[nc], start[nc + 1]):
-                    j = order[s]
-                    if j <= i:
-                        continue
-                    dx = x[j, 0] - x[i, 0]
-                    if period_x > 0.0:
-                        dx -= period_x * np.floor(dx / period_x + 0.5)
-                    dy = x[j, 1] - x[i, 1]
-                    cut = 0.5 * (d[i] + d[j]) + skin
-                    if dx * dx + dy * dy < cut * cut:
-                        if not count_only:
-                            pi[m] = i
-                            pj[m] = j
-                        m += 1
+                nx = nx % ncx
+            elif nx < 0 or nx >= ncx:
+                continue
+            nc = ny * ncx + nx
+            for s in range(start[nc], start[nc + 1]):
+                j = order[s]
+                if j <= i:
+                    continue
+                dx = x[j, 0] - x[i, 0]
+                if period_x > 0.0:
+                    dx -= period_x * np.floor(dx / period_x + 0.5)
+                dy = x[j, 1] - x[i, 1]
+                cut = 0.5 * (d[i] + d[j]) + skin
+                if dx * dx + dy * dy < cut * cut:
+                    if not count_only:
+                        pi[m] = i
+                        pj[m] = j
+                    m += 1
     return m
+
+
+@njit(nogil=True, cache=True)
+def _scan_counts(i0, i1, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, counts):
+    """Partner count of every automaton i0 <= i < i1 to ``counts[i]``."""
+    dummy = np.zeros(1, np.int32)
+    for i in range(i0, i1):
+        counts[i] = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, dummy, dummy, 0,
+                              True)
+
+
+@njit(nogil=True, cache=True)
+def _scan_fill(i0, i1, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, offset, pi, pj):
+    """Fill the partners of every automaton i0 <= i < i1 into ``offset[i]:offset[i + 1]``, sorted
+    by j (each automaton writes only its own segment: thread-count independent)."""
+    for i in range(i0, i1):
+        m0 = offset[i]
+        m1 = _scan_one(i, x, d, skin, period_x, cell, ncx, ncy, cid, start, order, pi, pj, m0, False)
+        for s in range(m0 + 1, m1):
+            v = pj[s]
+            t = s - 1
+            while t >= m0 and pj[t] > v:
+                pj[t + 1] = pj[t]
+                t -= 1
+            pj[t + 1] = v
 
 
 class ContactSearchError(RuntimeError):
@@ -93,7 +119,8 @@ class ContactSearchError(RuntimeError):
 
 
 def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float = 0.0):
-    """All pairs (i < j, int32 arrays sorted by i then j) closer than (d_i+d_j)/2 + skin."""
+    """All pairs (i < j, int32 arrays sorted by i then j) closer than (d_i+d_j)/2 + skin.
+    Threads: contiguous shares of the automata, each filling its automata's own segments."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     n = len(x)
     if n == 0:
@@ -119,21 +146,23 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
             f"particle or an unstable step)")
     xmin, ymin, cell_use = float(xmin), float(ymin), cell
     cid, start, order = _cell_sort(x, period_x, cell_use, ncx, ncy, xmin, ymin)
-    dummy = np.zeros(1, np.int32)
-    m = _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, dummy, dummy, True)
+    shares = threads.split(n, min(threads.get_threads(), -(-n // 2048)))
+    grid = (x, d, float(skin), float(period_x), cell_use, ncx, ncy, cid, start, order)
+    counts = np.empty(n, np.int64)
+    threads.run([(_scan_counts, (i0, i1) + grid + (counts,)) for i0, i1 in shares])
+    offset = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=offset[1:])
+    m = int(offset[-1])
     pi = np.empty(m, np.int32)
     pj = np.empty(m, np.int32)
-    _scan(x, d, skin, period_x, cell_use, ncx, ncy, cid, start, order, pi, pj, False)
-    key = pi.astype(np.int64) * n + pj
-    idx = np.argsort(key, kind="stable")
-    return pi[idx], pj[idx]
+    threads.run([(_scan_fill, (i0, i1) + grid + (offset, pi, pj)) for i0, i1 in shares])
+    return pi, pj
 
 
-@njit(cache=True)
-def max_displacement(x, x_ref, period_x):
-    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x)."""
+@njit(nogil=True, cache=True)
+def _max_displacement2(i0, i1, x, x_ref, period_x):
     best = 0.0
-    for i in range(x.shape[0]):
+    for i in range(i0, i1):
         dx = x[i, 0] - x_ref[i, 0]
         if period_x > 0.0:
             dx -= period_x * np.floor(dx / period_x + 0.5)
@@ -141,4 +170,12 @@ def max_displacement(x, x_ref, period_x):
         r2 = dx * dx + dy * dy
         if r2 > best:
             best = r2
-    return np.sqrt(best)
+    return best
+
+
+def max_displacement(x, x_ref, period_x) -> float:
+    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x); threads
+    over contiguous shares of the automata (a maximum: exact in any order)."""
+    shares = threads.split(len(x), min(threads.get_threads(), len(x) // 16384))
+    best = threads.run([(_max_displacement2, (i0, i1, x, x_ref, float(period_x))) for i0, i1 in shares])
+    return float(np.sqrt(max(best))) if best else 0.0
