@@ -1,0 +1,725 @@
+"""The MCA on several MPI ranks by domain decomposition (THEORY.md T-mpi).
+
+Each rank owns the automata of its RCB box (``discrete.domain.rcb``) and keeps ghost copies of
+the other ends of its pairs. It holds every pair with an owned end; a pair across a subdomain
+boundary is held and computed on both ranks from bitwise-identical inputs, so the two copies stay
+identical; the copy on the rank owning the lower global id (the pair's end i) is the canonical one
+and alone books into the energy ledger. Local automata are kept in increasing global id (so local
+pair keys sort like the global ones and ``state.merge_pairs`` applies unchanged); local pairs are
+ordered [canonical | other], each part by global key, and every pair kernel runs once per part.
+
+Exchanges per step (forward, owner -> ghosts, ``domain.refresh``):
+  1. before the dashpot booking: x, v, omg, rot, stress intensity, mean stress;
+  2. after the kinematics: theta; when some rank switched pairs, also coverage between the two
+     ``refresh_weights`` passes, then vol, coverage, finv and the pair weights ci/cj of the ghost's
+     side (``_pair_plan``) after the refresh.
+Plus two scalar Allreduce (Verlet check, switch count) and one for the non-finite check. At a
+contact rebuild automata outside their box migrate with all their arrays, pairs go to the new
+owners of their ends, the halo within ``d_max + skin`` of every box is sent to its rank and the
+Verlet list is rebuilt locally.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import fields
+from typing import Callable, Sequence
+
+import numpy as np
+from numba import njit
+
+from . import domain as D
+from . import forces as K
+from . import materials as M
+from .contacts import candidate_pairs, max_displacement
+from .dashpots import dashpot_power, has_dashpots
+from .friction import assign_interface_laws
+from .integrate import COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, wall_forces
+from .packing import Packing
+from .simulation import FABRIC_TOL, NonFiniteStateError
+from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
+
+AUT_FIELDS = tuple(f.name for f in fields(Automata))
+PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
+SETUP_RINGS = 6
+"""Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
+clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
+
+
+@njit(cache=True)
+def stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
+                   adj_start, adj_pairs):
+    """Per-automaton rows of the Gershgorin bound of ``integrate.stiffness_bound`` (THEORY.md T11),
+    without walls: the distributed run takes the maximum over owned automata only."""
+    n = m.shape[0]
+    row = np.zeros(n)
+    for k in range(pi.shape[0]):
+        i = pi[k]
+        j = pj[k]
+        knk = max(kn[k], kc[k])
+        inv = 1.0 / m[i] + 1.0 / m[j]
+        lam_e = knk * inv + kt[k] * (inv + r_arm_i[k] ** 2 / J[i] + r_arm_j[k] ** 2 / J[j])
+        row[i] += lam_e
+        row[j] += lam_e
+    for i in range(n):
+        sx = 0.0
+        sy = 0.0
+        s2 = 0.0
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] != 1:
+                continue
+            if pi[k] == i:
+                c = ci[k]
+                other = pj[k]
+                sx -= c * nx[k]
+                sy -= c * ny[k]
+            else:
+                c = cj[k]
+                other = pi[k]
+                sx += c * nx[k]
+                sy += c * ny[k]
+            s2 += c * c / m[other]
+        lam_e = lam_eff[i] * vol[i] * ((sx * sx + sy * sy) / m[i] + s2)
+        row[i] += lam_e
+        for s in range(adj_start[i], adj_start[i + 1]):
+            k = adj_pairs[s]
+            if linked[k] == 1:
+                row[pj[k] if pi[k] == i else pi[k]] += lam_e
+    return row
+
+
+def _take_pairs(p: Pairs, idx) -> Pairs:
+    return Pairs(**{name: np.ascontiguousarray(getattr(p, name)[idx]) for name in PAIR_FIELDS})
+
+
+def _take_aut(a: Automata, idx) -> Automata:
+    return Automata(**{name: np.ascontiguousarray(getattr(a, name)[idx]) for name in AUT_FIELDS})
+
+
+class _PairPlan:
+    """Cross-boundary pairs per neighbour, in global key order on both sides: this rank sends the
+    weight of its own end (ci if it owns end i, else cj) and receives the other end's."""
+
+    def __init__(self, comm, owned, ghost_owner_local, pi, pj, key):
+        cross = np.flatnonzero(owned[pi] != owned[pj])
+        mine_i = owned[pi[cross]]
+        ghost = np.where(mine_i, pj[cross], pi[cross])
+        q = ghost_owner_local[ghost]
+        self.neighbours, self.rows, self.mine_i = [], [], []
+        for r in np.unique(q):
+            sel = np.flatnonzero(q == r)
+            sel = sel[np.argsort(key[cross[sel]], kind="stable")]
+            self.neighbours.append(int(r))
+            self.rows.append(cross[sel])
+            self.mine_i.append(mine_i[sel])
+
+    def exchange(self, comm, p: Pairs):
+        send = [np.ascontiguousarray(np.where(mi, p.ci[rows], p.cj[rows])) for rows, mi in zip(self.rows, self.mine_i)]
+        recv = [np.empty(len(rows)) for rows in self.rows]
+        D.exchange_blocks(comm, self.neighbours, send, recv, tag=21)
+        for rows, mi, buf in zip(self.rows, self.mine_i, recv):
+            p.cj[rows[mi]] = buf[mi]
+            p.ci[rows[~mi]] = buf[~mi]
+
+
+def _time_function(value) -> Callable[[float], float]:
+    if callable(value):
+        return value
+    v = float(value)
+    return lambda t: v
+
+
+class DistributedSimulation:
+    """The MCA of ``discrete.Simulation`` on the ranks of ``comm`` (THEORY.md T-mpi).
+
+    Same physics and keyword arguments as :class:`discrete.simulation.Simulation`; automaton sets
+    (``fix``, ``prescribe_velocity``, ``apply_force``) are given by global automaton index (the
+    packing's order). Supported: elastic automata, linked / unlinked pairs with any break
+    criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
+    fixed / prescribed-velocity / prescribed-force sets. Not supported (NotImplementedError):
+    periodic x, plastic return and degradation, rigid surfaces, drives, wear, coupled automata,
+    the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
+    """
+
+    def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
+                 cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
+                 skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
+                 allow_disconnected: bool = False, surface_cells: str = "clipped"):
+        if surface_cells not in ("full", "clipped"):
+            raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
+        if mean_stress not in ("corrected", "published"):
+            raise ValueError(f"mean_stress = {mean_stress!r} must be 'corrected' or 'published'")
+        if not (0.0 < skin < 0.7):
+            raise ValueError(f"skin = {skin!r} must be in (0, 0.7) (fraction of the automaton size)")
+        if not (math.isfinite(mass_damping) and mass_damping >= 0.0):
+            raise ValueError(f"mass_damping = {mass_damping!r} must be >= 0 (1/s)")
+        if float(packing.period_x) > 0.0:
+            raise NotImplementedError("DistributedSimulation: periodic x (packing.period_x > 0) is not supported yet")
+        self.comm = D.world() if comm is None else comm
+        self.rank, self.size = self.comm.rank, self.comm.size
+        self.materials = list(materials)
+        self.table = M.material_table(self.materials)
+        check_packing(packing, len(self.table))
+        if np.any(self.table[:, M.RESP] > 0):
+            raise NotImplementedError("DistributedSimulation: plastic return / degradation (material response "
+                                      "other than 'elastic') is not supported yet")
+        self.packing = packing
+        self.n_total = len(packing)
+        self.period_x = 0.0
+        self.period_rate = 0.0
+        self.width_factor = packing.width_factor
+        self.corrected = mean_stress == "corrected"
+        self.mean_stress_mode = mean_stress
+        self.surface_cells = surface_cells
+        self.mass_damping = float(mass_damping)
+        self.interface_laws: dict = {}
+        self.interactions: list = []
+        d = packing.sizes
+        self.skin_abs = skin * float(d.min())
+        self.halo = float(d.max()) + self.skin_abs
+        self.needs_stress = bool(np.any(self.table[:, M.CRIT] >= K.CRIT_INTENSITY))
+        self.time = 0.0
+        self.step_count = 0
+        self.rebuilds = 0
+        self.migrated = 0
+        self.ledger = np.zeros(K.N_LEDGER)
+        self._scratch_ledger = np.zeros(K.N_LEDGER)
+        self.ke = np.zeros(2)
+        self.walls = np.zeros((0, 6))
+        self.energy_vol = 0.0
+        self.energy_wall = 0.0
+        self._velocity_sets: list = []
+        self._force_sets: list = []
+        self._dashpot_pending = 0
+        self._dashpot_rate = 0.0
+        self._dashpot_dt = 0.0
+        self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0}
+        self._dt_auto = dt is None
+        self._cfl = cfl
+
+        chunk = np.array_split(np.arange(self.n_total), self.size)[self.rank]
+        self.partition = D.rcb(packing.centres[chunk], self.comm)
+        owner = self.partition.locate(packing.centres)
+        self._setup(packing, owner, bond_tolerance, overlap_tolerance, skin)
+        self.dt_stable = self._stable_step()
+        if dt is None:
+            dt = cfl * self.dt_stable
+        self.dt = self._check_dt(dt)
+
+    # ---------------------------------------------------------------- set-up
+    def _setup(self, packing, owner, bond_tolerance, overlap_tolerance, skin):
+        """Build the owned automata and a set-up region of ``SETUP_RINGS`` neighbour spacings around
+        the box with ``state.build`` (as the serial engine does on the whole packing), clip cells and
+        compute the many-body weights there, then keep the owned automata, their pairs and the
+        pairs' other ends (ghosts)."""
+        d = packing.sizes
+        dmax = float(d.max())
+        spacing = dmax * (1.0 + bond_tolerance) + max(self.skin_abs, bond_tolerance * dmax)
+        region = self.partition.distance(packing.centres, self.rank) <= SETUP_RINGS * spacing
+        region[int(np.argmin(d))] = True   # the same dmin, dmax (hence build's Verlet skin) as the serial build
+        region[int(np.argmax(d))] = True
+        gid = np.flatnonzero(region).astype(np.int64)
+        aut, pairs, _, _ = build(packing.select(region), self.materials, bond_tolerance, overlap_tolerance,
+                                 True, skin)
+        self.aut, self.pairs, self.gid = aut, pairs, gid
+        if self.surface_cells == "clipped":
+            a, p = aut, pairs
+            frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, 0.0)
+            a.area *= frac
+            a.mass *= frac
+            a.inertia *= frac
+            a.vol[:] = a.area
+            lk = p.linked == 1
+            for name in ("S", "kn", "kt", "kc"):
+                getattr(p, name)[lk] *= wfrac[lk]
+        assign_interface_laws(self)
+        self.adj_start, self.adj_pairs = adjacency(pairs.pi, pairs.pj, len(aut))
+        self._geometry()
+        everyone = np.arange(len(aut), dtype=np.int64)
+        self._refresh_pass(everyone)
+        self._refresh_pass(everyone)
+        aut.lam_eff[:] = self.table[aut.material, M.LAM]
+        if not self.corrected:
+            d_mb = self.table[aut.material, M.LAM] / (self.table[aut.material, M.LAM] + aut.gmod)
+            aut.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * aut.coverage)
+        K.areal_strain(everyone, self.adj_start, self.adj_pairs, pairs.pi, pairs.linked, pairs.ci, pairs.cj,
+                       pairs.h, aut.theta)
+        owned = owner[gid] == self.rank
+        self._rows_setup = self._owned_rows(owned)
+        keep_p = owned[pairs.pi] | owned[pairs.pj]
+        keep_a = owned.copy()
+        keep_a[pairs.pi[keep_p]] = True
+        keep_a[pairs.pj[keep_p]] = True
+        self._install(_take_aut(aut, keep_a), _take_pairs(pairs, keep_p), gid[keep_a], owned[keep_a],
+                      owner[gid[keep_a]], remap=np.cumsum(keep_a) - 1)
+        self._refresh_ghosts_all()
+
+    def _owned_rows(self, owned):
+        """Stiffness rows (without walls) and dashpot rows of the owned automata (THEORY.md T11)."""
+        p, a = self.pairs, self.aut
+        arm_i = np.maximum(p.qi, 0.5 * a.size[p.pi])
+        arm_j = np.maximum(p.qj, 0.5 * a.size[p.pj])
+        rows = stiffness_rows(a.mass, a.inertia, p.pi, p.pj, p.kn, p.kt, p.kc, p.linked, p.ci, p.cj, p.nx, p.ny,
+                              a.lam_eff, a.vol, arm_i, arm_j, self.adj_start, self.adj_pairs)
+        eta = np.maximum(p.eta1, p.zeta1) * p.S
+        c_row = np.zeros(len(a))
+        np.add.at(c_row, p.pi, 2.0 * eta * (1.0 / a.mass[p.pi] + 1.0 / a.mass[p.pj]))
+        np.add.at(c_row, p.pj, 2.0 * eta * (1.0 / a.mass[p.pi] + 1.0 / a.mass[p.pj]))
+        return rows[owned], c_row[owned], a.mass[owned]
+
+    def _stable_step(self) -> float:
+        """The serial ``Simulation.stable_time_step`` from the set-up rows: maxima over owned
+        automata, then over the ranks."""
+        rows, c_row, mass = self._rows_setup
+        wall_k = float(self.walls[:, 4].sum()) if len(self.walls) else 0.0
+        w2 = D.allmax(self.comm, float((rows + wall_k / mass).max()) if len(rows) else 0.0)
+        cmax = D.allmax(self.comm, float(c_row.max()) if len(c_row) else 0.0)
+        omega = math.sqrt(w2)
+        xi = 0.5 * (cmax + self.mass_damping) / omega
+        return 2.0 / omega * (math.sqrt(1.0 + xi * xi) - xi)
+
+    def _check_dt(self, dt: float) -> float:
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"time step dt = {dt!r} must be positive and finite")
+        if dt > self.dt_stable * (1.0 + 1e-12):
+            raise ValueError(f"time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
+                             f"(stiffest pair / smallest mass); use dt <= {self.dt_stable:.6g} s")
+        return float(dt)
+
+    def _install(self, aut: Automata, pairs: Pairs, gid, owned, ghost_owner, remap):
+        """Make ``aut`` (rows in increasing global id ``gid``) and ``pairs`` (indices before
+        ``remap``) the local state: pairs ordered [canonical | other], adjacency, plans."""
+        pairs.pi = remap[pairs.pi].astype(np.int32)
+        pairs.pj = remap[pairs.pj].astype(np.int32)
+        key = gid[pairs.pi] * self.n_total + gid[pairs.pj]
+        self.pairs = _take_pairs(pairs, np.argsort(key, kind="stable"))
+        self.aut = aut
+        self.gid = np.asarray(gid, np.int64)
+        self.owned = np.asarray(owned, bool)
+        self.own_rows = np.flatnonzero(self.owned)
+        self.ghost_owner = np.where(self.owned, self.rank, ghost_owner).astype(np.int64)
+        p = self.pairs
+        self.canonical = self.owned[p.pi]
+        self.n_canonical = int(self.canonical.sum())
+        self._noncanon = np.flatnonzero(~self.canonical)
+        self.adj_start, self.adj_pairs = adjacency(p.pi, p.pj, len(aut))
+        ghosts = np.flatnonzero(~self.owned)
+        self.plan = D.ghost_plan(self.comm, self.gid, ghosts, self.ghost_owner[ghosts])
+        self.pair_plan = _PairPlan(self.comm, self.owned, self.ghost_owner, p.pi, p.pj,
+                                   self.gid[p.pi] * self.n_total + self.gid[p.pj])
+        self._events = np.zeros(max(len(p), 1), np.int64)
+        self._events_o = np.zeros(max(len(self._noncanon), 1), np.int64)
+        self._theta_o = np.zeros(len(aut))
+        self._f_o = np.zeros_like(aut.force)
+        self._trq_o = np.zeros_like(aut.torque)
+        self._tsum_o = np.zeros((len(aut), 4))
+        self._dashpot_v = np.zeros_like(aut.v)
+        self._dashpot_omg = np.zeros_like(aut.omg)
+        self._has_dashpots = has_dashpots(p)
+        self._x_build = aut.x.copy()
+        self._flag_step = np.where(self.owned, aut.flag, COUPLED).astype(aut.flag.dtype)
+        self._map_sets()
+
+    def _refresh_ghosts_all(self):
+        a = self.aut
+        D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress, a.theta,
+                                         a.vol, a.coverage, a.finv, a.lam_eff, a.damage, a.mass, a.inertia,
+                                         a.area])
+        self.pair_plan.exchange(self.comm, self.pairs)
+
+    def _geometry(self):
+        p, a = self.pairs, self.aut
+        dx = a.x[p.pj] - a.x[p.pi]
+        r = np.hypot(dx[:, 0], dx[:, 1])
+        p.nx[:] = dx[:, 0] / r
+        p.ny[:] = dx[:, 1] / r
+        p.h[:] = r - p.r0
+
+    def _refresh_pass(self, automata: np.ndarray):
+        p, a = self.pairs, self.aut
+        K.refresh_weights(automata, self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.r0, p.S, p.wi,
+                          p.nx, p.ny, p.h, a.area, FABRIC_TOL, self.corrected, p.ci, p.cj, a.vol, a.finv,
+                          a.coverage)
+
+    # ---------------------------------------------------------------- sets and walls
+    def _global_indices(self, indices, what: str) -> np.ndarray:
+        idx = np.asarray(indices)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        idx = np.unique(idx.astype(np.int64).ravel())
+        if len(idx) == 0:
+            raise ValueError(f"{what}: the automaton set is empty (it names no automata)")
+        if idx.min() < 0 or idx.max() >= self.n_total:
+            raise ValueError(f"{what}: automaton index out of range 0..{self.n_total - 1}")
+        return idx
+
+    def _local(self, gset: np.ndarray, owned_only: bool = False) -> np.ndarray:
+        rows = np.flatnonzero(np.isin(self.gid, gset))
+        return rows[self.owned[rows]] if owned_only else rows
+
+    def _map_sets(self):
+        self._vsets_local = [(self._local(g, True), comps) for g, comps in self._velocity_sets]
+        self._fsets_local = [(self._local(g, True), comps, share) for g, comps, share in self._force_sets]
+
+    def _flags_changed(self):
+        self._flag_step = np.where(self.owned, self.aut.flag, COUPLED).astype(self.aut.flag.dtype)
+
+    def fix(self, indices):
+        """Fixed automata (global indices): zero velocity and angular velocity."""
+        rows = self._local(self._global_indices(indices, "fix"))
+        a = self.aut
+        a.cons[rows] = 1
+        a.vpres[rows] = 0.0
+        a.v[rows] = 0.0
+        a.omg[rows] = 0.0
+        a.flag[rows] = FIXED
+        self._flags_changed()
+
+    def set_velocity(self, indices, v=None, omega=None):
+        """Set the velocity (2,) or (k, 2) and / or angular velocity of a global automaton set
+        (initial conditions; ``Simulation`` users write ``sim.aut.v[idx]``)."""
+        g = self._global_indices(indices, "set_velocity")
+        rows = self._local(g)
+        pos = np.searchsorted(g, self.gid[rows])
+        if v is not None:
+            v = np.broadcast_to(np.asarray(v, np.float64), (len(g), 2))
+            self.aut.v[rows] = v[pos]
+        if omega is not None:
+            self.aut.omg[rows] = np.broadcast_to(np.asarray(omega, np.float64), (len(g),))[pos]
+
+    def prescribe_velocity(self, indices, vx=None, vy=None, omega=None):
+        """Prescribed velocity components (floats or functions of time) of a global automaton set."""
+        g = self._global_indices(indices, "prescribe_velocity")
+        comps = [(c, _time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
+        if not comps:
+            raise ValueError("prescribe_velocity: give at least one of vx, vy, omega")
+        rows = self._local(g)
+        for c, fn in comps:
+            self.aut.cons[rows, c] = 1
+            self.aut.vpres[rows, c] = fn(0.5 * self.dt)
+        self.aut.flag[rows] = VELOCITY
+        self._velocity_sets.append((g, comps))
+        self._map_sets()
+        self._flags_changed()
+
+    def apply_force(self, indices, fx=None, fy=None, total: bool = True):
+        """Prescribed external force (N/m) on a global automaton set, shared equally with ``total``."""
+        g = self._global_indices(indices, "apply_force")
+        comps = [(c, _time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
+        if not comps:
+            raise ValueError("apply_force: give fx and/or fy")
+        rows = self._local(g)
+        self.aut.flag[rows] = np.where(self.aut.flag[rows] == 0, FORCE, self.aut.flag[rows])
+        self._force_sets.append((g, comps, 1.0 / len(g) if total else 1.0))
+        self._map_sets()
+        self._flags_changed()
+
+    def add_wall(self, point, normal, stiffness: float, damping: float = 0.0):
+        """Half-plane wall as ``Simulation.add_wall``; only before the first contact rebuild (the
+        stable step is taken from the set-up rows)."""
+        if self.rebuilds:
+            raise NotImplementedError("DistributedSimulation.add_wall after a contact rebuild is not supported yet")
+        nrm = np.asarray(normal, dtype=np.float64)
+        if not (np.all(np.isfinite(nrm)) and np.hypot(*nrm) > 0):
+            raise ValueError(f"wall normal {normal!r} must be a non-zero vector")
+        if not (stiffness > 0 and math.isfinite(stiffness)) or damping < 0:
+            raise ValueError("wall stiffness must be > 0 and damping >= 0")
+        nrm = nrm / np.hypot(*nrm)
+        self.walls = np.vstack([self.walls, [[point[0], point[1], nrm[0], nrm[1], stiffness, damping]]])
+        self.dt_stable = self._stable_step()
+        if self._dt_auto:
+            self.dt = self._cfl * self.dt_stable
+        self._check_dt(self.dt)
+
+    def add_interaction(self, item):
+        raise NotImplementedError(f"DistributedSimulation: interactions (rigid surfaces, drives, wear: "
+                                  f"{type(item).__name__}) are not supported yet")
+
+    def set_coupled(self, indices):
+        raise NotImplementedError("DistributedSimulation: coupled automata (FE coupling) are not supported yet")
+
+    def enable_break_log(self, enabled: bool = True):
+        raise NotImplementedError("DistributedSimulation: the break log is not supported yet")
+
+    def set_period_x(self, period):
+        raise NotImplementedError("DistributedSimulation: periodic x is not supported yet")
+
+    # ---------------------------------------------------------------- rebuild and migration
+    def _maybe_rebuild(self):
+        moved = max_displacement(self.aut.x, self._x_build, 0.0)
+        if 2.0 * D.allmax(self.comm, moved) >= self.skin_abs:
+            self.rebuild_contacts()
+
+    def rebuild_contacts(self):
+        """Collective contact rebuild: migration of the automata that left their box (with all their
+        arrays, and the pairs of their owned ends), halo of every box, local Verlet list merged
+        with the kept pairs (``state.merge_pairs``), ghosts = the pairs' other ends."""
+        self._book_dashpot_half()
+        comm, rank, N = self.comm, self.rank, self.n_total
+        a, p = self.aut, self.pairs
+        own = self.own_rows
+        dest_own = self.partition.locate(a.x[own])
+        dest = np.full(len(a), -1, np.int64)
+        dest[own] = dest_own
+        arec = {name: getattr(a, name)[own] for name in AUT_FIELDS}
+        arec["gid"] = self.gid[own]
+        leave = np.flatnonzero(dest_own != rank)
+        got_a = D.route(comm, arec, leave, dest_own[leave])
+        self.migrated += D.allsum_int(comm, len(leave))
+        prec = {name: getattr(p, name) for name in PAIR_FIELDS if name not in ("pi", "pj")}
+        prec["gi"] = self.gid[p.pi]
+        prec["gj"] = self.gid[p.pj]
+        rows, dests = [], []
+        for end in (p.pi, p.pj):
+            k = np.flatnonzero(self.owned[end] & (dest[end] != rank) & (dest[end] >= 0))
+            rows.append(k)
+            dests.append(dest[end[k]])
+        got_p = D.route(comm, prec, np.concatenate(rows), np.concatenate(dests))
+        new_own = {k: np.concatenate([arec[k][dest_own == rank], got_a[k]]) for k in arec}
+        order = np.argsort(new_own["gid"], kind="stable")
+        new_own = {k: v[order] for k, v in new_own.items()}
+        own_gid = new_own["gid"]
+        # pair pool: local pairs and received ones, once each, with an end owned here
+        pool = {k: np.concatenate([prec[k], got_p[k]]) for k in prec}
+        key = pool["gi"] * N + pool["gj"]
+        key_u, first = np.unique(key, return_index=True)
+        pool = {k: v[first] for k, v in pool.items()}
+        mine = np.isin(pool["gi"], own_gid) | np.isin(pool["gj"], own_gid)
+        pool = {k: v[mine] for k, v in pool.items()}
+        # halo: owned automata within d_max + skin of every other box
+        rows, dests = [], []
+        for q in range(self.size):
+            if q == rank:
+                continue
+            k = np.flatnonzero(self.partition.distance(new_own["x"], q) <= self.halo * (1.0 + 1e-9))
+            rows.append(k)
+            dests.append(np.full(len(k), q, np.int64))
+        new_own["owner"] = np.full(len(own_gid), rank, np.int64)
+        halo = D.route(comm, new_own, np.concatenate(rows) if rows else np.zeros(0, np.int64),
+                       np.concatenate(dests) if dests else np.zeros(0, np.int64))
+        # other ends of kept pairs outside the halo (stretched linked pairs): request from all
+        have = np.union1d(own_gid, halo["gid"])
+        ends = np.union1d(pool["gi"], pool["gj"])
+        missing = np.setdiff1d(ends, have)
+        asked = comm.allgather(missing)
+        rows, dests = [], []
+        for q, want in enumerate(asked):
+            if q == rank or len(want) == 0:
+                continue
+            k = np.flatnonzero(np.isin(own_gid, want))
+            rows.append(k)
+            dests.append(np.full(len(k), q, np.int64))
+        extra = D.route(comm, new_own, np.concatenate(rows) if rows else np.zeros(0, np.int64),
+                        np.concatenate(dests) if dests else np.zeros(0, np.int64))
+        loc = {k: np.concatenate([new_own[k], halo[k], extra[k]]) for k in new_own}
+        g_all, first = np.unique(loc["gid"], return_index=True)
+        loc = {k: v[first] for k, v in loc.items()}
+        if not np.all(np.isin(ends, g_all)):
+            raise RuntimeError("rebuild_contacts: a pair end is held by no rank (lost automaton)")
+        aut = Automata(**{name: loc[name] for name in AUT_FIELDS})
+        gid = loc["gid"]
+        owned = loc["owner"] == rank
+        n = len(aut)
+        old = Pairs(pi=np.searchsorted(gid, pool["gi"]).astype(np.int32),
+                    pj=np.searchsorted(gid, pool["gj"]).astype(np.int32),
+                    **{k: pool[k] for k in PAIR_FIELDS if k not in ("pi", "pj")})
+        ci, cj = candidate_pairs(aut.x, aut.size, self.skin_abs, 0.0)
+        sel = owned[ci] | owned[cj]
+        self.aut = aut
+        self.pairs = merge_pairs(old, ci[sel], cj[sel], aut.x, aut.size, aut.material, self.table,
+                                 self.width_factor, 0.0, n)
+        assign_interface_laws(self)
+        p = self.pairs
+        used = owned.copy()
+        used[p.pi] = True
+        used[p.pj] = True
+        self._install(_take_aut(aut, used), p, gid[used], owned[used], loc["owner"][used],
+                      remap=np.cumsum(used) - 1)
+        self.rebuilds += 1
+
+    # ---------------------------------------------------------------- stepping
+    def _book_dashpot_half(self):
+        """Second half of the last step's dashpot work (THEORY.md T15): all local pairs minus the
+        non-canonical ones."""
+        if not self._dashpot_pending:
+            return
+        self._dashpot_pending = 0
+        a = self.aut
+        power = 0.0
+        for c, sign in ((self.pairs, 1.0), (_take_pairs(self.pairs, self._noncanon), -1.0)):
+            power += sign * dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, 0.0, 0.0, c.pi, c.pj,
+                                          c.linked, c.h, c.slip, c.S, c.eta1, c.eta2, c.zeta1, c.zeta2, c.nx, c.ny,
+                                          c.qi, c.qj, c.wrap)
+        self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
+
+    def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
+        a = self.aut
+        return K.pair_kinematics(a.x, a.v, a.omg, 0.0, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
+                                 q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
+                                 q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
+                                 q.slip)
+
+    def _forces(self, q: Pairs, f, trq, tsum, ledger):
+        a = self.aut
+        K.pair_forces(2, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
+                      q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
+                      q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
+                      a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip)
+
+    def compute_forces(self):
+        """Collective: ghost refresh, pair kinematics and switching, many-body weights, forces; the
+        forces on owned automata (ghost rows of ``aut.force`` are partial sums)."""
+        t0 = _time.perf_counter()
+        a = self.aut
+        D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress])
+        te = _time.perf_counter() - t0
+        self._book_dashpot_half()
+        self._maybe_rebuild()
+        t1 = _time.perf_counter()
+        a, p = self.aut, self.pairs
+        scratch = self._scratch_ledger
+        scratch[:] = 0.0
+        self._kinematics(_take_pairs(p, self._noncanon), self._theta_o, self._events_o, scratch)
+        nev = self._kinematics(p, a.theta, self._events, self.ledger)
+        self.ledger -= scratch
+        ev = self._events[:nev]
+        tx = _time.perf_counter()
+        any_ev = D.allmax(self.comm, len(ev))
+        te += _time.perf_counter() - tx
+        if any_ev:
+            if len(ev):
+                p.ever_linked[ev[p.linked[ev] == 1]] = 1
+            touched = np.unique(np.concatenate([p.pi[ev], p.pj[ev]])).astype(np.int64)
+            touched = touched[self.owned[touched]]
+            e_old = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched], a.theta[touched])
+            self._refresh_pass(touched)
+            D.refresh(self.comm, self.plan, [a.coverage], tag=13)
+            self._refresh_pass(touched)
+            K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h, a.theta)
+            e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched], a.theta[touched])
+            self.ledger[K.L_BROKEN] += e_old - e_new
+            tx = _time.perf_counter()
+            self.pair_plan.exchange(self.comm, p)
+            D.refresh(self.comm, self.plan, [a.theta, a.vol, a.coverage, a.finv], tag=14)
+        else:
+            tx = _time.perf_counter()
+            D.refresh(self.comm, self.plan, [a.theta], tag=14)
+        te += _time.perf_counter() - tx
+        a.force[:] = 0.0
+        a.torque[:] = 0.0
+        tsum = np.zeros((len(a), 4))
+        scratch[:] = 0.0
+        self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch)
+        self._forces(p, a.force, a.torque, tsum, self.ledger)
+        self.ledger -= scratch
+        if self.needs_stress:
+            K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
+                                 a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, self.ledger)
+        o = self.own_rows
+        self.energy_vol = K.mean_stress_energy(a.lam_eff[o], a.vol[o], a.damage[o], a.theta[o])
+        self._dashpot_pending = int(self._has_dashpots)
+        if self._dashpot_pending:
+            np.copyto(self._dashpot_v, a.v)
+            np.copyto(self._dashpot_omg, a.omg)
+            self._dashpot_dt = self.dt
+        if len(self.walls):
+            f = a.force[o]
+            self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)
+            a.force[o] = f
+        t2 = _time.perf_counter()
+        self.timing["exchange"] += te
+        self.timing["contact_search"] += t1 - t0 - te
+        self.timing["forces"] += t2 - t1
+        return a.force, a.torque
+
+    def _boundary_values(self):
+        a = self.aut
+        th = self.time + 0.5 * self.dt
+        for rows, comps in self._vsets_local:
+            for c, fn in comps:
+                a.vpres[rows, c] = fn(th)
+        if self._force_sets:
+            a.force_ext[:] = 0.0
+            for rows, comps, share in self._fsets_local:
+                for c, fn in comps:
+                    a.force_ext[rows, c] += fn(self.time) * share
+
+    def step(self):
+        """Advance one time step (collective)."""
+        self.compute_forces()
+        t0 = _time.perf_counter()
+        a = self.aut
+        self._boundary_values()
+        bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
+        bad_g = int(self.gid[bad]) if bad >= 0 else -1
+        worst = D.allmax(self.comm, bad_g)
+        if worst >= 0:
+            raise NonFiniteStateError(self.step_count + 1, int(worst), self.time + self.dt)
+        leapfrog(self.dt, a.x, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext, a.cons,
+                 a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
+        self.time += self.dt
+        self.step_count += 1
+        self.timing["integration"] += _time.perf_counter() - t0
+
+    def run(self, n_steps: int, every: int = 0, callback: Callable | None = None):
+        """Run ``n_steps`` steps; ``callback(sim)`` every ``every`` steps (on every rank)."""
+        for s in range(int(n_steps)):
+            self.step()
+            if every and callback is not None and (s + 1) % every == 0:
+                callback(self)
+
+    # ---------------------------------------------------------------- diagnostics (collective)
+    def imbalance(self) -> float:
+        """Load imbalance ``max / mean - 1`` of the owned automaton counts."""
+        return D.imbalance(self.comm, len(self.own_rows))
+
+    def energy(self) -> dict:
+        """The energy ledger of ``Simulation.energy``, summed over the ranks in rank order."""
+        local = np.concatenate([self.ledger, self.ke, [self.energy_vol, self.energy_wall]])
+        tot = D.sum_in_rank_order(self.comm, local)
+        L, ke = tot[:K.N_LEDGER], tot[K.N_LEDGER:K.N_LEDGER + 2]
+        e_vol, e_wall = tot[K.N_LEDGER + 2], tot[K.N_LEDGER + 3]
+        kin = float(ke[0] + ke[1])
+        el = float(L[K.L_ELASTIC_PAIR] + e_vol + e_wall)
+        diss = {"damping": float(L[K.L_DAMP]), "friction": float(L[K.L_FRICTION]),
+                "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
+                "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
+        work = float(L[K.L_WORK] - L[K.L_WORK_PENDING])
+        total_d = sum(diss.values())
+        return {"kinetic": kin, "kinetic_translational": float(ke[0]), "kinetic_rotational": float(ke[1]),
+                "elastic": el, "dissipated": diss, "external_work": work, "drive_work": 0.0,
+                "total": kin + el + total_d - work}
+
+    def gather(self, names: Sequence[str] = ("x", "v", "omg", "rot"), root: int | None = 0) -> dict | None:
+        """Owned automaton arrays of all ranks in global order (explicit output gather); ``None`` on
+        the other ranks, on every rank with ``root=None``."""
+        o = self.own_rows
+        mine = {"gid": self.gid[o], **{k: getattr(self.aut, k)[o] for k in names}}
+        parts = self.comm.allgather(mine) if root is None else self.comm.gather(mine, root=root)
+        if parts is None:
+            return None
+        gid = np.concatenate([q["gid"] for q in parts])
+        order = np.argsort(gid)
+        if len(gid) != self.n_total or not np.array_equal(gid[order], np.arange(self.n_total)):
+            raise RuntimeError("gather: the owned sets do not cover every automaton exactly once")
+        return {k: np.concatenate([q[k] for q in parts])[order] for k in names}
+
+    def gather_pairs(self, names: Sequence[str] = ("linked", "ever_linked"), root: int | None = 0) -> dict | None:
+        """Canonical pairs of all ranks sorted by global (i, j): ``i``, ``j`` and the given arrays."""
+        c = _take_pairs(self.pairs, self.canonical)
+        mine = {"i": self.gid[c.pi], "j": self.gid[c.pj], **{k: np.asarray(getattr(c, k)) for k in names}}
+        parts = self.comm.allgather(mine) if root is None else self.comm.gather(mine, root=root)
+        if parts is None:
+            return None
+        out = {k: np.concatenate([q[k] for q in parts]) for k in mine}
+        order = np.lexsort((out["j"], out["i"]))
+        return {k: v[order] for k, v in out.items()}
+
+    def pair_counts(self) -> dict:
+        c = _take_pairs(self.pairs, self.canonical)
+        loc = np.array([np.sum(c.linked == 1), np.sum((c.linked == 0) & (c.ever_linked == 1)),
+                        np.sum((c.linked == 0) & (c.h < 0)), len(c)], np.float64)
+        tot = D.sum_in_rank_order(self.comm, loc).astype(np.int64)
+        return {"linked": int(tot[0]), "broken": int(tot[1]), "unlinked_in_contact": int(tot[2]),
+                "listed": int(tot[3])}
