@@ -185,7 +185,7 @@ def exchange_blocks(comm, neighbours: Sequence[int], send_bufs: Sequence[np.ndar
 def refresh(comm, plan: GhostPlan, arrays: Sequence[np.ndarray], tag: int = 12) -> None:
     """Copy the owners' values of ``arrays`` (float64, (n,) or (n, k), local rows) into the ghost
     rows: one contiguous block per neighbour holding all arrays' columns."""
-    cols = [a.reshape(len(a), -1) for a in arrays]
+    cols = [a.reshape(len(a), int(np.prod(a.shape[1:], dtype=np.int64))) for a in arrays]
     width = sum(c.shape[1] for c in cols)
     send = [np.ascontiguousarray(np.hstack([c[rows] for c in cols])) for rows in plan.send]
     recv = [np.empty((len(rows), width)) for rows in plan.recv]

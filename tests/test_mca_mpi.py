@@ -1,0 +1,225 @@
+"""MPI domain decomposition of the MCA (discrete/THEORY.md T-mpi): the partition, the ghost exchange
+and ``DistributedSimulation`` under ``mpirun -n 2`` / ``-n 3`` against the serial ``Simulation`` of
+the same packing. The drivers below run inside mpirun; the tests run them and compare."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from discrete import packing as P
+from discrete.bodies import combine
+from discrete.materials import Material
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+D = 1e-3
+
+
+def mpirun(n: int, call: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    """``python -c`` of ``call`` (a driver of this file) under ``mpirun -n n`` in a clean environment."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    code = f"import sys; sys.path.insert(0, {str(HERE)!r}); import test_mca_mpi as t; t.{call}"
+    return subprocess.run(["mpirun", "-n", str(n), sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+# ------------------------------------------------------------------ models (built alike on every rank)
+def impact_model():
+    """A 60 x 40 hexagonal block (2400 automata, bottom row fixed) hit obliquely by a 12 x 8 block
+    (a second body: unlinked contact with friction 0.4) at (60, -150) m/s; bonds break at 0.2 %
+    strain, pair dashpots on."""
+    block = P.box(60 * D, 40 * D * 0.866, D)
+    top = block.centres[:, 1].max()
+    proj = P.box(12 * D, 8 * D * 0.866, D, origin=(24 * D, top + 0.7 * D))
+    pk = combine(block, proj)
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0, friction=0.4, break_criterion="distance",
+                     break_threshold=2e-3, damping_normal=(2e3, 0.0), damping_shear=(1e3, 0.0))]
+    fixed = np.flatnonzero(pk.centres[:, 1] < pk.centres[:, 1].min() + 0.1 * D)
+    moving = np.flatnonzero(pk.body == 1)
+    return pk, mats, fixed, moving, np.array([60.0, -150.0])
+
+
+def flight_model():
+    """A free 24 x 10 block flying at 1000 m/s along x and spinning (omega 2e4 rad/s), with a shear
+    velocity gradient: it crosses the 2-rank cut (every automaton left of it migrates)."""
+    pk = P.box(24 * D, 10 * D * 0.866, D)
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0, break_criterion="distance", break_threshold=5e-3)]
+    y = pk.centres[:, 1] - pk.centres[:, 1].mean()
+    v = np.column_stack([1000.0 + 2e3 * y, np.zeros(len(pk))])
+    return pk, mats, v
+
+
+def _engine(distributed: bool, pk, mats):
+    if distributed:
+        from discrete.distributed import DistributedSimulation
+        return DistributedSimulation(pk, mats)
+    from discrete.simulation import Simulation
+    return Simulation(pk, mats)
+
+
+def _set_velocity(sim, idx, v, omega=None):
+    if hasattr(sim, "set_velocity"):
+        sim.set_velocity(idx, v, omega)
+    else:
+        sim.aut.v[idx] = v
+        if omega is not None:
+            sim.aut.omg[idx] = omega
+
+
+def _result(sim, distributed: bool) -> dict | None:
+    e = sim.energy()
+    led = np.array([e["kinetic"], e["elastic"], e["external_work"], e["total"]] + list(e["dissipated"].values()))
+    if distributed:
+        g = sim.gather(("x", "v", "omg", "rot"))
+        gp = sim.gather_pairs(("linked", "ever_linked", "ut"))
+        extra = dict(rebuilds=sim.rebuilds, migrated=sim.migrated, imbalance=sim.imbalance())
+        if sim.rank != 0:
+            return None
+        out = dict(x=g["x"], v=g["v"], omg=g["omg"], rot=g["rot"], i=gp["i"], j=gp["j"], linked=gp["linked"],
+                   ever=gp["ever_linked"], ut=gp["ut"], **extra)
+    else:
+        p, a = sim.pairs, sim.aut
+        out = dict(x=a.x, v=a.v, omg=a.omg, rot=a.rot, i=p.pi.astype(np.int64), j=p.pj.astype(np.int64),
+                   linked=p.linked, ever=p.ever_linked, ut=p.ut, rebuilds=sim.rebuilds, migrated=0, imbalance=0.0)
+    out.update(ledger=led, dt=sim.dt, x0=sim.packing.centres)
+    return out
+
+
+def run_impact(distributed: bool, steps: int, path: str | None = None) -> dict | None:
+    pk, mats, fixed, moving, v = impact_model()
+    sim = _engine(distributed, pk, mats)
+    sim.fix(fixed)
+    _set_velocity(sim, moving, v)
+    sim.run(steps)
+    out = _result(sim, distributed)
+    if path and out is not None:
+        np.savez(path, **out)
+    return out
+
+
+def run_flight(distributed: bool, steps: int, path: str | None = None) -> dict | None:
+    pk, mats, v = flight_model()
+    sim = _engine(distributed, pk, mats)
+    everyone = np.arange(len(pk))
+    _set_velocity(sim, everyone, v, np.full(len(pk), 2e4))
+    sim.run(steps)
+    out = _result(sim, distributed)
+    if path and out is not None:
+        np.savez(path, **out)
+    return out
+
+
+def check_domain(path: str):
+    """Driver: partition of a 60 x 40 block, ghost plan and exchange checked on every rank; rank 0
+    writes the owned ids of all ranks and the imbalance."""
+    from discrete import domain as Dm
+    from discrete.distributed import DistributedSimulation
+    pk, mats, *_ = impact_model()
+    sim = DistributedSimulation(pk, mats)
+    comm = sim.comm
+    a, gid = sim.aut, sim.gid
+    signature = lambda g: np.column_stack([np.sin(g * 0.37), np.cos(g * 1.3)])
+    field = np.full((len(a), 2), np.nan)
+    field[sim.owned] = signature(gid[sim.owned])
+    Dm.refresh(comm, sim.plan, [field])
+    ghost_ok = bool(np.array_equal(field, signature(gid)))
+    x_ok = bool(np.array_equal(a.x, pk.centres[gid]))
+    # every pair with an owned end is held, and its other end is local
+    p = sim.pairs
+    held = bool(np.all(sim.owned[p.pi] | sim.owned[p.pj]))
+    owned_ids = comm.gather(gid[sim.owned], root=0)
+    inside = bool(np.all(sim.partition.locate(a.x[sim.owned]) == comm.rank))
+    flags = comm.gather((ghost_ok, x_ok, held, inside, sim.plan.n_ghost), root=0)
+    imb = sim.imbalance()
+    if comm.rank == 0:
+        np.savez(path, owned=np.concatenate(owned_ids), sizes=np.array([len(o) for o in owned_ids]),
+                 flags=np.array([f[:4] for f in flags]), ghosts=np.array([f[4] for f in flags]), imbalance=imb,
+                 n=len(pk))
+
+
+# ------------------------------------------------------------------ tests
+def _load(path) -> dict:
+    with np.load(path) as d:
+        return {k: d[k] for k in d.files}
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_partition_and_ghost_exchange(tmp_path, ranks):
+    """Every automaton is owned exactly once, owned automata lie in their RCB box, the RCB balances
+    the counts to within one lattice column, and after the exchange every ghost holds its owner's
+    values (a field set on owned rows only arrives on all ghost rows)."""
+    path = tmp_path / "dom.npz"
+    proc = mpirun(ranks, f"check_domain({str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = _load(path)
+    assert len(r["sizes"]) == ranks
+    assert np.array_equal(np.sort(r["owned"]), np.arange(int(r["n"])))
+    assert r["flags"].all(), r["flags"]
+    assert np.all(r["ghosts"] > 0)
+    column = 40 + 8  # automata per lattice column of the two bodies at most
+    assert float(r["imbalance"]) * int(r["n"]) / ranks <= column
+
+
+def _compare(serial: dict, par: dict):
+    u_scale = np.abs(serial["x"] - serial["x0"]).max()
+    v_scale = np.abs(serial["v"]).max()
+    assert u_scale > 0 and v_scale > 0
+    assert np.abs(par["x"] - serial["x"]).max() <= 1e-10 * u_scale
+    assert np.abs(par["v"] - serial["v"]).max() <= 1e-10 * v_scale
+    assert np.abs(par["omg"] - serial["omg"]).max() <= 1e-10 * np.abs(serial["omg"]).max()
+    assert np.abs(par["rot"] - serial["rot"]).max() <= 1e-10 * np.abs(serial["rot"]).max()
+    led_s, led_p = serial["ledger"], par["ledger"]
+    assert np.abs(led_p - led_s).max() <= 1e-10 * np.abs(led_s).max()
+    assert float(par["dt"]) == float(serial["dt"])
+    # the same pair list (canonical copies), the same links and breaks, the same shear springs
+    assert np.array_equal(par["i"], serial["i"]) and np.array_equal(par["j"], serial["j"])
+    assert np.array_equal(par["linked"], serial["linked"])
+    assert np.array_equal(par["ever"], serial["ever"])
+    assert np.abs(par["ut"] - serial["ut"]).max() <= 1e-10 * max(np.abs(serial["ut"]).max(), 1e-300)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_impact_equals_serial(tmp_path, ranks):
+    """Oblique impact with bond breaking, frictional contact between bodies, dashpots, a fixed set:
+    positions, velocities, rotations, the pair list, links, breaks and the energy ledger on 2 and 3
+    ranks equal the serial run within 1e-10 (measured: bitwise for the state, ledger 1e-15
+    relative), with automata migrating at the rebuilds."""
+    steps = 300
+    path = tmp_path / "par.npz"
+    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_impact(False, steps)
+    broken = int(np.sum((serial["ever"] == 1) & (serial["linked"] == 0)))
+    assert broken > 100
+    assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
+    assert int(par["rebuilds"]) == int(serial["rebuilds"]) > 5
+    assert int(par["migrated"]) > 0
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_migration_carries_state(tmp_path):
+    """A spinning, shearing block flying across the subdomain cut: half of its automata migrate with
+    their state (velocities, rotations, linked pairs and their shear springs, the ledger), which
+    stays equal to the serial run."""
+    steps = 500
+    path = tmp_path / "fly.npz"
+    proc = mpirun(2, f"run_flight(True, {steps}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_flight(False, steps)
+    n = len(serial["x"])
+    assert float(serial["x"][:, 0].min() - serial["x0"][:, 0].max()) > 0.0   # every automaton passed every start x
+    assert int(par["migrated"]) >= 0.4 * n
+    assert np.abs(serial["ut"]).max() > 0
+    _compare(serial, par)
