@@ -137,7 +137,9 @@ class DistributedSimulation:
     (``fix``, ``prescribe_velocity``, ``apply_force``) are given by global automaton index (the
     packing's order). Supported: elastic automata, linked / unlinked pairs with any break
     criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
-    fixed / prescribed-velocity / prescribed-force sets. Not supported (NotImplementedError):
+    fixed / prescribed-velocity / prescribed-force sets. ``rebalance``: at a contact rebuild the RCB
+    is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
+    it (``None``: the initial boxes are kept). Not supported (NotImplementedError):
     periodic x, plastic return and degradation, rigid surfaces, drives, wear, coupled automata,
     the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
     """
@@ -145,7 +147,11 @@ class DistributedSimulation:
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
                  cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
                  skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
-                 allow_disconnected: bool = False, surface_cells: str = "clipped"):
+                 allow_disconnected: bool = False, surface_cells: str = "clipped", rebalance: float | None = 0.2):
+        if rebalance is not None and not (math.isfinite(rebalance) and rebalance > 0.0):
+            raise ValueError(f"rebalance = {rebalance!r} must be a positive imbalance threshold (max/mean - 1) or None")
+        self.rebalance = rebalance
+        self.repartitions = 0
         if surface_cells not in ("full", "clipped"):
             raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
         if mean_stress not in ("corrected", "published"):
@@ -459,6 +465,9 @@ class DistributedSimulation:
         comm, rank, N = self.comm, self.rank, self.n_total
         a, p = self.aut, self.pairs
         own = self.own_rows
+        if self.rebalance is not None and D.imbalance(comm, len(own)) > self.rebalance:
+            self.partition = D.rcb(a.x[own], comm)
+            self.repartitions += 1
         dest_own = self.partition.locate(a.x[own])
         dest = np.full(len(a), -1, np.int64)
         dest[own] = dest_own

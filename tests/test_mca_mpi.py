@@ -79,7 +79,8 @@ def _result(sim, distributed: bool) -> dict | None:
     if distributed:
         g = sim.gather(("x", "v", "omg", "rot"))
         gp = sim.gather_pairs(("linked", "ever_linked", "ut"))
-        extra = dict(rebuilds=sim.rebuilds, migrated=sim.migrated, imbalance=sim.imbalance())
+        extra = dict(rebuilds=sim.rebuilds, migrated=sim.migrated, imbalance=sim.imbalance(),
+                     repartitions=sim.repartitions)
         if sim.rank != 0:
             return None
         out = dict(x=g["x"], v=g["v"], omg=g["omg"], rot=g["rot"], i=gp["i"], j=gp["j"], linked=gp["linked"],
@@ -87,7 +88,8 @@ def _result(sim, distributed: bool) -> dict | None:
     else:
         p, a = sim.pairs, sim.aut
         out = dict(x=a.x, v=a.v, omg=a.omg, rot=a.rot, i=p.pi.astype(np.int64), j=p.pj.astype(np.int64),
-                   linked=p.linked, ever=p.ever_linked, ut=p.ut, rebuilds=sim.rebuilds, migrated=0, imbalance=0.0)
+                   linked=p.linked, ever=p.ever_linked, ut=p.ut, rebuilds=sim.rebuilds, migrated=0, imbalance=0.0,
+                   repartitions=0)
     out.update(ledger=led, dt=sim.dt, x0=sim.packing.centres)
     return out
 
@@ -209,9 +211,10 @@ def test_impact_equals_serial(tmp_path, ranks):
 
 @pytest.mark.mpi
 def test_migration_carries_state(tmp_path):
-    """A spinning, shearing block flying across the subdomain cut: half of its automata migrate with
-    their state (velocities, rotations, linked pairs and their shear springs, the ledger), which
-    stays equal to the serial run."""
+    """A spinning, shearing block flying across the subdomain cut: its automata migrate with their
+    state (velocities, rotations, linked pairs and their shear springs, the ledger), which stays
+    equal to the serial run; the partition is redone when one rank holds too many (the final
+    imbalance stays below the 0.2 threshold plus what one rebuild interval adds)."""
     steps = 500
     path = tmp_path / "fly.npz"
     proc = mpirun(2, f"run_flight(True, {steps}, {str(path)!r})")
@@ -221,5 +224,7 @@ def test_migration_carries_state(tmp_path):
     n = len(serial["x"])
     assert float(serial["x"][:, 0].min() - serial["x0"][:, 0].max()) > 0.0   # every automaton passed every start x
     assert int(par["migrated"]) >= 0.4 * n
+    assert int(par["repartitions"]) >= 1
+    assert float(par["imbalance"]) < 0.5
     assert np.abs(serial["ut"]).max() > 0
     _compare(serial, par)
