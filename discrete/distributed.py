@@ -3,20 +3,22 @@
 Each rank owns the automata of its RCB box (``discrete.domain.rcb``) and keeps ghost copies of
 the other ends of its pairs. It holds every pair with an owned end; a pair across a subdomain
 boundary is held and computed on both ranks from bitwise-identical inputs, so the two copies stay
-identical; the copy on the rank owning the lower global id (the pair's end i) is the canonical one
-and alone books into the energy ledger. Local automata are kept in increasing global id (so local
-pair keys sort like the global ones and ``state.merge_pairs`` applies unchanged); local pairs are
-ordered [canonical | other], each part by global key, and every pair kernel runs once per part.
+identical; the copy on the rank owning the lower global id (the pair's end i) is the canonical one.
+Local automata are kept in increasing global id and local pairs in increasing global key, so that
+every owned automaton accumulates its pair terms (theta, force, torque, Love-Weber sums, weights)
+in the serial order: the trajectory is bitwise that of ``Simulation`` for any rank count. The
+kernels run once over all local pairs; their ledger increments from the non-canonical copies are
+removed by a second run over a compact copy of those pairs into a scratch ledger.
 
 Exchanges per step (forward, owner -> ghosts, ``domain.refresh``):
   1. before the dashpot booking: x, v, omg, rot, stress intensity, mean stress;
   2. after the kinematics: theta; when some rank switched pairs, also coverage between the two
      ``refresh_weights`` passes, then vol, coverage, finv and the pair weights ci/cj of the ghost's
-     side (``_pair_plan``) after the refresh.
-Plus two scalar Allreduce (Verlet check, switch count) and one for the non-finite check. At a
-contact rebuild automata outside their box migrate with all their arrays, pairs go to the new
-owners of their ends, the halo within ``d_max + skin`` of every box is sent to its rank and the
-Verlet list is rebuilt locally.
+     side (``_PairPlan``) after the refresh.
+Plus three scalar Allreduce (Verlet check, switch count, non-finite check). At a contact rebuild
+automata outside their box migrate with all their arrays, pairs go to the new owners of their ends,
+the halo within ``d_max + skin`` of every box is sent to its rank and the Verlet list is rebuilt
+locally (``contacts.candidate_pairs``, ``state.merge_pairs``).
 """
 from __future__ import annotations
 
@@ -139,7 +141,8 @@ class DistributedSimulation:
     criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
     fixed / prescribed-velocity / prescribed-force sets. ``rebalance``: at a contact rebuild the RCB
     is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
-    it (``None``: the initial boxes are kept). Not supported (NotImplementedError):
+    it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
+    an FE partition along a coupling interface), kept for the whole run. Not supported (NotImplementedError):
     periodic x, plastic return and degradation, rigid surfaces, drives, wear, coupled automata,
     the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
     """
@@ -147,7 +150,8 @@ class DistributedSimulation:
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
                  cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
                  skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
-                 allow_disconnected: bool = False, surface_cells: str = "clipped", rebalance: float | None = 0.2):
+                 allow_disconnected: bool = False, surface_cells: str = "clipped", rebalance: float | None = 0.2,
+                 partition: D.Partition | None = None):
         if rebalance is not None and not (math.isfinite(rebalance) and rebalance > 0.0):
             raise ValueError(f"rebalance = {rebalance!r} must be a positive imbalance threshold (max/mean - 1) or None")
         self.rebalance = rebalance
@@ -204,8 +208,14 @@ class DistributedSimulation:
         self._dt_auto = dt is None
         self._cfl = cfl
 
-        chunk = np.array_split(np.arange(self.n_total), self.size)[self.rank]
-        self.partition = D.rcb(packing.centres[chunk], self.comm)
+        if partition is None:
+            chunk = np.array_split(np.arange(self.n_total), self.size)[self.rank]
+            self.partition = D.rcb(packing.centres[chunk], self.comm)
+        else:
+            if partition.n_parts != self.size:
+                raise ValueError(f"partition has {partition.n_parts} boxes for {self.size} ranks")
+            self.partition = partition
+            self.rebalance = None
         owner = self.partition.locate(packing.centres)
         self._setup(packing, owner, bond_tolerance, overlap_tolerance, skin)
         self.dt_stable = self._stable_step()

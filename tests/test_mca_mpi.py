@@ -20,7 +20,7 @@ ROOT = HERE.parent
 D = 1e-3
 
 
-def mpirun(n: int, call: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+def mpirun(n: int, call: str, timeout: float = 150.0) -> subprocess.CompletedProcess:
     """``python -c`` of ``call`` (a driver of this file) under ``mpirun -n n`` in a clean environment."""
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
@@ -31,16 +31,21 @@ def mpirun(n: int, call: str, timeout: float = 300.0) -> subprocess.CompletedPro
 
 
 # ------------------------------------------------------------------ models (built alike on every rank)
-def impact_model():
+BREAK = {"distance": 2e-3, "intensity": 4e8}
+"""Break thresholds of the impact model: pair strain, automaton stress intensity (Pa)."""
+
+
+def impact_model(criterion: str = "distance"):
     """A 60 x 40 hexagonal block (2400 automata, bottom row fixed) hit obliquely by a 12 x 8 block
     (a second body: unlinked contact with friction 0.4) at (60, -150) m/s; bonds break at 0.2 %
-    strain, pair dashpots on."""
+    pair strain or at a stress intensity of 400 MPa of the automata (the mean of the two ends), pair
+    dashpots on."""
     block = P.box(60 * D, 40 * D * 0.866, D)
     top = block.centres[:, 1].max()
     proj = P.box(12 * D, 8 * D * 0.866, D, origin=(24 * D, top + 0.7 * D))
     pk = combine(block, proj)
-    mats = [Material(young=70e9, poisson=0.25, density=2700.0, friction=0.4, break_criterion="distance",
-                     break_threshold=2e-3, damping_normal=(2e3, 0.0), damping_shear=(1e3, 0.0))]
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0, friction=0.4, break_criterion=criterion,
+                     break_threshold=BREAK[criterion], damping_normal=(2e3, 0.0), damping_shear=(1e3, 0.0))]
     fixed = np.flatnonzero(pk.centres[:, 1] < pk.centres[:, 1].min() + 0.1 * D)
     moving = np.flatnonzero(pk.body == 1)
     return pk, mats, fixed, moving, np.array([60.0, -150.0])
@@ -94,8 +99,8 @@ def _result(sim, distributed: bool) -> dict | None:
     return out
 
 
-def run_impact(distributed: bool, steps: int, path: str | None = None) -> dict | None:
-    pk, mats, fixed, moving, v = impact_model()
+def run_impact(distributed: bool, steps: int, path: str | None = None, criterion: str = "distance") -> dict | None:
+    pk, mats, fixed, moving, v = impact_model(criterion)
     sim = _engine(distributed, pk, mats)
     sim.fix(fixed)
     _set_velocity(sim, moving, v)
@@ -189,18 +194,19 @@ def _compare(serial: dict, par: dict):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks", [2, 3])
-def test_impact_equals_serial(tmp_path, ranks):
-    """Oblique impact with bond breaking, frictional contact between bodies, dashpots, a fixed set:
+@pytest.mark.parametrize("ranks, criterion", [(2, "distance"), (3, "distance"), (2, "intensity")])
+def test_impact_equals_serial(tmp_path, ranks, criterion):
+    """Oblique impact with bond breaking (pair strain, or the stress intensity of both ends, which
+    ghosts receive from their owners), frictional contact between bodies, dashpots, a fixed set:
     positions, velocities, rotations, the pair list, links, breaks and the energy ledger on 2 and 3
     ranks equal the serial run within 1e-10 (measured: bitwise for the state, ledger 1e-15
     relative), with automata migrating at the rebuilds."""
     steps = 300
     path = tmp_path / "par.npz"
-    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r})")
+    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r}, {criterion!r})")
     assert proc.returncode == 0, proc.stderr[-3000:]
     par = _load(path)
-    serial = run_impact(False, steps)
+    serial = run_impact(False, steps, criterion=criterion)
     broken = int(np.sum((serial["ever"] == 1) & (serial["linked"] == 0)))
     assert broken > 100
     assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
