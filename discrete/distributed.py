@@ -91,6 +91,14 @@ def stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vo
     return row
 
 
+def _member(ref: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` found in the sorted array ``ref``."""
+    if len(ref) == 0:
+        return np.zeros(len(values), bool)
+    pos = np.minimum(np.searchsorted(ref, values), len(ref) - 1)
+    return ref[pos] == values
+
+
 def _take_pairs(p: Pairs, idx) -> Pairs:
     return Pairs(**{name: np.ascontiguousarray(getattr(p, name)[idx]) for name in PAIR_FIELDS})
 
@@ -500,11 +508,13 @@ class DistributedSimulation:
         new_own = {k: v[order] for k, v in new_own.items()}
         own_gid = new_own["gid"]
         # pair pool: local pairs and received ones, once each, with an end owned here
-        pool = {k: np.concatenate([prec[k], got_p[k]]) for k in prec}
-        key = pool["gi"] * N + pool["gj"]
-        key_u, first = np.unique(key, return_index=True)
-        pool = {k: v[first] for k, v in pool.items()}
-        mine = np.isin(pool["gi"], own_gid) | np.isin(pool["gj"], own_gid)
+        if len(got_p["gi"]):
+            pool = {k: np.concatenate([prec[k], got_p[k]]) for k in prec}
+            _, first = np.unique(pool["gi"] * N + pool["gj"], return_index=True)
+            pool = {k: v[first] for k, v in pool.items()}
+        else:
+            pool = prec   # the local pairs: unique and sorted by key already
+        mine = _member(own_gid, pool["gi"]) | _member(own_gid, pool["gj"])
         pool = {k: v[mine] for k, v in pool.items()}
         # halo: owned automata within d_max + skin of every other box
         rows, dests = [], []
@@ -518,15 +528,15 @@ class DistributedSimulation:
         halo = D.route(comm, new_own, np.concatenate(rows) if rows else np.zeros(0, np.int64),
                        np.concatenate(dests) if dests else np.zeros(0, np.int64))
         # other ends of kept pairs outside the halo (stretched linked pairs): request from all
-        have = np.union1d(own_gid, halo["gid"])
-        ends = np.union1d(pool["gi"], pool["gj"])
-        missing = np.setdiff1d(ends, have)
+        have = np.sort(np.concatenate([own_gid, halo["gid"]]))
+        missing = np.unique(np.concatenate([pool["gi"][~_member(have, pool["gi"])],
+                                            pool["gj"][~_member(have, pool["gj"])]]))
         asked = comm.allgather(missing)
         rows, dests = [], []
         for q, want in enumerate(asked):
             if q == rank or len(want) == 0:
                 continue
-            k = np.flatnonzero(np.isin(own_gid, want))
+            k = np.flatnonzero(_member(np.asarray(want, np.int64), own_gid))
             rows.append(k)
             dests.append(np.full(len(k), q, np.int64))
         extra = D.route(comm, new_own, np.concatenate(rows) if rows else np.zeros(0, np.int64),
@@ -534,7 +544,7 @@ class DistributedSimulation:
         loc = {k: np.concatenate([new_own[k], halo[k], extra[k]]) for k in new_own}
         g_all, first = np.unique(loc["gid"], return_index=True)
         loc = {k: v[first] for k, v in loc.items()}
-        if not np.all(np.isin(ends, g_all)):
+        if not (np.all(_member(g_all, pool["gi"])) and np.all(_member(g_all, pool["gj"]))):
             raise RuntimeError("rebuild_contacts: a pair end is held by no rank (lost automaton)")
         aut = Automata(**{name: loc[name] for name in AUT_FIELDS})
         gid = loc["gid"]
