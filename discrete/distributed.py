@@ -212,7 +212,8 @@ class DistributedSimulation:
         self._dashpot_pending = 0
         self._dashpot_rate = 0.0
         self._dashpot_dt = 0.0
-        self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0}
+        self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0,
+                       "forces_cpu": 0.0}
         self._dt_auto = dt is None
         self._cfl = cfl
 
@@ -602,10 +603,12 @@ class DistributedSimulation:
         t0 = _time.perf_counter()
         a = self.aut
         D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress])
-        te = _time.perf_counter() - t0
+        te0 = _time.perf_counter() - t0
         self._book_dashpot_half()
         self._maybe_rebuild()
         t1 = _time.perf_counter()
+        c1 = _time.process_time()
+        te, ce = 0.0, 0.0
         a, p = self.aut, self.pairs
         scratch = self._scratch_ledger
         scratch[:] = 0.0
@@ -613,9 +616,9 @@ class DistributedSimulation:
         nev = self._kinematics(p, a.theta, self._events, self.ledger)
         self.ledger -= scratch
         ev = self._events[:nev]
-        tx = _time.perf_counter()
+        tx, cx = _time.perf_counter(), _time.process_time()
         any_ev = D.allmax(self.comm, len(ev))
-        te += _time.perf_counter() - tx
+        te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
         if any_ev:
             if len(ev):
                 p.ever_linked[ev[p.linked[ev] == 1]] = 1
@@ -628,13 +631,13 @@ class DistributedSimulation:
             K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h, a.theta)
             e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched], a.theta[touched])
             self.ledger[K.L_BROKEN] += e_old - e_new
-            tx = _time.perf_counter()
+            tx, cx = _time.perf_counter(), _time.process_time()
             self.pair_plan.exchange(self.comm, p)
             D.refresh(self.comm, self.plan, [a.theta, a.vol, a.coverage, a.finv], tag=14)
         else:
-            tx = _time.perf_counter()
+            tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.theta], tag=14)
-        te += _time.perf_counter() - tx
+        te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
         a.force[:] = 0.0
         a.torque[:] = 0.0
         tsum = np.zeros((len(a), 4))
@@ -657,9 +660,10 @@ class DistributedSimulation:
             self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)
             a.force[o] = f
         t2 = _time.perf_counter()
-        self.timing["exchange"] += te
-        self.timing["contact_search"] += t1 - t0 - te
-        self.timing["forces"] += t2 - t1
+        self.timing["exchange"] += te0 + te
+        self.timing["contact_search"] += t1 - t0 - te0
+        self.timing["forces"] += t2 - t1 - te
+        self.timing["forces_cpu"] += _time.process_time() - c1 - ce
         return a.force, a.torque
 
     def _boundary_values(self):
