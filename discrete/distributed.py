@@ -14,7 +14,9 @@ Exchanges per step (forward, owner -> ghosts, ``domain.refresh``):
   1. before the dashpot booking: x, v, omg, rot, stress intensity, mean stress;
   2. after the kinematics: theta; when some rank switched pairs, also coverage between the two
      ``refresh_weights`` passes, then vol, coverage, finv and the pair weights ci/cj of the ghost's
-     side (``_PairPlan``) after the refresh.
+     side (``_PairPlan``) after the refresh;
+  3. with plastic or degrading materials, after the trial pass and the owned automata's return:
+     return factor, mean stress, stress intensity, damage.
 Plus three scalar Allreduce (Verlet check, switch count, non-finite check). At a contact rebuild
 automata outside their box migrate with all their arrays, pairs go to the new owners of their ends,
 the halo within ``d_max + skin`` of every box is sent to its rank and the Verlet list is rebuilt
@@ -147,12 +149,11 @@ class DistributedSimulation:
     (``fix``, ``prescribe_velocity``, ``apply_force``) are given by global automaton index (the
     packing's order). Supported: elastic automata, linked / unlinked pairs with any break
     criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
-    fixed / prescribed-velocity / prescribed-force sets. ``rebalance``: at a contact rebuild the RCB
-    is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
+    fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation.
+    ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
     it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
     an FE partition along a coupling interface), kept for the whole run. Not supported (NotImplementedError):
-    periodic x, plastic return and degradation, rigid surfaces, drives, wear, coupled automata,
-    the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
+    periodic x, rigid surfaces, drives, wear, coupled automata, the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -179,9 +180,7 @@ class DistributedSimulation:
         self.materials = list(materials)
         self.table = M.material_table(self.materials)
         check_packing(packing, len(self.table))
-        if np.any(self.table[:, M.RESP] > 0):
-            raise NotImplementedError("DistributedSimulation: plastic return / degradation (material response "
-                                      "other than 'elastic') is not supported yet")
+        self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
         self.packing = packing
         self.n_total = len(packing)
         self.period_x = 0.0
@@ -590,9 +589,9 @@ class DistributedSimulation:
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip)
 
-    def _forces(self, q: Pairs, f, trq, tsum, ledger):
+    def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2):
         a = self.aut
-        K.pair_forces(2, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
+        K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
                       a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip)
@@ -641,11 +640,19 @@ class DistributedSimulation:
         a.force[:] = 0.0
         a.torque[:] = 0.0
         tsum = np.zeros((len(a), 4))
+        mode = 2
+        if self.needs_return:
+            self._forces(p, a.force, a.torque, tsum, self.ledger, mode=0)
+            self._owned_response(tsum)
+            tx, cx = _time.perf_counter(), _time.process_time()
+            D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
+            te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
+            mode = 1
         scratch[:] = 0.0
-        self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch)
-        self._forces(p, a.force, a.torque, tsum, self.ledger)
+        self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode)
+        self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode)
         self.ledger -= scratch
-        if self.needs_stress:
+        if self.needs_stress and not self.needs_return:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                                  a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, self.ledger)
         o = self.own_rows
@@ -665,6 +672,18 @@ class DistributedSimulation:
         self.timing["forces"] += t2 - t1 - te
         self.timing["forces_cpu"] += _time.process_time() - c1 - ce
         return a.force, a.torque
+
+    def _owned_response(self, tsum):
+        """``automaton_response`` with the plastic return and degradation (T9) on the owned rows
+        (ghost rows hold partial Love-Weber sums; their values come from the owners)."""
+        a, o = self.aut, self.own_rows
+        out = {k: getattr(a, k)[o] for k in ("damage", "plastic_strain", "stress", "stress_intensity", "mean_stress",
+                                              "return_factor")}
+        K.automaton_response(np.ascontiguousarray(tsum[o]), a.finv[o], a.material[o], self.table, a.area[o],
+                             out["damage"], out["plastic_strain"], out["stress"], out["stress_intensity"],
+                             out["mean_stress"], out["return_factor"], True, self.ledger)
+        for k, v in out.items():
+            getattr(a, k)[o] = v
 
     def _boundary_values(self):
         a = self.aut

@@ -35,17 +35,21 @@ BREAK = {"distance": 2e-3, "intensity": 4e8}
 """Break thresholds of the impact model: pair strain, automaton stress intensity (Pa)."""
 
 
-def impact_model(criterion: str = "distance"):
+def impact_model(criterion: str = "distance", response: str = "elastic"):
     """A 60 x 40 hexagonal block (2400 automata, bottom row fixed) hit obliquely by a 12 x 8 block
     (a second body: unlinked contact with friction 0.4) at (60, -150) m/s; bonds break at 0.2 %
     pair strain or at a stress intensity of 400 MPa of the automata (the mean of the two ends), pair
-    dashpots on."""
+    dashpots on; ``response="plastic-degradation"``: yield at 300 MPa with hardening, degradation
+    beyond 400 MPa."""
     block = P.box(60 * D, 40 * D * 0.866, D)
     top = block.centres[:, 1].max()
     proj = P.box(12 * D, 8 * D * 0.866, D, origin=(24 * D, top + 0.7 * D))
     pk = combine(block, proj)
+    inelastic = {} if response == "elastic" else dict(yield_stress=3e8, hardening=2e9, degradation_stress=4e8,
+                                                      degradation_slope=5e9)
     mats = [Material(young=70e9, poisson=0.25, density=2700.0, friction=0.4, break_criterion=criterion,
-                     break_threshold=BREAK[criterion], damping_normal=(2e3, 0.0), damping_shear=(1e3, 0.0))]
+                     break_threshold=BREAK[criterion], damping_normal=(2e3, 0.0), damping_shear=(1e3, 0.0),
+                     response=response, **inelastic)]
     fixed = np.flatnonzero(pk.centres[:, 1] < pk.centres[:, 1].min() + 0.1 * D)
     moving = np.flatnonzero(pk.body == 1)
     return pk, mats, fixed, moving, np.array([60.0, -150.0])
@@ -82,25 +86,27 @@ def _result(sim, distributed: bool) -> dict | None:
     e = sim.energy()
     led = np.array([e["kinetic"], e["elastic"], e["external_work"], e["total"]] + list(e["dissipated"].values()))
     if distributed:
-        g = sim.gather(("x", "v", "omg", "rot"))
+        g = sim.gather(("x", "v", "omg", "rot", "damage", "plastic_strain"))
         gp = sim.gather_pairs(("linked", "ever_linked", "ut"))
         extra = dict(rebuilds=sim.rebuilds, migrated=sim.migrated, imbalance=sim.imbalance(),
                      repartitions=sim.repartitions)
         if sim.rank != 0:
             return None
-        out = dict(x=g["x"], v=g["v"], omg=g["omg"], rot=g["rot"], i=gp["i"], j=gp["j"], linked=gp["linked"],
+        out = dict(x=g["x"], v=g["v"], omg=g["omg"], rot=g["rot"], damage=g["damage"], epsp=g["plastic_strain"],
+                   i=gp["i"], j=gp["j"], linked=gp["linked"],
                    ever=gp["ever_linked"], ut=gp["ut"], **extra)
     else:
         p, a = sim.pairs, sim.aut
-        out = dict(x=a.x, v=a.v, omg=a.omg, rot=a.rot, i=p.pi.astype(np.int64), j=p.pj.astype(np.int64),
+        out = dict(x=a.x, v=a.v, omg=a.omg, rot=a.rot, damage=a.damage, epsp=a.plastic_strain, i=p.pi.astype(np.int64), j=p.pj.astype(np.int64),
                    linked=p.linked, ever=p.ever_linked, ut=p.ut, rebuilds=sim.rebuilds, migrated=0, imbalance=0.0,
                    repartitions=0)
     out.update(ledger=led, dt=sim.dt, x0=sim.packing.centres)
     return out
 
 
-def run_impact(distributed: bool, steps: int, path: str | None = None, criterion: str = "distance") -> dict | None:
-    pk, mats, fixed, moving, v = impact_model(criterion)
+def run_impact(distributed: bool, steps: int, path: str | None = None, criterion: str = "distance",
+               response: str = "elastic") -> dict | None:
+    pk, mats, fixed, moving, v = impact_model(criterion, response)
     sim = _engine(distributed, pk, mats)
     sim.fix(fixed)
     _set_velocity(sim, moving, v)
@@ -190,23 +196,30 @@ def _compare(serial: dict, par: dict):
     assert np.array_equal(par["i"], serial["i"]) and np.array_equal(par["j"], serial["j"])
     assert np.array_equal(par["linked"], serial["linked"])
     assert np.array_equal(par["ever"], serial["ever"])
-    assert np.abs(par["ut"] - serial["ut"]).max() <= 1e-10 * max(np.abs(serial["ut"]).max(), 1e-300)
+    for key in ("ut", "damage", "epsp"):
+        assert np.abs(par[key] - serial[key]).max() <= 1e-10 * max(np.abs(serial[key]).max(), 1e-300), key
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks, criterion", [(2, "distance"), (3, "distance"), (2, "intensity")])
-def test_impact_equals_serial(tmp_path, ranks, criterion):
+@pytest.mark.parametrize("ranks, criterion, response", [(2, "distance", "elastic"), (3, "distance", "elastic"),
+                                                       (2, "intensity", "elastic"),
+                                                       (2, "distance", "plastic-degradation")])
+def test_impact_equals_serial(tmp_path, ranks, criterion, response):
     """Oblique impact with bond breaking (pair strain, or the stress intensity of both ends, which
-    ghosts receive from their owners), frictional contact between bodies, dashpots, a fixed set:
-    positions, velocities, rotations, the pair list, links, breaks and the energy ledger on 2 and 3
-    ranks equal the serial run within 1e-10 (measured: bitwise for the state, ledger 1e-15
-    relative), with automata migrating at the rebuilds."""
+    ghosts receive from their owners), frictional contact between bodies, dashpots, a fixed set,
+    elastic or plastic-degrading automata (return factors and damage of ghosts from their owners):
+    positions, velocities, rotations, damage, plastic strain, the pair list, links, breaks and the
+    energy ledger on 2 and 3 ranks equal the serial run within 1e-10 (measured: bitwise for the
+    state, ledger 1e-15 relative), with automata migrating at the rebuilds."""
     steps = 300
     path = tmp_path / "par.npz"
-    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r}, {criterion!r})")
+    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r}, {criterion!r}, {response!r})")
     assert proc.returncode == 0, proc.stderr[-3000:]
     par = _load(path)
-    serial = run_impact(False, steps, criterion=criterion)
+    serial = run_impact(False, steps, criterion=criterion, response=response)
+    if response != "elastic":
+        assert serial["ledger"][6] > 0.01 * serial["ledger"][0]   # plastic work
+        assert serial["ledger"][8] > 0 and serial["damage"].max() > 0
     broken = int(np.sum((serial["ever"] == 1) & (serial["linked"] == 0)))
     assert broken > 100
     assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
