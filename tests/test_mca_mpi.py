@@ -129,6 +129,29 @@ def run_flight(distributed: bool, steps: int, path: str | None = None) -> dict |
     return out
 
 
+def run_loaded(distributed: bool, steps: int, path: str | None = None) -> dict | None:
+    """The impact block without the projectile, loaded on all boundary kinds: the bottom row fixed,
+    the right half of the top row pushed down at a time-dependent prescribed velocity, a force on
+    the left half of the top row, a viscoelastic wall against the left side, mass damping."""
+    pk, mats, fixed, *_ = impact_model()
+    keep = pk.body == 0
+    pk = pk.select(keep)
+    from discrete.distributed import DistributedSimulation
+    from discrete.simulation import Simulation
+    sim = (DistributedSimulation if distributed else Simulation)(pk, mats, mass_damping=2e3)
+    x, y = pk.centres[:, 0], pk.centres[:, 1]
+    top = y > y.max() - 0.1 * D
+    sim.fix(np.flatnonzero(y < y.min() + 0.1 * D))
+    sim.prescribe_velocity(np.flatnonzero(top & (x > x.mean())), vy=lambda t: -5.0 * min(t / 2e-6, 1.0))
+    sim.apply_force(np.flatnonzero(top & (x <= x.mean())), fx=2e5, fy=lambda t: -1e5)
+    sim.add_wall((x.min() - 0.5 * D + 1e-6, 0.0), (1.0, 0.0), 5e9, 2e2)
+    sim.run(steps)
+    out = _result(sim, distributed)
+    if path and out is not None:
+        np.savez(path, **out)
+    return out
+
+
 def check_domain(path: str):
     """Driver: partition of a 60 x 40 block, ghost plan and exchange checked on every rank; rank 0
     writes the owned ids of all ranks and the imbalance."""
@@ -225,6 +248,20 @@ def test_impact_equals_serial(tmp_path, ranks, criterion, response):
     assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
     assert int(par["rebuilds"]) == int(serial["rebuilds"]) > 5
     assert int(par["migrated"]) > 0
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_boundary_conditions_equal_serial(tmp_path):
+    """Fixed, prescribed-velocity and prescribed-force sets split over 2 ranks, a damped wall and mass
+    damping: the state and the ledger (external work, wall and mass damping) equal the serial run."""
+    steps = 300
+    path = tmp_path / "bc.npz"
+    proc = mpirun(2, f"run_loaded(True, {steps}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_loaded(False, steps)
+    assert abs(serial["ledger"][2]) > 0 and serial["ledger"][9] > 0   # external work, mass damping
     _compare(serial, par)
 
 
