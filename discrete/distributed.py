@@ -101,6 +101,22 @@ def _member(ref: np.ndarray, values: np.ndarray) -> np.ndarray:
     return ref[pos] == values
 
 
+def _bbox_distance(x: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Distance of points (n, 2) to the box ``(x_lo, x_hi, y_lo, y_hi)`` (0 inside; inf for an
+    empty box ``lo > hi``)."""
+    if box[0] > box[1]:
+        return np.full(len(x), math.inf)
+    dx = np.maximum(np.maximum(box[0] - x[:, 0], x[:, 0] - box[1]), 0.0)
+    dy = np.maximum(np.maximum(box[2] - x[:, 1], x[:, 1] - box[3]), 0.0)
+    return np.hypot(dx, dy)
+
+
+def _bbox(x: np.ndarray) -> np.ndarray:
+    if len(x) == 0:
+        return np.array([math.inf, -math.inf, math.inf, -math.inf])
+    return np.array([x[:, 0].min(), x[:, 0].max(), x[:, 1].min(), x[:, 1].max()])
+
+
 def _take_pairs(p: Pairs, idx) -> Pairs:
     return Pairs(**{name: np.ascontiguousarray(getattr(p, name)[idx]) for name in PAIR_FIELDS})
 
@@ -152,7 +168,9 @@ class DistributedSimulation:
     fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation.
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
     it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
-    an FE partition along a coupling interface), kept for the whole run. Not supported (NotImplementedError):
+    an FE partition along a coupling interface), kept for the whole run. ``pinned``: ``(indices,
+    ranks)``, automata owned by the given ranks whatever their position (e.g. those on FE interface
+    nodes, by the node's owner); they never migrate. Not supported (NotImplementedError):
     periodic x, rigid surfaces, drives, wear, coupled automata, the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
     """
 
@@ -160,7 +178,7 @@ class DistributedSimulation:
                  cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
                  skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
                  allow_disconnected: bool = False, surface_cells: str = "clipped", rebalance: float | None = 0.2,
-                 partition: D.Partition | None = None):
+                 partition: D.Partition | None = None, pinned=None):
         if rebalance is not None and not (math.isfinite(rebalance) and rebalance > 0.0):
             raise ValueError(f"rebalance = {rebalance!r} must be a positive imbalance threshold (max/mean - 1) or None")
         self.rebalance = rebalance
@@ -225,6 +243,16 @@ class DistributedSimulation:
             self.partition = partition
             self.rebalance = None
         owner = self.partition.locate(packing.centres)
+        self._pin_gid, self._pin_rank = np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if pinned is not None:
+            g, r = (np.asarray(v, np.int64).ravel() for v in pinned)
+            if len(g) != len(r) or (len(g) and (g.min() < 0 or g.max() >= self.n_total)):
+                raise ValueError(f"pinned: give (automaton indices in 0..{self.n_total - 1}, ranks) of equal length")
+            if len(r) and (r.min() < 0 or r.max() >= self.size):
+                raise ValueError(f"pinned: ranks must be in 0..{self.size - 1}")
+            order = np.argsort(g, kind="stable")
+            self._pin_gid, self._pin_rank = g[order], r[order]
+            owner[self._pin_gid] = self._pin_rank
         self._setup(packing, owner, bond_tolerance, overlap_tolerance, skin)
         self.dt_stable = self._stable_step()
         if dt is None:
@@ -240,7 +268,7 @@ class DistributedSimulation:
         d = packing.sizes
         dmax = float(d.max())
         spacing = dmax * (1.0 + bond_tolerance) + max(self.skin_abs, bond_tolerance * dmax)
-        region = self.partition.distance(packing.centres, self.rank) <= SETUP_RINGS * spacing
+        region = _bbox_distance(packing.centres, _bbox(packing.centres[owner == self.rank])) <= SETUP_RINGS * spacing
         region[int(np.argmin(d))] = True   # the same dmin, dmax (hence build's Verlet skin) as the serial build
         region[int(np.argmax(d))] = True
         gid = np.flatnonzero(region).astype(np.int64)
@@ -487,6 +515,9 @@ class DistributedSimulation:
             self.partition = D.rcb(a.x[own], comm)
             self.repartitions += 1
         dest_own = self.partition.locate(a.x[own])
+        if len(self._pin_gid):
+            pin = _member(self._pin_gid, self.gid[own])
+            dest_own[pin] = self._pin_rank[np.searchsorted(self._pin_gid, self.gid[own][pin])]
         dest = np.full(len(a), -1, np.int64)
         dest[own] = dest_own
         arec = {name: getattr(a, name)[own] for name in AUT_FIELDS}
@@ -516,12 +547,13 @@ class DistributedSimulation:
             pool = prec   # the local pairs: unique and sorted by key already
         mine = _member(own_gid, pool["gi"]) | _member(own_gid, pool["gj"])
         pool = {k: v[mine] for k, v in pool.items()}
-        # halo: owned automata within d_max + skin of every other box
+        # halo: owned automata within d_max + skin of the bounding box of every other rank's automata
+        boxes = comm.allgather(_bbox(new_own["x"]))
         rows, dests = [], []
         for q in range(self.size):
             if q == rank:
                 continue
-            k = np.flatnonzero(self.partition.distance(new_own["x"], q) <= self.halo * (1.0 + 1e-9))
+            k = np.flatnonzero(_bbox_distance(new_own["x"], boxes[q]) <= self.halo * (1.0 + 1e-9))
             rows.append(k)
             dests.append(np.full(len(k), q, np.int64))
         new_own["owner"] = np.full(len(own_gid), rank, np.int64)

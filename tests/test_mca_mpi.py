@@ -65,10 +65,10 @@ def flight_model():
     return pk, mats, v
 
 
-def _engine(distributed: bool, pk, mats):
+def _engine(distributed: bool, pk, mats, **kw):
     if distributed:
         from discrete.distributed import DistributedSimulation
-        return DistributedSimulation(pk, mats)
+        return DistributedSimulation(pk, mats, **kw)
     from discrete.simulation import Simulation
     return Simulation(pk, mats)
 
@@ -104,14 +104,30 @@ def _result(sim, distributed: bool) -> dict | None:
     return out
 
 
+def pinned_set(pk) -> np.ndarray:
+    """Automata of a band through the impact zone, to be owned by the last rank (the FE-interface
+    hook: automata whose owner is given, not located)."""
+    x = pk.centres[:, 0]
+    return np.flatnonzero((pk.body == 0) & (x > 20 * D) & (x < 34 * D))
+
+
 def run_impact(distributed: bool, steps: int, path: str | None = None, criterion: str = "distance",
-               response: str = "elastic") -> dict | None:
+               response: str = "elastic", pin: bool = False) -> dict | None:
     pk, mats, fixed, moving, v = impact_model(criterion, response)
-    sim = _engine(distributed, pk, mats)
+    kw = {}
+    if pin and distributed:
+        from discrete import domain as Dm
+        kw["pinned"] = (pinned_set(pk), np.full(len(pinned_set(pk)), Dm.world().size - 1))
+    sim = _engine(distributed, pk, mats, **kw)
     sim.fix(fixed)
     _set_velocity(sim, moving, v)
     sim.run(steps)
     out = _result(sim, distributed)
+    if pin and distributed:
+        mine = np.isin(sim.gid[sim.owned], pinned_set(pk))
+        held = sim.comm.gather(int(mine.sum()) if sim.rank == sim.size - 1 else -int(mine.sum()), root=0)
+        if out is not None:
+            out["pinned_held"] = np.array(held)
     if path and out is not None:
         np.savez(path, **out)
     return out
@@ -248,6 +264,21 @@ def test_impact_equals_serial(tmp_path, ranks, criterion, response):
     assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
     assert int(par["rebuilds"]) == int(serial["rebuilds"]) > 5
     assert int(par["migrated"]) > 0
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_pinned_automata_stay_with_their_rank(tmp_path):
+    """Automata pinned to a rank (the FE-interface hook) are owned by it throughout, though they lie
+    across the RCB cut, and the run still equals the serial one."""
+    steps = 300
+    path = tmp_path / "pin.npz"
+    proc = mpirun(2, f"run_impact(True, {steps}, {str(path)!r}, pin=True)")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_impact(False, steps)
+    pk = impact_model()[0]
+    assert par["pinned_held"].tolist() == [0, len(pinned_set(pk))]
     _compare(serial, par)
 
 
