@@ -165,13 +165,14 @@ class DistributedSimulation:
     (``fix``, ``prescribe_velocity``, ``apply_force``) are given by global automaton index (the
     packing's order). Supported: elastic automata, linked / unlinked pairs with any break
     criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
-    fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation.
+    fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation, coupled
+    automata (``set_coupled``, ``set_coupled_state``, ``coupled_force``, per rank).
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
     it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
     an FE partition along a coupling interface), kept for the whole run. ``pinned``: ``(indices,
     ranks)``, automata owned by the given ranks whatever their position (e.g. those on FE interface
     nodes, by the node's owner); they never migrate. Not supported (NotImplementedError):
-    periodic x, rigid surfaces, drives, wear, coupled automata, the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
+    periodic x, rigid surfaces, drives, wear, the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -489,7 +490,41 @@ class DistributedSimulation:
                                   f"{type(item).__name__}) are not supported yet")
 
     def set_coupled(self, indices):
-        raise NotImplementedError("DistributedSimulation: coupled automata (FE coupling) are not supported yet")
+        """Mark automata (global indices) as coupled: not integrated, positions and velocities set
+        from outside (``set_coupled_state``), MCA forces read back (``coupled_force``). An FE coupling
+        also pins them to the rank owning their interface node (``pinned``)."""
+        g = self._global_indices(indices, "set_coupled")
+        self.aut.flag[self._local(g)] = COUPLED
+        self._flags_changed()
+
+    def coupled_indices(self) -> np.ndarray:
+        """Global indices of the coupled automata owned by this rank (increasing)."""
+        return self.gid[self.own_rows[self.aut.flag[self.own_rows] == COUPLED]]
+
+    def _owned_rows_of(self, indices, what: str) -> np.ndarray:
+        g = np.asarray(indices, np.int64).ravel()
+        rows = np.minimum(np.searchsorted(self.gid, g), max(len(self.gid) - 1, 0))
+        ok = (self.gid[rows] == g) & self.owned[rows] if len(self.gid) else np.zeros(len(g), bool)
+        if not np.all(ok):
+            raise ValueError(f"{what}: automaton {int(g[~ok][0])} is not owned by rank {self.rank}")
+        return rows
+
+    def set_coupled_state(self, x=None, v=None, indices=None):
+        """Positions and / or velocities (k, 2) of owned coupled automata (global ``indices``, default
+        ``coupled_indices()``); ghosts receive them at the next force computation."""
+        g = self.coupled_indices() if indices is None else indices
+        rows = self._owned_rows_of(g, "set_coupled_state")
+        if x is not None:
+            self.aut.x[rows] = x
+        if v is not None:
+            self.aut.v[rows] = v
+
+    def coupled_force(self, indices=None) -> tuple[np.ndarray, np.ndarray]:
+        """MCA force (k, 2) and torque (k,) of the last force computation on owned automata (global
+        ``indices``, default ``coupled_indices()``)."""
+        g = self.coupled_indices() if indices is None else indices
+        rows = self._owned_rows_of(g, "coupled_force")
+        return self.aut.force[rows].copy(), self.aut.torque[rows].copy()
 
     def enable_break_log(self, enabled: bool = True):
         raise NotImplementedError("DistributedSimulation: the break log is not supported yet")

@@ -168,6 +168,41 @@ def run_loaded(distributed: bool, steps: int, path: str | None = None) -> dict |
     return out
 
 
+def run_coupled(distributed: bool, steps: int, path: str | None = None) -> dict | None:
+    """The impact block with its two bottom rows coupled (pinned to the rank of their RCB box at the
+    start), driven from outside along ``u_y = A sin(omega t)``: the reaction (sum of the MCA forces on
+    the coupled automata) and the state."""
+    pk, mats, *_ = impact_model()
+    pk = pk.select(pk.body == 0)
+    y0 = pk.centres[:, 1]
+    coupled = np.flatnonzero(y0 < y0.min() + 1.0 * D)
+    amp, omega = 2e-6, 2 * np.pi * 2e5
+    kw = {}
+    if distributed:
+        from discrete import domain as Dm
+        part = Dm.rcb(pk.centres, Dm.self_comm(), Dm.world().size)
+        kw["pinned"] = (coupled, part.locate(pk.centres[coupled]))
+    sim = _engine(distributed, pk, mats, **kw)
+    sim.set_coupled(coupled)
+    reaction = []
+    for n in range(steps):
+        t = sim.time
+        idx = sim.coupled_indices() if distributed else coupled
+        x = pk.centres[idx] + np.column_stack([np.zeros(len(idx)), np.full(len(idx), amp * np.sin(omega * t))])
+        v = np.column_stack([np.zeros(len(idx)), np.full(len(idx), amp * omega * np.cos(omega * t))])
+        sim.set_coupled_state(x=x, v=v, indices=idx)
+        sim.step()
+        f = sim.coupled_force()[0] if distributed else sim.aut.force[coupled]
+        fy = f[:, 1].sum()
+        reaction.append(sim.comm.allreduce(fy) if distributed else fy)
+    out = _result(sim, distributed)
+    if out is not None:
+        out["reaction"] = np.array(reaction)
+        if path:
+            np.savez(path, **out)
+    return out
+
+
 def check_domain(path: str):
     """Driver: partition of a 60 x 40 block, ghost plan and exchange checked on every rank; rank 0
     writes the owned ids of all ranks and the imbalance."""
@@ -279,6 +314,24 @@ def test_pinned_automata_stay_with_their_rank(tmp_path):
     serial = run_impact(False, steps)
     pk = impact_model()[0]
     assert par["pinned_held"].tolist() == [0, len(pinned_set(pk))]
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_coupled_automata_equal_serial(tmp_path):
+    """Coupled automata driven from outside on the rank that owns them (the FE-coupling hooks
+    ``pinned``, ``set_coupled_state``, ``coupled_force``): the state equals the serial run and the
+    reaction history agrees within 1e-10 of its amplitude (its sum over ranks is the only
+    reordered operation)."""
+    steps = 200
+    path = tmp_path / "cpl.npz"
+    proc = mpirun(2, f"run_coupled(True, {steps}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_coupled(False, steps)
+    scale = np.abs(serial["reaction"]).max()
+    assert scale > 0
+    assert np.abs(par["reaction"] - serial["reaction"]).max() <= 1e-10 * scale
     _compare(serial, par)
 
 
