@@ -533,6 +533,21 @@ class DistributedSimulation:
         raise NotImplementedError("DistributedSimulation: periodic x is not supported yet")
 
     # ---------------------------------------------------------------- rebuild and migration
+    def _collective(self, fn, what: str):
+        """``fn()`` on every rank; an exception on any rank is raised on all (no rank left waiting)."""
+        err = None
+        try:
+            out = fn()
+        except Exception as exc:  # re-raised below, on this rank as itself
+            err = exc
+        bad = self.comm.allgather(None if err is None else f"{type(err).__name__}: {err}")
+        if err is not None:
+            raise err
+        for q, msg in enumerate(bad):
+            if msg is not None:
+                raise RuntimeError(f"{what} failed on rank {q}: {msg}")
+        return out
+
     def _maybe_rebuild(self):
         moved = max_displacement(self.aut.x, self._x_build, 0.0)
         if 2.0 * D.allmax(self.comm, moved) >= self.skin_abs:
@@ -549,7 +564,7 @@ class DistributedSimulation:
         if self.rebalance is not None and D.imbalance(comm, len(own)) > self.rebalance:
             self.partition = D.rcb(a.x[own], comm)
             self.repartitions += 1
-        dest_own = self.partition.locate(a.x[own])
+        dest_own = self._collective(lambda: self.partition.locate(a.x[own]), "locating the automata")
         if len(self._pin_gid):
             pin = _member(self._pin_gid, self.gid[own])
             dest_own[pin] = self._pin_rank[np.searchsorted(self._pin_gid, self.gid[own][pin])]
@@ -620,7 +635,7 @@ class DistributedSimulation:
         old = Pairs(pi=np.searchsorted(gid, pool["gi"]).astype(np.int32),
                     pj=np.searchsorted(gid, pool["gj"]).astype(np.int32),
                     **{k: pool[k] for k in PAIR_FIELDS if k not in ("pi", "pj")})
-        ci, cj = candidate_pairs(aut.x, aut.size, self.skin_abs, 0.0)
+        ci, cj = self._collective(lambda: candidate_pairs(aut.x, aut.size, self.skin_abs, 0.0), "the contact search")
         sel = owned[ci] | owned[cj]
         self.aut = aut
         self.pairs = merge_pairs(old, ci[sel], cj[sel], aut.x, aut.size, aut.material, self.table,
