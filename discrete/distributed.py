@@ -166,13 +166,13 @@ class DistributedSimulation:
     packing's order). Supported: elastic automata, linked / unlinked pairs with any break
     criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
     fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation, coupled
-    automata (``set_coupled``, ``set_coupled_state``, ``coupled_force``, per rank).
+    automata (``set_coupled``, ``set_coupled_state``, ``coupled_force``, per rank), the break log.
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
     it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
     an FE partition along a coupling interface), kept for the whole run. ``pinned``: ``(indices,
     ranks)``, automata owned by the given ranks whatever their position (e.g. those on FE interface
     nodes, by the node's owner); they never migrate. Not supported (NotImplementedError):
-    periodic x, rigid surfaces, drives, wear, the break log. ``energy``, ``gather``, ``pair_counts`` are collective.
+    periodic x, rigid surfaces, drives, wear, checkpoints (``state`` / ``load_state``). ``energy``, ``gather``, ``pair_counts`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -230,6 +230,7 @@ class DistributedSimulation:
         self._dashpot_pending = 0
         self._dashpot_rate = 0.0
         self._dashpot_dt = 0.0
+        self._break_log = None
         self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0,
                        "forces_cpu": 0.0}
         self._dt_auto = dt is None
@@ -527,7 +528,44 @@ class DistributedSimulation:
         return self.aut.force[rows].copy(), self.aut.torque[rows].copy()
 
     def enable_break_log(self, enabled: bool = True):
-        raise NotImplementedError("DistributedSimulation: the break log is not supported yet")
+        """Log every bond break from now on (THEORY.md C14); each rank logs its canonical pairs,
+        ``break_log`` gathers."""
+        self._break_log = {"events": [], "steps": []} if enabled else None
+
+    def _log_breaks(self, ev, hp0, ut0, e_many_body: float):
+        p, a = self.pairs, self.aut
+        canon = self.canonical[ev]
+        k = ev[(p.linked[ev] == 0) & canon]
+        dh = p.h[k] - hp0[k]
+        u = ut0[k]
+        point = a.x[p.pi[k]] + p.qi[k][:, None] * np.column_stack([p.nx[k], p.ny[k]])
+        n = len(k)
+        self._break_log["events"].append((np.full(n, self.time), np.full(n, self.step_count, np.int64),
+                                          self.gid[p.pi[k]], self.gid[p.pj[k]], point,
+                                          0.5 * p.kn[k] * dh * dh + 0.5 * p.kt[k] * u * u
+                                          - 0.5 * p.kc[k] * np.minimum(p.h[k], 0.0) ** 2, dh, u))
+        self._break_log["steps"].append((self.time, self.step_count, e_many_body, n, int(canon.sum()) - n))
+
+    def break_log(self) -> dict:
+        """Collective: the breaks of all ranks as ``Simulation.break_log`` (events in step and pair
+        order; per-step many-body energies and counts summed over the ranks in rank order)."""
+        if self._break_log is None:
+            raise ValueError("break_log: the break log is off; call enable_break_log() before running")
+        ev, st = self._break_log["events"], self._break_log["steps"]
+        cat = lambda c, dtype, shape=(0,): np.concatenate([e[c] for e in ev]) if ev else np.zeros(shape, dtype)
+        mine = {"time": cat(0, np.float64), "step": cat(1, np.int64), "i": cat(2, np.int64), "j": cat(3, np.int64),
+                "x": cat(4, np.float64, (0, 2)), "energy": cat(5, np.float64), "dh": cat(6, np.float64),
+                "ut": cat(7, np.float64)}
+        parts = self.comm.allgather(mine)
+        out = {k: np.concatenate([q[k] for q in parts]) for k in mine}
+        order = np.lexsort((out["j"], out["i"], out["step"]))
+        out = {k: v[order] for k, v in out.items()}
+        steps = np.array([[s[2], s[3], s[4]] for s in st], np.float64).reshape(-1, 3)
+        tot = D.sum_in_rank_order(self.comm, steps)
+        out.update(step_time=np.array([s[0] for s in st], np.float64), step_index=np.array([s[1] for s in st], np.int64),
+                   step_many_body=tot[:, 0], step_breaks=tot[:, 1].astype(np.int64),
+                   step_links=tot[:, 2].astype(np.int64))
+        return out
 
     def set_period_x(self, period):
         raise NotImplementedError("DistributedSimulation: periodic x is not supported yet")
@@ -691,6 +729,9 @@ class DistributedSimulation:
         c1 = _time.process_time()
         te, ce = 0.0, 0.0
         a, p = self.aut, self.pairs
+        log = self._break_log
+        if log is not None:
+            hp0, ut0 = p.hp.copy(), p.ut.copy()
         scratch = self._scratch_ledger
         scratch[:] = 0.0
         self._kinematics(_take_pairs(p, self._noncanon), self._theta_o, self._events_o, scratch)
@@ -712,6 +753,8 @@ class DistributedSimulation:
             K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h, a.theta)
             e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched], a.theta[touched])
             self.ledger[K.L_BROKEN] += e_old - e_new
+            if log is not None:
+                self._log_breaks(ev, hp0, ut0, e_old - e_new)
             tx, cx = _time.perf_counter(), _time.process_time()
             self.pair_plan.exchange(self.comm, p)
             D.refresh(self.comm, self.plan, [a.theta, a.vol, a.coverage, a.finv], tag=14)

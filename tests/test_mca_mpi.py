@@ -121,8 +121,12 @@ def run_impact(distributed: bool, steps: int, path: str | None = None, criterion
     sim = _engine(distributed, pk, mats, **kw)
     sim.fix(fixed)
     _set_velocity(sim, moving, v)
+    sim.enable_break_log()
     sim.run(steps)
     out = _result(sim, distributed)
+    log = sim.break_log()
+    if out is not None:
+        out.update({f"log_{k}": v for k, v in log.items()})
     if pin and distributed:
         mine = np.isin(sim.gid[sim.owned], pinned_set(pk))
         held = sim.comm.gather(int(mine.sum()) if sim.rank == sim.size - 1 else -int(mine.sum()), root=0)
@@ -282,8 +286,8 @@ def test_impact_equals_serial(tmp_path, ranks, criterion, response):
     """Oblique impact with bond breaking (pair strain, or the stress intensity of both ends, which
     ghosts receive from their owners), frictional contact between bodies, dashpots, a fixed set,
     elastic or plastic-degrading automata (return factors and damage of ghosts from their owners):
-    positions, velocities, rotations, damage, plastic strain, the pair list, links, breaks and the
-    energy ledger on 2 and 3 ranks equal the serial run within 1e-10 (measured: bitwise for the
+    positions, velocities, rotations, damage, plastic strain, the pair list, links, breaks, the break
+    log (THEORY.md C14) and the energy ledger on 2 and 3 ranks equal the serial run within 1e-10 (measured: bitwise for the
     state, ledger 1e-15 relative), with automata migrating at the rebuilds."""
     steps = 300
     path = tmp_path / "par.npz"
@@ -291,11 +295,16 @@ def test_impact_equals_serial(tmp_path, ranks, criterion, response):
     assert proc.returncode == 0, proc.stderr[-3000:]
     par = _load(path)
     serial = run_impact(False, steps, criterion=criterion, response=response)
+    for key in ("time", "step", "i", "j", "x", "energy", "dh", "ut", "step_index", "step_breaks", "step_links"):
+        assert np.array_equal(par[f"log_{key}"], serial[f"log_{key}"]), key
     if response != "elastic":
         assert serial["ledger"][6] > 0.01 * serial["ledger"][0]   # plastic work
         assert serial["ledger"][8] > 0 and serial["damage"].max() > 0
     broken = int(np.sum((serial["ever"] == 1) & (serial["linked"] == 0)))
     assert broken > 100
+    assert len(serial["log_i"]) >= broken   # broken pairs that separated leave the pair list, not the log
+    mb = serial["log_step_many_body"]
+    assert np.abs(par["log_step_many_body"] - mb).max() <= 1e-10 * np.abs(mb).max()
     assert serial["ledger"][5] > 0.1 * serial["ledger"][0]   # friction dissipated (J/m) vs kinetic energy
     assert int(par["rebuilds"]) == int(serial["rebuilds"]) > 5
     assert int(par["migrated"]) > 0
