@@ -162,17 +162,21 @@ class DistributedSimulation:
     """The MCA of ``discrete.Simulation`` on the ranks of ``comm`` (THEORY.md T-mpi).
 
     Same physics and keyword arguments as :class:`discrete.simulation.Simulation`; automaton sets
-    (``fix``, ``prescribe_velocity``, ``apply_force``) are given by global automaton index (the
-    packing's order). Supported: elastic automata, linked / unlinked pairs with any break
-    criterion and adhesion, unlinked contact with friction, pair dashpots, mass damping, walls,
-    fixed / prescribed-velocity / prescribed-force sets, plastic return and degradation, coupled
-    automata (``set_coupled``, ``set_coupled_state``, ``coupled_force``, per rank), the break log.
-    ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the imbalance (max/mean - 1 of the owned counts) exceeds
-    it (``None``: the initial boxes are kept). ``partition``: boxes given by the caller (e.g. to follow
-    an FE partition along a coupling interface), kept for the whole run. ``pinned``: ``(indices,
-    ranks)``, automata owned by the given ranks whatever their position (e.g. those on FE interface
-    nodes, by the node's owner); they never migrate. Not supported (NotImplementedError):
-    periodic x, rigid surfaces, drives, wear, checkpoints (``state`` / ``load_state``). ``energy``, ``gather``, ``pair_counts`` are collective.
+    (``fix``, ``prescribe_velocity``, ``apply_force``, ``set_velocity``, ``set_coupled``) are given
+    by global automaton index (the packing's order). Supported: elastic, plastic and degrading
+    automata, linked / unlinked pairs with any break criterion and adhesion, unlinked contact with
+    friction, pair dashpots, mass damping, walls, fixed / prescribed-velocity / prescribed-force
+    sets, coupled automata (per rank: ``coupled_indices``, ``set_coupled_state``, ``coupled_force``),
+    the break log. Not supported (NotImplementedError): periodic x, rigid surfaces, drives and
+    other interactions (wear monitors), checkpoints. ``allow_disconnected`` is accepted but the
+    packing's connectivity is not checked (that needs a global connected-components pass).
+
+    ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the
+    imbalance (max/mean - 1 of the owned counts) exceeds it (``None``: the boxes are kept).
+    ``partition``: boxes given by the caller, kept for the whole run. ``pinned``: ``(indices,
+    ranks)``, automata owned by the given ranks wherever they are (those on FE interface nodes, by
+    the node's owner); they never migrate. ``energy``, ``gather``, ``gather_pairs``, ``pair_counts``,
+    ``break_log``, ``imbalance``, ``step`` and ``rebuild_contacts`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -569,6 +573,12 @@ class DistributedSimulation:
 
     def set_period_x(self, period):
         raise NotImplementedError("DistributedSimulation: periodic x is not supported yet")
+
+    def state(self):
+        raise NotImplementedError("DistributedSimulation: checkpoints (state / load_state) are not supported yet")
+
+    def load_state(self, state):
+        raise NotImplementedError("DistributedSimulation: checkpoints (state / load_state) are not supported yet")
 
     # ---------------------------------------------------------------- rebuild and migration
     def _collective(self, fn, what: str):
