@@ -35,13 +35,16 @@ BREAK = {"distance": 2e-3, "intensity": 4e8}
 """Break thresholds of the impact model: pair strain, automaton stress intensity (Pa)."""
 
 
-def impact_model(criterion: str = "distance", response: str = "elastic"):
+def impact_model(criterion: str = "distance", response: str = "elastic", polydisperse: bool = False):
     """A 60 x 40 hexagonal block (2400 automata, bottom row fixed) hit obliquely by a 12 x 8 block
     (a second body: unlinked contact with friction 0.4) at (60, -150) m/s; bonds break at 0.2 %
     pair strain or at a stress intensity of 400 MPa of the automata (the mean of the two ends), pair
     dashpots on; ``response="plastic-degradation"``: yield at 300 MPa with hardening, degradation
-    beyond 400 MPa."""
+    beyond 400 MPa. ``polydisperse``: block sizes drawn from [0.985, 1] d (all neighbours still
+    linked)."""
     block = P.box(60 * D, 40 * D * 0.866, D)
+    if polydisperse:
+        block.sizes[:] = D * (1.0 - 0.015 * np.random.default_rng(1).random(len(block)))
     top = block.centres[:, 1].max()
     proj = P.box(12 * D, 8 * D * 0.866, D, origin=(24 * D, top + 0.7 * D))
     pk = combine(block, proj)
@@ -112,8 +115,8 @@ def pinned_set(pk) -> np.ndarray:
 
 
 def run_impact(distributed: bool, steps: int, path: str | None = None, criterion: str = "distance",
-               response: str = "elastic", pin: bool = False) -> dict | None:
-    pk, mats, fixed, moving, v = impact_model(criterion, response)
+               response: str = "elastic", pin: bool = False, polydisperse: bool = False) -> dict | None:
+    pk, mats, fixed, moving, v = impact_model(criterion, response, polydisperse)
     kw = {}
     if pin and distributed:
         from discrete import domain as Dm
@@ -279,22 +282,24 @@ def _compare(serial: dict, par: dict):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks, criterion, response", [(2, "distance", "elastic"), (3, "distance", "elastic"),
-                                                       (2, "intensity", "elastic"),
-                                                       (2, "distance", "plastic-degradation")])
-def test_impact_equals_serial(tmp_path, ranks, criterion, response):
+@pytest.mark.parametrize("ranks, criterion, response, poly", [(2, "distance", "elastic", False),
+                                                             (3, "distance", "elastic", True),
+                                                             (2, "intensity", "elastic", False),
+                                                             (2, "distance", "plastic-degradation", False)])
+def test_impact_equals_serial(tmp_path, ranks, criterion, response, poly):
     """Oblique impact with bond breaking (pair strain, or the stress intensity of both ends, which
     ghosts receive from their owners), frictional contact between bodies, dashpots, a fixed set,
-    elastic or plastic-degrading automata (return factors and damage of ghosts from their owners):
+    elastic or plastic-degrading automata (return factors and damage of ghosts from their owners),
+    equal or unequal sizes:
     positions, velocities, rotations, damage, plastic strain, the pair list, links, breaks, the break
     log (THEORY.md C14) and the energy ledger on 2 and 3 ranks equal the serial run within 1e-10 (measured: bitwise for the
     state, ledger 1e-15 relative), with automata migrating at the rebuilds."""
     steps = 300
     path = tmp_path / "par.npz"
-    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r}, {criterion!r}, {response!r})")
+    proc = mpirun(ranks, f"run_impact(True, {steps}, {str(path)!r}, {criterion!r}, {response!r}, polydisperse={poly})")
     assert proc.returncode == 0, proc.stderr[-3000:]
     par = _load(path)
-    serial = run_impact(False, steps, criterion=criterion, response=response)
+    serial = run_impact(False, steps, criterion=criterion, response=response, polydisperse=poly)
     for key in ("time", "step", "i", "j", "x", "energy", "dh", "ut", "step_index", "step_breaks", "step_links"):
         assert np.array_equal(par[f"log_{key}"], serial[f"log_{key}"]), key
     if response != "elastic":
