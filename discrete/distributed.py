@@ -111,6 +111,14 @@ def _bbox_distance(x: np.ndarray, box: np.ndarray) -> np.ndarray:
     return np.hypot(dx, dy)
 
 
+def _periodic_distance(x: np.ndarray, box: np.ndarray, period: float) -> np.ndarray:
+    """``_bbox_distance`` to the nearest periodic image of the box along x (``period`` 0: none)."""
+    if period <= 0.0:
+        return _bbox_distance(x, box)
+    shifted = [x + np.array([s * period, 0.0]) for s in (-1.0, 0.0, 1.0)]
+    return np.minimum.reduce([_bbox_distance(xs, box) for xs in shifted])
+
+
 def _bbox(x: np.ndarray) -> np.ndarray:
     if len(x) == 0:
         return np.array([math.inf, -math.inf, math.inf, -math.inf])
@@ -167,8 +175,9 @@ class DistributedSimulation:
     automata, linked / unlinked pairs with any break criterion and adhesion, unlinked contact with
     friction, pair dashpots, mass damping, walls, fixed / prescribed-velocity / prescribed-force
     sets, coupled automata (per rank: ``coupled_indices``, ``set_coupled_state``, ``coupled_force``),
-    the break log. Not supported (NotImplementedError): periodic x, rigid surfaces, drives and
-    other interactions (wear monitors), checkpoints. ``allow_disconnected`` is accepted but the
+    the break log, a periodic x (constant period; partition and halo in the wrapped coordinate).
+    Not supported (NotImplementedError): a changing period (``set_period_x``), rigid surfaces,
+    drives and other interactions (wear monitors), checkpoints. ``allow_disconnected`` is accepted but the
     packing's connectivity is not checked (that needs a global connected-components pass).
 
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the
@@ -196,8 +205,6 @@ class DistributedSimulation:
             raise ValueError(f"skin = {skin!r} must be in (0, 0.7) (fraction of the automaton size)")
         if not (math.isfinite(mass_damping) and mass_damping >= 0.0):
             raise ValueError(f"mass_damping = {mass_damping!r} must be >= 0 (1/s)")
-        if float(packing.period_x) > 0.0:
-            raise NotImplementedError("DistributedSimulation: periodic x (packing.period_x > 0) is not supported yet")
         self.comm = D.world() if comm is None else comm
         self.rank, self.size = self.comm.rank, self.comm.size
         self.materials = list(materials)
@@ -206,7 +213,8 @@ class DistributedSimulation:
         self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
         self.packing = packing
         self.n_total = len(packing)
-        self.period_x = 0.0
+        self.period_x = float(packing.period_x)
+        self._x_origin = float(packing.centres[:, 0].min())
         self.period_rate = 0.0
         self.width_factor = packing.width_factor
         self.corrected = mean_stress == "corrected"
@@ -242,13 +250,13 @@ class DistributedSimulation:
 
         if partition is None:
             chunk = np.array_split(np.arange(self.n_total), self.size)[self.rank]
-            self.partition = D.rcb(packing.centres[chunk], self.comm)
+            self.partition = D.rcb(self._wrapped(packing.centres[chunk]), self.comm)
         else:
             if partition.n_parts != self.size:
                 raise ValueError(f"partition has {partition.n_parts} boxes for {self.size} ranks")
             self.partition = partition
             self.rebalance = None
-        owner = self.partition.locate(packing.centres)
+        owner = self.partition.locate(self._wrapped(packing.centres))
         self._pin_gid, self._pin_rank = np.zeros(0, np.int64), np.zeros(0, np.int64)
         if pinned is not None:
             g, r = (np.asarray(v, np.int64).ravel() for v in pinned)
@@ -274,7 +282,8 @@ class DistributedSimulation:
         d = packing.sizes
         dmax = float(d.max())
         spacing = dmax * (1.0 + bond_tolerance) + max(self.skin_abs, bond_tolerance * dmax)
-        region = _bbox_distance(packing.centres, _bbox(packing.centres[owner == self.rank])) <= SETUP_RINGS * spacing
+        xw = self._wrapped(packing.centres)
+        region = _periodic_distance(xw, _bbox(xw[owner == self.rank]), self.period_x) <= SETUP_RINGS * spacing
         region[int(np.argmin(d))] = True   # the same dmin, dmax (hence build's Verlet skin) as the serial build
         region[int(np.argmax(d))] = True
         gid = np.flatnonzero(region).astype(np.int64)
@@ -283,7 +292,7 @@ class DistributedSimulation:
         self.aut, self.pairs, self.gid = aut, pairs, gid
         if self.surface_cells == "clipped":
             a, p = aut, pairs
-            frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, 0.0)
+            frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, self.period_x)
             a.area *= frac
             a.mass *= frac
             a.inertia *= frac
@@ -386,9 +395,19 @@ class DistributedSimulation:
                                          a.area])
         self.pair_plan.exchange(self.comm, self.pairs)
 
+    def _wrapped(self, x: np.ndarray) -> np.ndarray:
+        """Positions with x brought into the period [x_origin, x_origin + period) (partition space)."""
+        if self.period_x <= 0.0:
+            return x
+        out = np.array(x, dtype=np.float64)
+        out[:, 0] = self._x_origin + np.mod(out[:, 0] - self._x_origin, self.period_x)
+        return out
+
     def _geometry(self):
         p, a = self.pairs, self.aut
         dx = a.x[p.pj] - a.x[p.pi]
+        if self.period_x > 0:
+            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
         r = np.hypot(dx[:, 0], dx[:, 1])
         p.nx[:] = dx[:, 0] / r
         p.ny[:] = dx[:, 1] / r
@@ -572,7 +591,7 @@ class DistributedSimulation:
         return out
 
     def set_period_x(self, period):
-        raise NotImplementedError("DistributedSimulation: periodic x is not supported yet")
+        raise NotImplementedError("DistributedSimulation: changing the period (set_period_x) is not supported yet")
 
     def state(self):
         raise NotImplementedError("DistributedSimulation: checkpoints (state / load_state) are not supported yet")
@@ -597,7 +616,7 @@ class DistributedSimulation:
         return out
 
     def _maybe_rebuild(self):
-        moved = max_displacement(self.aut.x, self._x_build, 0.0)
+        moved = max_displacement(self.aut.x, self._x_build, self.period_x)
         if 2.0 * D.allmax(self.comm, moved) >= self.skin_abs:
             self.rebuild_contacts()
 
@@ -610,9 +629,9 @@ class DistributedSimulation:
         a, p = self.aut, self.pairs
         own = self.own_rows
         if self.rebalance is not None and D.imbalance(comm, len(own)) > self.rebalance:
-            self.partition = D.rcb(a.x[own], comm)
+            self.partition = D.rcb(self._wrapped(a.x[own]), comm)
             self.repartitions += 1
-        dest_own = self._collective(lambda: self.partition.locate(a.x[own]), "locating the automata")
+        dest_own = self._collective(lambda: self.partition.locate(self._wrapped(a.x[own])), "locating the automata")
         if len(self._pin_gid):
             pin = _member(self._pin_gid, self.gid[own])
             dest_own[pin] = self._pin_rank[np.searchsorted(self._pin_gid, self.gid[own][pin])]
@@ -646,12 +665,13 @@ class DistributedSimulation:
         mine = _member(own_gid, pool["gi"]) | _member(own_gid, pool["gj"])
         pool = {k: v[mine] for k, v in pool.items()}
         # halo: owned automata within d_max + skin of the bounding box of every other rank's automata
-        boxes = comm.allgather(_bbox(new_own["x"]))
+        xw = self._wrapped(new_own["x"])
+        boxes = comm.allgather(_bbox(xw))
         rows, dests = [], []
         for q in range(self.size):
             if q == rank:
                 continue
-            k = np.flatnonzero(_bbox_distance(new_own["x"], boxes[q]) <= self.halo * (1.0 + 1e-9))
+            k = np.flatnonzero(_periodic_distance(xw, boxes[q], self.period_x) <= self.halo * (1.0 + 1e-9))
             rows.append(k)
             dests.append(np.full(len(k), q, np.int64))
         new_own["owner"] = np.full(len(own_gid), rank, np.int64)
@@ -683,11 +703,12 @@ class DistributedSimulation:
         old = Pairs(pi=np.searchsorted(gid, pool["gi"]).astype(np.int32),
                     pj=np.searchsorted(gid, pool["gj"]).astype(np.int32),
                     **{k: pool[k] for k in PAIR_FIELDS if k not in ("pi", "pj")})
-        ci, cj = self._collective(lambda: candidate_pairs(aut.x, aut.size, self.skin_abs, 0.0), "the contact search")
+        ci, cj = self._collective(lambda: candidate_pairs(aut.x, aut.size, self.skin_abs, self.period_x),
+                                  "the contact search")
         sel = owned[ci] | owned[cj]
         self.aut = aut
         self.pairs = merge_pairs(old, ci[sel], cj[sel], aut.x, aut.size, aut.material, self.table,
-                                 self.width_factor, 0.0, n)
+                                 self.width_factor, self.period_x, n)
         assign_interface_laws(self)
         p = self.pairs
         used = owned.copy()
@@ -714,7 +735,7 @@ class DistributedSimulation:
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
         a = self.aut
-        return K.pair_kinematics(a.x, a.v, a.omg, 0.0, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
+        return K.pair_kinematics(a.x, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
                                  q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip)

@@ -210,6 +210,29 @@ def run_coupled(distributed: bool, steps: int, path: str | None = None) -> dict 
     return out
 
 
+def run_sliding(distributed: bool, steps: int, path: str | None = None) -> dict | None:
+    """Two periodic layers (40 x 10 automata each, period 40 d, two bodies): the lower one on a fixed
+    bottom row, the upper one sliding over it at 200 m/s along x (its top row driven at (200, -2)
+    m/s), frictional contact (0.5) across the interface and the seam; bonds break at 0.2 %."""
+    low = P.box(40 * D, 10 * D * 0.866, D, periodic_x=True)
+    top = low.centres[:, 1].max()
+    high = P.box(40 * D, 10 * D * 0.866, D, origin=(0.0, top + 0.5 * D + 1e-6), periodic_x=True)
+    pk = combine(low, high)
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0, friction=0.5, break_criterion="distance",
+                     break_threshold=2e-3, damping_normal=(2e3, 0.0))]
+    sim = _engine(distributed, pk, mats)
+    y = pk.centres[:, 1]
+    upper = np.flatnonzero(pk.body == 1)
+    sim.fix(np.flatnonzero(y < y.min() + 0.1 * D))
+    _set_velocity(sim, upper, np.array([200.0, 0.0]))
+    sim.prescribe_velocity(np.flatnonzero(y > y.max() - 0.1 * D), vx=200.0, vy=-2.0)
+    sim.run(steps)
+    out = _result(sim, distributed)
+    if path and out is not None:
+        np.savez(path, **out)
+    return out
+
+
 def check_domain(path: str):
     """Driver: partition of a 60 x 40 block, ghost plan and exchange checked on every rank; rank 0
     writes the owned ids of all ranks and the imbalance."""
@@ -346,6 +369,21 @@ def test_coupled_automata_equal_serial(tmp_path):
     scale = np.abs(serial["reaction"]).max()
     assert scale > 0
     assert np.abs(par["reaction"] - serial["reaction"]).max() <= 1e-10 * scale
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_periodic_sliding_equals_serial(tmp_path):
+    """Periodic x: a layer sliding over another across the period seam and the subdomain cuts, with
+    friction and breaking; the state, pairs (and their wraps) and ledger equal the serial run."""
+    steps = 500
+    path = tmp_path / "slide.npz"
+    proc = mpirun(2, f"run_sliding(True, {steps}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_sliding(False, steps)
+    assert serial["ledger"][5] > 0 and int(par["migrated"]) > 0
+    assert float(serial["x"][:, 0].max() - serial["x0"][:, 0].max()) > 2 * D   # the upper layer went across the seam
     _compare(serial, par)
 
 
