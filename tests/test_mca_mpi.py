@@ -69,11 +69,13 @@ def flight_model():
 
 
 def _engine(distributed: bool, pk, mats, **kw):
+    """The distributed engine (imports mpi4py) or the serial one; ``kw``: keywords of both, or of
+    the distributed one only (``pinned``), dropped for the serial engine."""
     if distributed:
         from discrete.distributed import DistributedSimulation
         return DistributedSimulation(pk, mats, **kw)
     from discrete.simulation import Simulation
-    return Simulation(pk, mats)
+    return Simulation(pk, mats, **{k: v for k, v in kw.items() if k != "pinned"})
 
 
 def _set_velocity(sim, idx, v, omega=None):
@@ -159,9 +161,7 @@ def run_loaded(distributed: bool, steps: int, path: str | None = None) -> dict |
     pk, mats, fixed, *_ = impact_model()
     keep = pk.body == 0
     pk = pk.select(keep)
-    from discrete.distributed import DistributedSimulation
-    from discrete.simulation import Simulation
-    sim = (DistributedSimulation if distributed else Simulation)(pk, mats, mass_damping=2e3)
+    sim = _engine(distributed, pk, mats, mass_damping=2e3)
     x, y = pk.centres[:, 0], pk.centres[:, 1]
     top = y > y.max() - 0.1 * D
     sim.fix(np.flatnonzero(y < y.min() + 0.1 * D))
