@@ -754,7 +754,9 @@ class DistributedSimulation:
         a = self.aut
         D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress])
         te0 = _time.perf_counter() - t0
+        td = _time.perf_counter()
         self._book_dashpot_half()
+        td = _time.perf_counter() - td
         self._maybe_rebuild()
         t1 = _time.perf_counter()
         c1 = _time.process_time()
@@ -824,8 +826,8 @@ class DistributedSimulation:
             a.force[o] = f
         t2 = _time.perf_counter()
         self.timing["exchange"] += te0 + te
-        self.timing["contact_search"] += t1 - t0 - te0
-        self.timing["forces"] += t2 - t1 - te
+        self.timing["contact_search"] += t1 - t0 - te0 - td
+        self.timing["forces"] += t2 - t1 - te + td
         self.timing["forces_cpu"] += _time.process_time() - c1 - ce
         return a.force, a.torque
 
