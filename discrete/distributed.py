@@ -37,7 +37,7 @@ from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs, max_displacement
 from .dashpots import dashpot_power, has_dashpots
-from .friction import assign_interface_laws
+from .friction import ContactLaw, assign_interface_laws
 from .integrate import COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, wall_forces
 from .packing import Packing
 from .simulation import FABRIC_TOL, NonFiniteStateError
@@ -175,7 +175,8 @@ class DistributedSimulation:
     automata, linked / unlinked pairs with any break criterion and adhesion, unlinked contact with
     friction, pair dashpots, mass damping, walls, fixed / prescribed-velocity / prescribed-force
     sets, coupled automata (per rank: ``coupled_indices``, ``set_coupled_state``, ``coupled_force``),
-    the break log, a periodic x (constant period; partition and halo in the wrapped coordinate).
+    the break log, a periodic x (constant period; partition and halo in the wrapped coordinate),
+    interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``).
     Not supported (NotImplementedError): a changing period (``set_period_x``), rigid surfaces,
     drives and other interactions (wear monitors), checkpoints. ``allow_disconnected`` is accepted but the
     packing's connectivity is not checked (that needs a global connected-components pass).
@@ -508,6 +509,25 @@ class DistributedSimulation:
         if self._dt_auto:
             self.dt = self._cfl * self.dt_stable
         self._check_dt(self.dt)
+
+    def set_contact_law(self, law: ContactLaw, bodies: tuple[int, int] | None = None):
+        """``discrete.bodies.set_contact_law`` with the bodies checked against the whole packing
+        (collective; that function checks the local automata only)."""
+        if not isinstance(law, ContactLaw):
+            raise ValueError(f"set_contact_law: law is {type(law).__name__}, expected discrete.friction.ContactLaw")
+        ids = sorted(int(b) for b in np.unique(self.packing.body))
+        if bodies is None:
+            key = (None, None)
+        else:
+            a, b = (int(x) for x in bodies)
+            for x in (a, b):
+                if x not in ids:
+                    raise ValueError(f"set_contact_law: body {x!r} does not exist; the bodies are {ids}")
+            if a == b:
+                raise ValueError(f"set_contact_law: an interface joins two different bodies, got ({a}, {b})")
+            key = (min(a, b), max(a, b))
+        self.interface_laws[key] = law
+        self._collective(lambda: assign_interface_laws(self), "set_contact_law")
 
     def add_interaction(self, item):
         raise NotImplementedError(f"DistributedSimulation: interactions (rigid surfaces, drives, wear: "

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from discrete import packing as P
-from discrete.bodies import combine
+from discrete.bodies import combine, set_contact_law
+from discrete.friction import ContactLaw
 from discrete.materials import Material
 
 HERE = Path(__file__).resolve().parent
@@ -213,7 +214,8 @@ def run_coupled(distributed: bool, steps: int, path: str | None = None) -> dict 
 def run_sliding(distributed: bool, steps: int, path: str | None = None) -> dict | None:
     """Two periodic layers (40 x 10 automata each, period 40 d, two bodies): the lower one on a fixed
     bottom row, the upper one sliding over it at 200 m/s along x (its top row driven at (200, -2)
-    m/s), frictional contact (0.5) across the interface and the seam; bonds break at 0.2 %."""
+    m/s), friction across the interface and the seam (interface law mu_s 0.6, mu_k 0.4); bonds
+    break at 0.2 %."""
     low = P.box(40 * D, 10 * D * 0.866, D, periodic_x=True)
     top = low.centres[:, 1].max()
     high = P.box(40 * D, 10 * D * 0.866, D, origin=(0.0, top + 0.5 * D + 1e-6), periodic_x=True)
@@ -224,6 +226,11 @@ def run_sliding(distributed: bool, steps: int, path: str | None = None) -> dict 
     y = pk.centres[:, 1]
     upper = np.flatnonzero(pk.body == 1)
     sim.fix(np.flatnonzero(y < y.min() + 0.1 * D))
+    law = ContactLaw(mu_static=0.6, mu_kinetic=0.4)
+    if distributed:
+        sim.set_contact_law(law, (0, 1))
+    else:
+        set_contact_law(sim, law, (0, 1))
     _set_velocity(sim, upper, np.array([200.0, 0.0]))
     sim.prescribe_velocity(np.flatnonzero(y > y.max() - 0.1 * D), vx=200.0, vy=-2.0)
     sim.run(steps)
