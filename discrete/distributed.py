@@ -178,7 +178,8 @@ class DistributedSimulation:
     the break log, a periodic x (constant period; partition and halo in the wrapped coordinate),
     interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``).
     Not supported (NotImplementedError): a changing period (``set_period_x``), rigid surfaces,
-    drives and other interactions (wear monitors), checkpoints. ``allow_disconnected`` is accepted but the
+    drives and other interactions (wear monitors). Checkpoints: ``state`` / ``load_state`` (any
+    rank count on reload; not the serial engine's format). ``allow_disconnected`` is accepted but the
     packing's connectivity is not checked (that needs a global connected-components pass).
 
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the
@@ -613,11 +614,84 @@ class DistributedSimulation:
     def set_period_x(self, period):
         raise NotImplementedError("DistributedSimulation: changing the period (set_period_x) is not supported yet")
 
-    def state(self):
-        raise NotImplementedError("DistributedSimulation: checkpoints (state / load_state) are not supported yet")
+    def state(self, root: int = 0) -> dict | None:
+        """Collective checkpoint in a rank-count-free form, on ``root`` (``None`` elsewhere):
+        ``aut/<field>`` in global order, the canonical pairs ``pairs/<field>`` (``pi``, ``pj`` global
+        ids, key order), ``sim/<name>`` (Verlet reference positions, the pending dashpot half-step,
+        the global ledger and energies, time, step, dt, counters, partition boxes, walls). Boundary
+        sets, interface laws and the break log are not in it: rebuild them as for the run."""
+        fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
+        o = self.own_rows
+        mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
+        mine.update(x_build=self._x_build[o], dashpot_v=self._dashpot_v[o], dashpot_omg=self._dashpot_omg[o])
+        c = self.canonical
+        pmine = {k: getattr(self.pairs, k)[c] for k in PAIR_FIELDS}
+        pmine["pi"], pmine["pj"] = self.gid[self.pairs.pi[c]], self.gid[self.pairs.pj[c]]
+        local = np.concatenate([self.ledger, self.ke, [self.energy_vol, self.energy_wall]])
+        tot = D.sum_in_rank_order(self.comm, local)
+        pending = D.allmax(self.comm, self._dashpot_pending)
+        parts = self.comm.gather((mine, pmine), root=root)
+        if parts is None:
+            return None
+        cat = lambda k, which: np.concatenate([q[which][k] for q in parts])
+        gid = cat("gid", 0)
+        order = np.argsort(gid)
+        if not np.array_equal(gid[order], np.arange(self.n_total)):
+            raise RuntimeError("state: the owned sets do not cover every automaton exactly once")
+        out = {f"aut/{k}": cat(k, 0)[order] for k in AUT_FIELDS}
+        for k in ("x_build", "dashpot_v", "dashpot_omg"):
+            out[f"sim/{k}"] = cat(k, 0)[order]
+        pi, pj = cat("pi", 1), cat("pj", 1)
+        porder = np.lexsort((pj, pi))
+        out.update({f"pairs/{k}": cat(k, 1)[porder] for k in PAIR_FIELDS})
+        n = K.N_LEDGER
+        out.update({"sim/ledger": tot[:n], "sim/ke": tot[n:n + 2], "sim/energy_vol": np.float64(tot[n + 2]),
+                    "sim/energy_wall": np.float64(tot[n + 3]), "sim/dashpot_pending": np.int64(pending),
+                    "sim/dashpot_dt": np.float64(self._dashpot_dt), "sim/time": np.float64(self.time),
+                    "sim/step_count": np.int64(self.step_count), "sim/dt": np.float64(self.dt),
+                    "sim/rebuilds": np.int64(self.rebuilds), "sim/migrated": np.int64(self.migrated),
+                    "sim/repartitions": np.int64(self.repartitions), "sim/boxes": self.partition.boxes.copy(),
+                    "sim/walls": self.walls.copy()})
+        return out
 
-    def load_state(self, state):
-        raise NotImplementedError("DistributedSimulation: checkpoints (state / load_state) are not supported yet")
+    def load_state(self, state: dict) -> None:
+        """Collective: restore a :meth:`state` (every rank passes the same dict; any rank count) into
+        a simulation built identically (same packing, materials, boundary sets); the partition is the
+        checkpoint's if it has as many boxes as ranks, else a new RCB."""
+        x = np.asarray(state["aut/x"])
+        if len(x) != self.n_total:
+            raise ValueError(f"load_state: the state has {len(x)} automata, this simulation {self.n_total}")
+        boxes = np.asarray(state["sim/boxes"])
+        if len(boxes) == self.size:
+            self.partition = D.Partition(boxes)
+        else:
+            chunk = np.array_split(np.arange(self.n_total), self.size)[self.rank]
+            self.partition = D.rcb(self._wrapped(x[chunk]), self.comm)
+        owner = self.partition.locate(self._wrapped(x))
+        if len(self._pin_gid):
+            owner[self._pin_gid] = self._pin_rank
+        gi, gj = np.asarray(state["pairs/pi"], np.int64), np.asarray(state["pairs/pj"], np.int64)
+        mine = (owner[gi] == self.rank) | (owner[gj] == self.rank)
+        local = np.union1d(np.flatnonzero(owner == self.rank), np.concatenate([gi[mine], gj[mine]]))
+        aut = Automata(**{k: np.array(np.asarray(state[f"aut/{k}"])[local]) for k in AUT_FIELDS})
+        pairs = Pairs(pi=np.searchsorted(local, gi[mine]).astype(np.int32),
+                      pj=np.searchsorted(local, gj[mine]).astype(np.int32),
+                      **{k: np.array(np.asarray(state[f"pairs/{k}"])[mine]) for k in PAIR_FIELDS if k not in ("pi", "pj")})
+        self._install(aut, pairs, local, owner[local] == self.rank, owner[local], remap=np.arange(len(local)))
+        self._x_build = np.array(np.asarray(state["sim/x_build"])[local])
+        self._dashpot_v = np.array(np.asarray(state["sim/dashpot_v"])[local])
+        self._dashpot_omg = np.array(np.asarray(state["sim/dashpot_omg"])[local])
+        self._dashpot_pending = int(state["sim/dashpot_pending"]) * int(self._has_dashpots)
+        self._dashpot_dt = float(state["sim/dashpot_dt"])
+        first = self.rank == 0
+        self.ledger = np.array(state["sim/ledger"], np.float64) * first
+        self.ke = np.array(state["sim/ke"], np.float64) * first
+        self.energy_vol = float(state["sim/energy_vol"]) * first
+        self.energy_wall = float(state["sim/energy_wall"]) * first
+        self.time, self.dt = float(state["sim/time"]), float(state["sim/dt"])
+        self.step_count, self.rebuilds = int(state["sim/step_count"]), int(state["sim/rebuilds"])
+        self.migrated, self.repartitions = int(state["sim/migrated"]), int(state["sim/repartitions"])
+        self.walls = np.array(state["sim/walls"], np.float64).reshape(-1, 6)
 
     # ---------------------------------------------------------------- rebuild and migration
     def _collective(self, fn, what: str):

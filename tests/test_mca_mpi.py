@@ -240,6 +240,28 @@ def run_sliding(distributed: bool, steps: int, path: str | None = None) -> dict 
     return out
 
 
+def run_restart(phase: int, steps: int, checkpoint: str, path: str | None = None):
+    """Driver: the impact model for ``steps`` steps, then (phase 1) its checkpoint written by rank 0,
+    or (phase 2) restored from the checkpoint before the steps and the result written."""
+    from discrete.distributed import DistributedSimulation
+    pk, mats, fixed, moving, v = impact_model()
+    sim = DistributedSimulation(pk, mats)
+    sim.fix(fixed)
+    sim.set_velocity(moving, v)
+    if phase == 1:
+        sim.run(steps)
+        st = sim.state()
+        if st is not None:
+            np.savez(checkpoint, **st)
+        return
+    with np.load(checkpoint) as d:
+        sim.load_state({k: d[k] for k in d.files})
+    sim.run(steps)
+    out = _result(sim, True)
+    if path and out is not None:
+        np.savez(path, **out)
+
+
 def check_domain(path: str):
     """Driver: partition of a 60 x 40 block, ghost plan and exchange checked on every rank; rank 0
     writes the owned ids of all ranks and the imbalance."""
@@ -391,6 +413,22 @@ def test_periodic_sliding_equals_serial(tmp_path):
     serial = run_sliding(False, steps)
     assert serial["ledger"][5] > 0 and int(par["migrated"]) > 0
     assert float(serial["x"][:, 0].max() - serial["x0"][:, 0].max()) > 2 * D   # the upper layer went across the seam
+    _compare(serial, par)
+
+
+@pytest.mark.mpi
+def test_checkpoint_restart_on_another_rank_count(tmp_path):
+    """150 impact steps on 2 ranks, checkpoint, 150 more on 3 ranks from it: the state equals the
+    uninterrupted serial run of 300 steps (the checkpoint holds every pair and automaton state,
+    the Verlet reference and the pending dashpot half-step)."""
+    ck, path = tmp_path / "ck.npz", tmp_path / "restart.npz"
+    proc = mpirun(2, f"run_restart(1, 150, {str(ck)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = mpirun(3, f"run_restart(2, 150, {str(ck)!r}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_impact(False, 300)
+    assert int(par["rebuilds"]) == int(serial["rebuilds"])
     _compare(serial, par)
 
 
