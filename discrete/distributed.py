@@ -821,7 +821,10 @@ class DistributedSimulation:
         self._dashpot_pending = 0
         a = self.aut
         power = 0.0
-        for c, sign in ((self.pairs, 1.0), (_take_pairs(self.pairs, self._noncanon), -1.0)):
+        parts = [(self.pairs, 1.0)]
+        if len(self._noncanon):
+            parts.append((_take_pairs(self.pairs, self._noncanon), -1.0))
+        for c, sign in parts:
             power += sign * dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, 0.0, 0.0, c.pi, c.pj,
                                           c.linked, c.h, c.slip, c.S, c.eta1, c.eta2, c.zeta1, c.zeta2, c.nx, c.ny,
                                           c.qi, c.qj, c.wrap)
@@ -861,7 +864,8 @@ class DistributedSimulation:
             hp0, ut0 = p.hp.copy(), p.ut.copy()
         scratch = self._scratch_ledger
         scratch[:] = 0.0
-        self._kinematics(_take_pairs(p, self._noncanon), self._theta_o, self._events_o, scratch)
+        if len(self._noncanon):
+            self._kinematics(_take_pairs(p, self._noncanon), self._theta_o, self._events_o, scratch)
         nev = self._kinematics(p, a.theta, self._events, self.ledger)
         self.ledger -= scratch
         ev = self._events[:nev]
@@ -901,7 +905,8 @@ class DistributedSimulation:
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
             mode = 1
         scratch[:] = 0.0
-        self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode)
+        if len(self._noncanon):
+            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode)
         self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode)
         self.ledger -= scratch
         if self.needs_stress and not self.needs_return:
