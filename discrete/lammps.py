@@ -62,7 +62,8 @@ def write_data(sim: Simulation, path: Path, overlap: float = OVERLAP) -> dict:
     with open(path, "w") as out:
         out.write("MCA bench packing\n\n")
         out.write(f"{n} atoms\n3 atom types\n\n")
-        out.write(f"{lo[0]!r} {hi[0]!r} xlo xhi\n{lo[1]!r} {hi[1]!r} ylo yhi\n{-0.5 * d!r} {0.5 * d!r} zlo zhi\n\n")
+        out.write(f"{lo[0]:.17g} {hi[0]:.17g} xlo xhi\n{lo[1]:.17g} {hi[1]:.17g} ylo yhi\n"
+                  f"{-0.5 * d:.17g} {0.5 * d:.17g} zlo zhi\n\n")
         out.write("Atoms # sphere\n\n")
         ids = np.arange(1, n + 1)
         table = np.column_stack([ids, kind, a.size * (1.0 + overlap), density, a.x[:, 0], a.x[:, 1],
@@ -100,11 +101,11 @@ read_data packing.data
 group free type 1
 group fixed type 2
 group driven type 3
-pair_style gran/hooke/history {kn!r} {2.0 * kn / 7.0!r} {0.01 * omega!r} NULL 0.3 1
+pair_style gran/hooke/history {kn:.17g} {2.0 * kn / 7.0:.17g} {0.01 * omega:.17g} NULL 0.3 1
 pair_coeff * *
-neighbor {sim.skin_abs!r} bin
+neighbor {sim.skin_abs:.17g} bin
 neigh_modify delay 0 every 1 check yes
-timestep {sim.dt!r}
+timestep {sim.dt:.17g}
 fix integrate free nve/sphere
 fix drive driven move linear 2.0 -2.0 0.0
 fix plane all enforce2d

@@ -29,7 +29,7 @@ def test_data_file_groups(bench_sim, tmp_path: Path):
     assert np.sum(table[:, 1] == 3) == np.sum(held & (np.abs(a.vpres[:, :2]).sum(axis=1) > 0))
     disc_mass = table[:, 3] * np.pi / 6.0 * table[:, 2] ** 3
     assert np.allclose(disc_mass, a.mass, rtol=1e-14)
-    assert f"timestep {bench_sim.dt!r}" in script.read_text()
+    assert f"timestep {bench_sim.dt:.17g}" in script.read_text()
 
 
 @needs_lammps
