@@ -388,7 +388,24 @@ class DistributedSimulation:
         self._has_dashpots = has_dashpots(p)
         self._x_build = aut.x.copy()
         self._flag_step = np.where(self.owned, aut.flag, COUPLED).astype(aut.flag.dtype)
+        self._schedule = self._global_schedule()
         self._map_sets()
+
+    def _global_schedule(self) -> K.PairSchedule:
+        """The serial engine's region schedule (``forces.pair_blocks`` of the global pair list,
+        T-threads) restricted to the local pairs: the separator width from the reach quantile of
+        the canonical pairs of all ranks, the regions in global ids. The pair kernels then add
+        every automaton's terms in the serial engine's order (T-mpi)."""
+        p, gid = self.pairs, self.gid
+        gi, gj = gid[p.pi], gid[p.pj]
+        n_pairs = D.allsum_int(self.comm, self.n_canonical)
+        reach = (gj - gi)[self.canonical]
+        if n_pairs:
+            q = int(K.FAR_SHARE_QUANTILE * (n_pairs - 1))
+            w = D.global_order_statistic(self.comm, reach, q) + 1
+        else:
+            w = 1
+        return K.PairSchedule(*K.blocks_of_regions(gi, gj, K.region_starts(w, self.n_total)))
 
     def _refresh_ghosts_all(self):
         a = self.aut
@@ -835,14 +852,15 @@ class DistributedSimulation:
         return K.pair_kinematics(a.x, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
                                  q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
-                                 q.slip)
+                                 q.slip, schedule=self._schedule if q is self.pairs else None)
 
     def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2):
         a = self.aut
         K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip)
+                      a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip,
+                      schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
         """Collective: ghost refresh, pair kinematics and switching, many-body weights, forces; the

@@ -231,3 +231,14 @@ def allmax(comm, value: float) -> float:
 
 def allsum_int(comm, value: int) -> int:
     return comm.allreduce(int(value), op=MPI.SUM)
+
+
+def global_order_statistic(comm, values: np.ndarray, q: int) -> int:
+    """The q-th smallest (0-based) of the non-negative integers ``values`` of all ranks together,
+    from a histogram summed over the ranks (no rank gathers the values)."""
+    values = np.asarray(values, dtype=np.int64)
+    top = comm.allreduce(int(values.max()) if len(values) else 0, op=MPI.MAX)
+    local = np.bincount(values, minlength=top + 1).astype(np.int64)
+    hist = np.zeros_like(local)
+    comm.Allreduce(local, hist, op=MPI.SUM)
+    return int(np.searchsorted(np.cumsum(hist), q + 1))

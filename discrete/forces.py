@@ -78,6 +78,12 @@ def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
     reach = pj.astype(np.int64) - pi
     q = int(FAR_SHARE_QUANTILE * (len(reach) - 1))
     w = int(np.partition(reach, q)[q]) + 1 if len(reach) else 1
+    return blocks_of_regions(pi, pj, region_starts(w, n))
+
+
+def region_starts(w: int, n: int) -> np.ndarray:
+    """First automaton of every region of ``pair_blocks`` (and n at the end) for separators of
+    ``w`` automata over automata 0 .. n-1."""
     wide = max(4 * w, -(-(n - (REGIONS - 1) * w) // REGIONS), 1)
     starts = []
     u = 0
@@ -85,7 +91,15 @@ def pair_blocks(pi: np.ndarray, pj: np.ndarray, n: int):
         starts.append(u)
         u += wide if len(starts) % 2 == 1 else w
     starts.append(n)
-    ub = np.array(starts, np.int64)
+    return np.array(starts, np.int64)
+
+
+def blocks_of_regions(pi: np.ndarray, pj: np.ndarray, ub: np.ndarray):
+    """``pair_blocks`` of a pair list (sorted by ``pi``, ``pi < pj``) for given region starts
+    ``ub``; ``pi``, ``pj`` may be any increasing numbering of the automata that ``ub`` refers to
+    (a distributed rank passes the global ids of its local pairs, THEORY.md T-mpi)."""
+    pi = np.ascontiguousarray(pi, dtype=np.int64)
+    pj = np.ascontiguousarray(pj, dtype=np.int64)
     bounds = np.searchsorted(pi, ub[:-1], side="left").astype(np.int64)
     bounds = np.append(bounds, len(pi)).astype(np.int64)
     far, region_far, far_pairs = _far_pairs(pi, pj, ub, bounds)
