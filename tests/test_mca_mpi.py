@@ -27,7 +27,7 @@ def mpirun(n: int, call: str, timeout: float = 150.0) -> subprocess.CompletedPro
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     code = f"import sys; sys.path.insert(0, {str(HERE)!r}); import test_mca_mpi as t; t.{call}"
-    return subprocess.run(["mpirun", "-n", str(n), sys.executable, "-c", code], env=env, capture_output=True,
+    return subprocess.run(["mpirun", "-n", str(n), "--oversubscribe", sys.executable, "-c", code], env=env, capture_output=True,
                           text=True, timeout=timeout)
 
 
