@@ -30,7 +30,6 @@ from dataclasses import fields
 from typing import Callable, Sequence
 
 import numpy as np
-from numba import njit
 
 from . import domain as D
 from . import forces as K
@@ -38,7 +37,7 @@ from . import materials as M
 from .contacts import candidate_pairs, max_displacement
 from .dashpots import dashpot_power, has_dashpots
 from .friction import ContactLaw, assign_interface_laws
-from .integrate import COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, wall_forces
+from .integrate import COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows, wall_forces
 from .packing import Packing
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
@@ -48,49 +47,6 @@ PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
 SETUP_RINGS = 6
 """Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
 clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
-
-
-@njit(cache=True)
-def stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
-                   adj_start, adj_pairs):
-    """Per-automaton rows of the Gershgorin bound of ``integrate.stiffness_bound`` (THEORY.md T11),
-    without walls: the distributed run takes the maximum over owned automata only."""
-    n = m.shape[0]
-    row = np.zeros(n)
-    for k in range(pi.shape[0]):
-        i = pi[k]
-        j = pj[k]
-        knk = max(kn[k], kc[k])
-        inv = 1.0 / m[i] + 1.0 / m[j]
-        lam_e = knk * inv + kt[k] * (inv + r_arm_i[k] ** 2 / J[i] + r_arm_j[k] ** 2 / J[j])
-        row[i] += lam_e
-        row[j] += lam_e
-    for i in range(n):
-        sx = 0.0
-        sy = 0.0
-        s2 = 0.0
-        for s in range(adj_start[i], adj_start[i + 1]):
-            k = adj_pairs[s]
-            if linked[k] != 1:
-                continue
-            if pi[k] == i:
-                c = ci[k]
-                other = pj[k]
-                sx -= c * nx[k]
-                sy -= c * ny[k]
-            else:
-                c = cj[k]
-                other = pi[k]
-                sx += c * nx[k]
-                sy += c * ny[k]
-            s2 += c * c / m[other]
-        lam_e = lam_eff[i] * vol[i] * ((sx * sx + sy * sy) / m[i] + s2)
-        row[i] += lam_e
-        for s in range(adj_start[i], adj_start[i + 1]):
-            k = adj_pairs[s]
-            if linked[k] == 1:
-                row[pj[k] if pi[k] == i else pi[k]] += lam_e
-    return row
 
 
 def _member(ref: np.ndarray, values: np.ndarray) -> np.ndarray:

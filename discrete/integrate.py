@@ -179,11 +179,11 @@ def wall_forces(walls, x, v, d, f, dt, ledger) -> float:
 
 
 @njit(cache=True)
-def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
-                    adj_start, adj_pairs, wall_k):
-    """Gershgorin-type bound of omega_max^2 of M^-1 K (THEORY.md T11): for every automaton the
-    sum, over the pair elements and many-body elements touching it, of the element's largest
-    eigenvalue with the full masses; returns the largest sum and the automaton."""
+def stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
+                   adj_start, adj_pairs):
+    """Per-automaton rows of the Gershgorin-type bound of omega_max^2 of M^-1 K (THEORY.md T11),
+    walls left out: the sum, over the pair elements and many-body elements touching the
+    automaton, of the element's largest eigenvalue with the full masses."""
     n = m.shape[0]
     row = np.zeros(n)
     for k in range(pi.shape[0]):
@@ -219,9 +219,19 @@ def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, v
             k = adj_pairs[s]
             if linked[k] == 1:
                 row[pj[k] if pi[k] == i else pi[k]] += lam_e
+    return row
+
+
+@njit(cache=True)
+def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
+                    adj_start, adj_pairs, wall_k):
+    """Largest row of :func:`stiffness_rows` with the walls' stiffness ``wall_k / m`` added, and its
+    automaton (THEORY.md T11)."""
+    row = stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vol, r_arm_i, r_arm_j,
+                         adj_start, adj_pairs)
     best = 0.0
     arg = 0
-    for i in range(n):
+    for i in range(m.shape[0]):
         r = row[i] + wall_k / m[i]
         if r > best:
             best = r
