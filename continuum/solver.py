@@ -21,7 +21,7 @@ from continuum.loads import Absorbing, PointSource, PrescribedVelocity, SpringDr
 from continuum.materials import ArtificialViscosity, LinearElastic, WilkinsPlastic
 from continuum.mesh import TaggedMesh
 from continuum.periodic import Periodic
-from continuum.receivers import locate
+from continuum.receivers import ReceiverRecord, locate
 
 
 class NonFiniteStateError(RuntimeError):
@@ -189,8 +189,10 @@ class ExplicitSolid:
         if self.drives:
             self.ledger = EnergyLedger(columns=self.ledger.columns[:-1] + EnergyLedger.DRIVE_COLUMNS + ("total",))
         self._setup_sources(sources)
+        self._load_dofs = ([np.array([2 * node, 2 * node + 1]) for _, node, _, _ in self.sources],
+                           [np.stack([2 * nodes, 2 * nodes + 1], axis=1).ravel() for _, nodes, _, _ in self.tractions])
         self._receivers = None
-        self._record: list = []
+        self._record = ReceiverRecord(0)
         self._ok_local, self._bad_step = True, -1
         self.check_every = check_every
         self._checkpoint()
@@ -444,7 +446,7 @@ class ExplicitSolid:
     def add_receivers(self, points) -> None:
         """Record displacement u^n and velocity (v^{n-1/2} + v^{n+1/2})/2 at these points every step."""
         self._receivers = locate(np.asarray(points, dtype=float), self.cell_nodes, self.node_xy, self.comm)
-        self._record = []
+        self._record = ReceiverRecord(len(self._receivers.index))
 
     @property
     def receiver_points(self) -> np.ndarray | None:
@@ -457,11 +459,10 @@ class ExplicitSolid:
         if rec is None:
             raise RuntimeError("no receivers: call add_receivers(points) before run()")
         nt, nr = len(self._record), len(rec.points)
-        t = np.array([r[0] for r in self._record])
+        t = self._record.times()
         local = np.zeros((2, nr, nt, 2))
         if nt and len(rec.index):
-            local[0][rec.index] = np.stack([r[1] for r in self._record], axis=1)
-            local[1][rec.index] = np.stack([r[2] for r in self._record], axis=1)
+            local[0][rec.index], local[1][rec.index] = self._record.fields()
         total = np.zeros_like(local)
         self.comm.Allreduce(local, total, op=MPI.SUM)
         return {"t": t, "points": rec.points.copy(), "u": total[0], "v": total[1]}
@@ -501,8 +502,7 @@ class ExplicitSolid:
         rec = self._receivers
         rec_local = None
         if rec is not None and len(rec.index) and self._record:
-            rec_local = (rec.index, np.stack([r[1] for r in self._record], axis=1),
-                         np.stack([r[2] for r in self._record], axis=1))
+            rec_local = (rec.index, *self._record.fields())
         parts = comm.gather((self.input_node_index()[:n_own], nodal, self.input_cell_index(), cells, rec_local,
                              self._absorbed, self._external_work), root=0)
         if comm.rank != 0:
@@ -531,7 +531,7 @@ class ExplicitSolid:
             for p in parts:
                 if p[4] is not None:
                     u[p[4][0]], v[p[4][0]] = p[4][1], p[4][2]
-            out.update(receiver_points=rec.points.copy(), receiver_t=np.array([r[0] for r in self._record], dtype=float),
+            out.update(receiver_points=rec.points.copy(), receiver_t=self._record.times(),
                        receiver_u=u, receiver_v=v)
         return out
 
@@ -591,7 +591,7 @@ class ExplicitSolid:
             raise ValueError("load_state: receivers differ (add the same receivers before load_state)")
         if rec is not None:
             t, u, v = np.asarray(state["receiver_t"]), np.asarray(state["receiver_u"]), np.asarray(state["receiver_v"])
-            self._record[:] = [(float(t[k]), u[rec.index, k].copy(), v[rec.index, k].copy()) for k in range(len(t))]
+            self._record.reset(t, u[rec.index], v[rec.index])
         self._ok_local, self._bad_step = True, -1
         self._checkpoint()
 
@@ -673,14 +673,15 @@ class ExplicitSolid:
     def _external(self, t: float) -> list[tuple[np.ndarray, np.ndarray, int]]:
         """External nodal forces at t as (dofs, values, n_owned) blocks, added to ``force``."""
         blocks = []
-        for src, node, direction, _owned in self.sources:
+        for (src, node, direction, _owned), dofs in zip(self.sources, self._load_dofs[0]):
             if node >= 0:
-                dofs = np.array([2 * node, 2 * node + 1])
                 blocks.append((dofs, src.amplitude * src.wavelet(t) * direction, 2 if node < self.n_owned_nodes else 0))
-        for bc, nodes, weight, n_own in self.tractions:
+        for (bc, nodes, weight, n_own), dofs in zip(self.tractions, self._load_dofs[1]):
             tx, ty = bc.value(t)
-            dofs = np.stack([2 * nodes, 2 * nodes + 1], axis=1).ravel()
-            blocks.append((dofs, np.stack([weight * tx, weight * ty], axis=1).ravel(), 2 * n_own))
+            vals = np.empty(2 * len(nodes))
+            np.multiply(weight, tx, out=vals[0::2])
+            np.multiply(weight, ty, out=vals[1::2])
+            blocks.append((dofs, vals, 2 * n_own))
         return blocks
 
     def _checkpoint(self) -> None:
@@ -700,7 +701,7 @@ class ExplicitSolid:
         self.u.x.array[:], self.v.x.array[:], self.force[:] = u, v, f
         self.stress[:], self.eps_p[:], self.plastic_work[:], self.viscous_work[:] = s, e, w, q
         del self.ledger.rows[n_ledger:]
-        del self._record[n_rec:]
+        self._record.truncate(n_rec)
 
     # time stepping -----------------------------------------------------------------------
     def step(self, record_energy: bool = False, after_drift=None) -> None:
@@ -721,7 +722,9 @@ class ExplicitSolid:
             self._apply_drives(t, f)
         if self._periodic is not None:
             self._periodic.sum(f.reshape(-1, 2))
-        v_old = v.copy() if (record_energy or self._receivers is not None) else None
+        v_old = v.copy() if record_energy else None
+        rec = self._receivers
+        v_rec_old = rec.sample(v) if rec is not None else None
         damped_old = v.reshape(-1, 2)[self.damped_nodes].copy()
         pres_old = [v[dofs] for _, dofs, _ in self.prescribed]
         ext_old = [v[dofs] for dofs, _, _ in ext]
@@ -742,9 +745,8 @@ class ExplicitSolid:
             work_new += 0.5 * dt * float(np.sum(vals[:n_own] * v[dofs[:n_own]]))
         self._external_work += work_old
         self._absorbed += absorbed_old
-        if self._receivers is not None:
-            rec = self._receivers
-            self._record.append((t, rec.sample(self.u.x.array), 0.5 * (rec.sample(v) + rec.sample(v_old))))
+        if rec is not None:
+            self._record.append(t, rec.sample(self.u.x.array), 0.5 * (rec.sample(v) + v_rec_old))
         if record_energy:
             self._ledger_row(t, v_old, v)
         self._external_work += work_new

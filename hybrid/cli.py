@@ -20,7 +20,9 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "discrete.cattaneo", "discrete.rate_state_verification", "hybrid.rough_sliding",
                 "discrete.rough_verification")
 BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output",
-                 "checkpoint": "hybrid.bench:checkpoint"}
+                 "checkpoint": "hybrid.bench:checkpoint", "scale": "hybrid.scale"}
+BENCH_OPT_IN = ("scale",)
+"""Bench entries run only when named with ``--only`` (``scale``: the 10^6-automata coupled run, minutes)."""
 
 
 def _rank() -> int:
@@ -87,7 +89,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    which = args.only or list(BENCH_MODULES)
+    which = args.only or [k for k in BENCH_MODULES if k not in BENCH_OPT_IN]
     results: dict = {}
     for key in which:
         try:

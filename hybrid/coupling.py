@@ -45,9 +45,11 @@ from typing import Sequence
 
 import numpy as np
 from mpi4py import MPI
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from continuum import compat
+from continuum.receivers import History
 from hybrid import kernels
 from hybrid.multistep import BandSubcycler, SubcyclingError
 from continuum.solver import ExplicitSolid, UnstableTimeStepError
@@ -153,16 +155,21 @@ def build_interface_map(solid: ExplicitSolid, group: str | Sequence[str], packin
     tree, wrap = automata_tree(packing)
     d_min = float(np.min(packing.sizes))
     facet_d = packing.sizes[tree.query(wrap(facets[:, 0]))[1]] if len(facets) else np.zeros(0)
-    for f, d_f in zip(facets, facet_d):
-        length = float(np.linalg.norm(f[1] - f[0]))
-        k = length / d_f
-        if abs(k - round(k)) > 1e-3 or round(k) < 1:
-            raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
-                                f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
-                                f"length {length:.6g} m, automaton size {d_f:.6g} m (ratio {k:.4f}, must be "
-                                f"an integer)")
+    lengths = np.linalg.norm(facets[:, 1] - facets[:, 0], axis=1)
+    ratio = lengths / facet_d
+    off = np.flatnonzero((np.abs(ratio - np.rint(ratio)) > 1e-3) | (np.rint(ratio) < 1))
+    if off.size:
+        j = int(off[0])
+        f, length, d_f, k = facets[j], float(lengths[j]), float(facet_d[j]), float(ratio[j])
+        raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
+                            f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
+                            f"length {length:.6g} m, automaton size {d_f:.6g} m (ratio {k:.4f}, must be "
+                            f"an integer)")
     d = d_min
-    node_xy = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0) * (tol * d)
+    keys, endpoint_node = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0,
+                                    return_inverse=True)
+    node_xy = keys * (tol * d)
+    endpoint_node = endpoint_node.reshape(-1, 2)
     dist, idx = tree.query(wrap(node_xy))
     bad = dist > 1e3 * tol * d
     if np.any(bad):
@@ -170,34 +177,32 @@ def build_interface_map(solid: ExplicitSolid, group: str | Sequence[str], packin
         raise CouplingError(f"interface automata not on nodes: FE interface node at ({node_xy[k, 0]:.6g}, "
                             f"{node_xy[k, 1]:.6g}) carries no automaton (nearest centre at {dist[k]:.3g} m, "
                             f"automaton size {d:.3g} m); {int(bad.sum())} of {len(node_xy)} nodes unmatched")
-    node_automata = np.unique(idx)
-    slot_of = {int(a): s for s, a in enumerate(node_automata)}
+    node_automata, slot_of_node = np.unique(idx, return_inverse=True)
     slot_xy = packing.centres[node_automata]
-    automata, sa, sb, wa = [int(a) for a in node_automata], list(range(len(node_automata))), \
-        list(range(len(node_automata))), [1.0] * len(node_automata)
-    seen_facets = set()
-    for f, d_f in zip(facets, facet_d):
-        ia = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[0], axis=1))])]
-        ib = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[1], axis=1))])]
-        mid = wrap((0.5 * (f[0] + f[1]))[None, :])[0]
-        key = tuple(np.round(mid / (tol * d)).astype(np.int64))
-        if key in seen_facets:
-            continue
-        seen_facets.add(key)
-        k = int(round(float(np.linalg.norm(f[1] - f[0])) / d_f))
-        for s in range(1, k):
-            p = f[0] + (f[1] - f[0]) * s / k
-            dist_p, a = tree.query(wrap(p[None, :])[0])
-            if dist_p > 1e3 * tol * d:
-                raise CouplingError(f"no automaton at ({p[0]:.6g}, {p[1]:.6g}) on the interface facet between "
-                                    f"nodes ({f[0, 0]:.6g}, {f[0, 1]:.6g}) and ({f[1, 0]:.6g}, {f[1, 1]:.6g}): "
-                                    f"mesh step = {k} automaton sizes needs {k - 1} automata in between")
-            automata.append(int(a))
-            sa.append(ia)
-            sb.append(ib)
-            wa.append(1.0 - s / k)
-    imap = InterfaceMap(np.asarray(node_automata, np.int64), np.asarray(automata, np.int64),
-                        np.asarray(sa, np.int64), np.asarray(sb, np.int64), np.asarray(wa), slot_xy)
+    mid_keys = np.round(wrap(0.5 * (facets[:, 0] + facets[:, 1])) / (tol * d)).astype(np.int64)
+    _, first = np.unique(mid_keys, axis=0, return_index=True)
+    keep = np.sort(first)
+    kept, k_facet = facets[keep], np.rint(ratio[keep]).astype(np.int64)
+    ia, ib = slot_of_node[endpoint_node[keep, 0]], slot_of_node[endpoint_node[keep, 1]]
+    owner = np.repeat(np.arange(len(keep)), np.maximum(k_facet - 1, 0))
+    start = np.concatenate([[0], np.cumsum(np.maximum(k_facet - 1, 0))])[:-1]
+    s_in = (np.arange(len(owner)) - start[owner] + 1).astype(float)
+    frac = s_in / k_facet[owner]
+    pts = kept[owner, 0] + (kept[owner, 1] - kept[owner, 0]) * s_in[:, None] / k_facet[owner, None]
+    dist_p, inner = tree.query(wrap(pts)) if len(pts) else (np.zeros(0), np.zeros(0, np.int64))
+    far = np.flatnonzero(dist_p > 1e3 * tol * d)
+    if far.size:
+        j = int(far[0])
+        p, f, k = pts[j], kept[owner[j]], int(k_facet[owner[j]])
+        raise CouplingError(f"no automaton at ({p[0]:.6g}, {p[1]:.6g}) on the interface facet between "
+                            f"nodes ({f[0, 0]:.6g}, {f[0, 1]:.6g}) and ({f[1, 0]:.6g}, {f[1, 1]:.6g}): "
+                            f"mesh step = {k} automaton sizes needs {k - 1} automata in between")
+    n = len(node_automata)
+    automata = np.concatenate([node_automata, inner]).astype(np.int64)
+    sa = np.concatenate([np.arange(n), ia[owner]]).astype(np.int64)
+    sb = np.concatenate([np.arange(n), ib[owner]]).astype(np.int64)
+    wa = np.concatenate([np.ones(n), 1.0 - frac])
+    imap = InterfaceMap(np.asarray(node_automata, np.int64), automata, sa, sb, wa, slot_xy)
     if len(np.unique(imap.automata)) != len(imap.automata):
         raise CouplingError("an automaton is attached to two interface facets")
     return imap
@@ -231,7 +236,8 @@ class CoupledModel:
     sub-step bound of the MCA and band nodes, interface nodes with the common step); default the
     stable one, with sub-cycling ``band_step_fraction`` x the FE stable step (the accuracy of the
     coarse/fine junction, MULTISTEP.md M4). ``self.scheme`` reports the choice.
-    ``half_interface_pairs`` applies rule (ii) of the module docstring.
+    ``half_interface_pairs`` applies rule (ii) of the module docstring. ``self.setup_timing``: wall
+    seconds of the construction's parts (interface_map, overlap_check, mca_build, masses_and_scheme).
     """
 
     def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
@@ -241,6 +247,15 @@ class CoupledModel:
                  mca_options: dict | None = None):
         if subcycling not in ("band", "respa", "interpolation"):
             raise ValueError(f"subcycling must be 'band', 'respa' or 'interpolation', got {subcycling!r}")
+        import time
+        clock = [time.perf_counter()]
+
+        def lap(name: str) -> None:
+            now = time.perf_counter()
+            self.setup_timing[name] = self.setup_timing.get(name, 0.0) + now - clock[0]
+            clock[0] = now
+
+        self.setup_timing: dict[str, float] = {}
         self.subcycling = subcycling
         self.solid, self.packing, self.comm = solid, packing, solid.comm
         self.rotation = rotation
@@ -250,7 +265,9 @@ class CoupledModel:
             solid.tm.group(g, solid.tm.mesh.topology.dim - 1)
         self.interface = interface
         self.map = build_interface_map(solid, self.interfaces, packing)
+        lap("interface_map")
         check_no_overlap(solid, packing, self.map.automata)
+        lap("overlap_check")
         nodes, n_own = interface_nodes(solid, self.interfaces)
         _, wrap = automata_tree(packing)
         _, slots = cKDTree(self.map.slot_xy).query(wrap(solid.node_xy[nodes]))
@@ -259,7 +276,10 @@ class CoupledModel:
         self.slot_multiplicity = np.zeros_like(count)
         self.comm.Allreduce(count, self.slot_multiplicity, op=MPI.SUM)
         self._share = 1.0 / self.slot_multiplicity[self.node_slots]
+        self._own_row = np.full(solid.n_nodes, -1, dtype=np.int64)
+        self._own_row[nodes[:n_own]] = np.arange(n_own)
         self._setup_spin()
+        lap("interface_map")
         self.mca = None
         mca_dt = 0.0
         mass = None
@@ -272,6 +292,7 @@ class CoupledModel:
             mca_dt = self.mca.dt_stable
             share = 1.0 if clipped else 0.5
             mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
+        lap("mca_build")
         self.mca_dt_stable = self.comm.bcast(mca_dt, root=self.root)
         slot_mass = self.comm.bcast(mass, root=self.root)
         fe_node_mass = np.zeros(self.map.n_slots)
@@ -312,6 +333,7 @@ class CoupledModel:
         self.scheme["dt"] = self.dt
         self.scheme["mca_substep"] = self.dt / self.substeps
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+        lap("masses_and_scheme")
 
     def _choose_scheme(self, substeps, subcycling: str, layers: int, fraction: float) -> dict:
         """Sub-steps and scheme (``self._band`` set for the transition band); ``"auto"`` sub-cycles
@@ -377,19 +399,29 @@ class CoupledModel:
 
     def _setup_spin_matrix(self) -> None:
         """Split the node-automata spin omega = G v into the slot part M v_slot (integrated in the
-        fast loop, torques back as M^T T) and the interior part (FE nodes off the interface)."""
+        fast loop, torques back as M^T T) and the interior part (FE nodes off the interface).
+        M is sparse (n_slots x 2 n_slots, CSR, columns 2 j + c for velocity component c of slot j):
+        a slot's row holds only the slots of the FE cells at its nodes."""
         s = self.solid
         slot_of_node = np.full(s.n_nodes, -1, dtype=np.int64)
         slot_of_node[self.nodes] = self.node_slots
         corner_slot = slot_of_node[self._spin_nodes]
-        matrix = np.zeros((self.map.n_slots, self.map.n_slots, 2))
+        rows, cols, vals = [], [], []
         for a in range(corner_slot.shape[1]):
             m = corner_slot[:, a] >= 0
             w = 0.5 * self._spin_weight[m]
-            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 0), -w * self._spin_grad[m, a, 1])
-            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 1), w * self._spin_grad[m, a, 0])
-        self._spin_matrix = np.zeros_like(matrix)
-        self.comm.Allreduce(matrix, self._spin_matrix, op=MPI.SUM)
+            for c, value in ((0, -w * self._spin_grad[m, a, 1]), (1, w * self._spin_grad[m, a, 0])):
+                rows.append(self._spin_slots[m])
+                cols.append(2 * corner_slot[m, a] + c)
+                vals.append(value)
+        local = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        parts = self.comm.allgather(local)
+        n = self.map.n_slots
+        self._spin_matrix = sparse.csr_matrix(
+            (np.concatenate([p[2] for p in parts]), (np.concatenate([p[0] for p in parts]),
+                                                     np.concatenate([p[1] for p in parts]))), shape=(n, 2 * n))
+        self._spin_matrix.sum_duplicates()
+        self._spin_matrix_t = self._spin_matrix.T.tocsr()
         self._interior_corner = corner_slot < 0
 
     def _interior_spin(self) -> np.ndarray:
@@ -531,12 +563,12 @@ class CoupledModel:
         for j in range(n):
             sim.set_coupled_state(x=ref + imap.interpolate(u), v=imap.interpolate(v))
             if matrix is not None:
-                sim.aut.omg[imap.automata] = imap.interpolate(w_interior + np.einsum("sjc,jc->s", matrix, v))
+                sim.aut.omg[imap.automata] = imap.interpolate(w_interior + matrix @ v.ravel())
             sim.step()
             force = imap.restrict(sim.aut.force[imap.automata])
             torque = imap.restrict(sim.aut.torque[imap.automata])
             if matrix is not None:
-                force += np.einsum("s,sjc->jc", torque, matrix)
+                force += (self._spin_matrix_t @ torque).reshape(-1, 2)
             torque_sum += torque
             v_old = v.copy()
             v += sub * force / m
@@ -602,9 +634,9 @@ class CoupledModel:
         if respa:
             slow = s.force.reshape(-1, 2)[own].copy()
             for dofs, vals, _ in s.external_loads(self.t):
-                ext = np.zeros(2 * s.n_nodes)
-                ext[dofs] = vals
-                slow += ext.reshape(-1, 2)[own]
+                rows = self._own_row[dofs // 2]
+                hit = rows >= 0
+                np.add.at(slow, (rows[hit], dofs[hit] % 2), vals[hit])
             np.add.at(local[3], slots, slow)
         elif self.substeps > 1:
             np.add.at(local[3], slots, s.force.reshape(-1, 2)[own])
@@ -679,8 +711,10 @@ class CoupledModel:
             raise ValueError(f"receiver point(s) in neither domain: {bad} (outside the FE mesh and farther "
                              f"than one automaton size from any automaton)")
         self.solid.add_receivers(pts[fe_rows])
+        n_mca = len(mca_rows)
         self._receivers = {"points": pts, "fe_rows": fe_rows, "mca_rows": mca_rows,
-                           "automata": np.asarray(automata, dtype=np.int64), "record": []}
+                           "automata": np.asarray(automata, dtype=np.int64),
+                           "u": History((n_mca, 2)), "v": History((n_mca, 2))}
 
     @property
     def receiver_points(self) -> np.ndarray | None:
@@ -692,12 +726,21 @@ class CoupledModel:
         rec = getattr(self, "_receivers", None)
         if rec is None or self.mca is None or not len(rec["automata"]):
             return
-        idx = rec["automata"]
+        idx, sim = rec["automata"], self.mca
         if before:
-            rec["pending"] = (self.mca.displacement()[idx].copy(), self.mca.aut.v[idx].copy())
+            u = sim.aut.x[idx] - sim.packing.centres[idx]
+            if sim.period_x > 0:
+                u[:, 0] -= sim.period_x * np.floor(u[:, 0] / sim.period_x + 0.5)
+            rec["pending"] = (u, sim.aut.v[idx])
         else:
             u, v_old = rec.pop("pending")
-            rec["record"].append((u, 0.5 * (v_old + self.mca.aut.v[idx])))
+            rec["u"].append(u)
+            rec["v"].append(0.5 * (v_old + sim.aut.v[idx]))
+
+    def _mca_receiver_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """Root: the MCA receivers' u, v records as (n, nt, 2) arrays."""
+        rec = self._receivers
+        return tuple(np.ascontiguousarray(rec[k].array().transpose(1, 0, 2)) for k in ("u", "v"))
 
     def seismogram(self) -> dict[str, np.ndarray]:
         """{'t', 'points', 'u' (nr, nt, 2), 'v' (nr, nt, 2)} of the receivers of both domains, in the
@@ -708,8 +751,8 @@ class CoupledModel:
         u, v = np.zeros((nr, nt, 2)), np.zeros((nr, nt, 2))
         u[rec["fe_rows"]], v[rec["fe_rows"]] = fe["u"], fe["v"]
         mca = None
-        if self.mca is not None and rec["record"]:
-            mca = (np.stack([r[0] for r in rec["record"]], axis=1), np.stack([r[1] for r in rec["record"]], axis=1))
+        if self.mca is not None and len(rec["u"]):
+            mca = self._mca_receiver_fields()
         mca = self.comm.bcast(mca, root=self.root)
         if mca is not None:
             u[rec["mca_rows"]], v[rec["mca_rows"]] = mca[0][:, :nt], mca[1][:, :nt]
@@ -740,9 +783,7 @@ class CoupledModel:
             out.update({f"coupling/band/{k}": v for k, v in self._band.state().items()})
         rec = getattr(self, "_receivers", None)
         if rec is not None:
-            n = len(rec["automata"])
-            u = np.stack([r[0] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
-            v = np.stack([r[1] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
+            u, v = self._mca_receiver_fields()
             out.update({"coupling/receiver_points": rec["points"].copy(), "coupling/receiver_u": u,
                         "coupling/receiver_v": v})
         return out
@@ -791,7 +832,8 @@ class CoupledModel:
         rec = getattr(self, "_receivers", None)
         if rec is not None and root:
             u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
-            rec["record"][:] = [(u[:, k].copy(), v[:, k].copy()) for k in range(u.shape[1])]
+            rec["u"].reset(u.transpose(1, 0, 2))
+            rec["v"].reset(v.transpose(1, 0, 2))
             rec.pop("pending", None)
 
     def energy_array(self) -> np.ndarray:
