@@ -209,9 +209,17 @@ def build_interface_map(solid: ExplicitSolid, group: str | Sequence[str], packin
 
 
 def check_no_overlap(solid: ExplicitSolid, packing: Packing, interface_automata: np.ndarray) -> None:
-    """Automata other than the interface row must lie outside the FE cells."""
+    """Automata other than the interface row must lie outside the FE cells. Only the centres within
+    the bounding box of this rank's nodes (padded by 1e-9 of its size) go to the cell search."""
     others = np.setdiff1d(np.arange(len(packing)), interface_automata)
-    inside_local = compat.points_in_cells(solid.tm.mesh, packing.centres[others]) if len(others) else np.zeros(0, bool)
+    inside_local = np.zeros(len(others), bool)
+    if len(others) and len(solid.node_xy):
+        lo, hi = solid.node_xy.min(axis=0), solid.node_xy.max(axis=0)
+        pad = 1e-9 * float(np.max(hi - lo)) + 1e-300
+        c = packing.centres[others]
+        near = np.flatnonzero(np.all((c >= lo - pad) & (c <= hi + pad), axis=1))
+        if len(near):
+            inside_local[near] = compat.points_in_cells(solid.tm.mesh, c[near])
     inside = np.zeros_like(inside_local, dtype=np.int32)
     solid.comm.Allreduce(inside_local.astype(np.int32), inside, op=MPI.MAX)
     if np.any(inside):
@@ -276,6 +284,7 @@ class CoupledModel:
         self.slot_multiplicity = np.zeros_like(count)
         self.comm.Allreduce(count, self.slot_multiplicity, op=MPI.SUM)
         self._share = 1.0 / self.slot_multiplicity[self.node_slots]
+        self._interface_ref = np.ascontiguousarray(packing.centres[self.map.automata], dtype=float)
         self._own_row = np.full(solid.n_nodes, -1, dtype=np.int64)
         self._own_row[nodes[:n_own]] = np.arange(n_own)
         self._setup_spin()
@@ -523,6 +532,16 @@ class CoupledModel:
         the slot forces and torques are the sub-step averages (centred on t_n). n = 1 is the
         synchronous scheme (no prediction used)."""
         sim, imap, n = self.mca, self.map, self.substeps
+        if n == 1:
+            a = sim.aut
+            self._slot_force[:] = 0.0
+            self._slot_torque[:] = 0.0
+            kernels.interpolate_state(self._interface_ref, u_slot, v_slot, w_slot, imap.slot_a, imap.slot_b,
+                                      imap.weight_a, a.x, a.v, a.omg, imap.automata)
+            sim.step()
+            kernels.restrict_forces(a.force, a.torque, imap.slot_a, imap.slot_b, imap.weight_a, imap.automata,
+                                    self._slot_force, self._slot_torque)
+            return
         sub = self.dt / n
         ref = self.packing.centres[imap.automata]
         v_pred_slot = v_slot + self.dt * (f_slot + self._slot_force) / self.slot_total_mass[:, None]
@@ -626,8 +645,7 @@ class CoupledModel:
         slots = self.node_slots[: self.n_owned]
         share = self._share[: self.n_owned, None]
         local = np.zeros((4, self.map.n_slots, 2))
-        np.add.at(local[0], slots, share * s.u.x.array.reshape(-1, 2)[own])
-        np.add.at(local[1], slots, share * s.v.x.array.reshape(-1, 2)[own])
+        kernels.gather_slots(s.u.x.array, s.v.x.array, own, slots, self._share, local[0], local[1])
         respa = self.substeps > 1 and self.subcycling == "respa"
         if self.rotation:
             local[2, :, 0] = self._interior_spin() if respa else self._spin_partial()
@@ -640,8 +658,11 @@ class CoupledModel:
             np.add.at(local[3], slots, slow)
         elif self.substeps > 1:
             np.add.at(local[3], slots, s.force.reshape(-1, 2)[own])
-        total = np.zeros_like(local) if self.comm.rank == self.root else None
-        self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
+        if self.comm.size == 1:
+            total = local
+        else:
+            total = np.zeros_like(local) if self.comm.rank == self.root else None
+            self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
         return None if total is None else (total[0], total[1], total[2, :, 0], total[3])
 
     def step(self, record_energy: bool = False) -> None:
@@ -666,11 +687,12 @@ class CoupledModel:
                 e = self.mca.energy()
                 mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
         t2 = time.perf_counter()
-        self.comm.Bcast(self._slot_force, root=self.root)
-        f = self.solid.force.reshape(-1, 2)
-        f[self.nodes] += self._slot_force[self.node_slots] * self._share[:, None]
+        if self.comm.size > 1:
+            self.comm.Bcast(self._slot_force, root=self.root)
+        kernels.scatter_slots(self._slot_force, self.nodes, self.node_slots, self._share, self.solid.force)
         if self.rotation:
-            self.comm.Bcast(self._slot_torque, root=self.root)
+            if self.comm.size > 1:
+                self.comm.Bcast(self._slot_torque, root=self.root)
             self._apply_torque(self._slot_torque)
         t3 = time.perf_counter()
         self.solid.step(record_energy=record_energy)

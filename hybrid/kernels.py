@@ -26,3 +26,51 @@ def torque_forces(torque, cell_nodes, grad, slots, weight, force):
             n = cell_nodes[k, a]
             force[2 * n] -= t * grad[k, a, 1]
             force[2 * n + 1] += t * grad[k, a, 0]
+
+
+@jit
+def gather_slots(u, v, own, slots, share, out_u, out_v):
+    """out[slot] += share_k x_k over the owned interface nodes k (u, v interleaved nodal arrays)."""
+    for k in range(own.shape[0]):
+        n, s, w = own[k], slots[k], share[k]
+        for c in range(2):
+            out_u[s, c] += w * u[2 * n + c]
+            out_v[s, c] += w * v[2 * n + c]
+
+
+@jit
+def interpolate_state(ref, u_slot, v_slot, w_slot, slot_a, slot_b, weight_a, x, v, omg, automata):
+    """Interface automata from the slots (docs/DESIGN.md 5): x_i = ref_i + P u, v_i = P v,
+    omega_i = P w, P_i = w_a e_a + (1 - w_a) e_b; written into the MCA arrays at ``automata``."""
+    for i in range(automata.shape[0]):
+        a, b, wa = slot_a[i], slot_b[i], weight_a[i]
+        j = automata[i]
+        for c in range(2):
+            x[j, c] = ref[i, c] + (wa * u_slot[a, c] + (1.0 - wa) * u_slot[b, c])
+            v[j, c] = wa * v_slot[a, c] + (1.0 - wa) * v_slot[b, c]
+        omg[j] = wa * w_slot[a] + (1.0 - wa) * w_slot[b]
+
+
+@jit
+def restrict_forces(force, torque, slot_a, slot_b, weight_a, automata, out_f, out_t):
+    """out_f[slot] += P^T F, out_t[slot] += P^T T of the interface automata (the transpose of
+    :func:`interpolate_state`; all slot-a terms first, then the slot-b terms)."""
+    for i in range(automata.shape[0]):
+        j, s, wa = automata[i], slot_a[i], weight_a[i]
+        out_f[s, 0] += wa * force[j, 0]
+        out_f[s, 1] += wa * force[j, 1]
+        out_t[s] += wa * torque[j]
+    for i in range(automata.shape[0]):
+        j, s, wb = automata[i], slot_b[i], 1.0 - weight_a[i]
+        out_f[s, 0] += wb * force[j, 0]
+        out_f[s, 1] += wb * force[j, 1]
+        out_t[s] += wb * torque[j]
+
+
+@jit
+def scatter_slots(slot_values, nodes, slots, share, force):
+    """force[node] += share_k F_slot(k) for the interface nodes (owned and ghost)."""
+    for k in range(nodes.shape[0]):
+        n, s, w = nodes[k], slots[k], share[k]
+        force[2 * n] += slot_values[s, 0] * w
+        force[2 * n + 1] += slot_values[s, 1] * w

@@ -75,7 +75,10 @@ def build(width: float, fe_height: float = FE_HEIGHT, mca_height: float = MCA_HE
 def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
     """Build at ``width`` after a JIT warm-up on a small model, then ``repeats`` interleaved timings of
     ``n_steps`` coupled, FE-alone and MCA-alone steps (the fastest of each); figures of rank 0's
-    process (the MCA lives there)."""
+    process (the MCA lives there). Memory: ``bytes_per_automaton`` = (peak RSS - RSS before the
+    build) / automata, everything of the model (FE included) charged to the automata; meaningful in
+    a fresh process (:func:`run_sizes`), where the peak is this model's; ``mca_bytes_per_automaton``
+    the RSS growth over the CoupledModel construction (MCA state and coupling maps) per automaton."""
     from hybrid.bench import _timed
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
@@ -98,13 +101,15 @@ def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
         mca_t = _timed(model.mca.step, n_steps, MPI.COMM_SELF) if model.mca is not None else None
         times["mca"].append(comm.bcast(mca_t, root=0))
     coupled, fe, mca = (min(times[k]) for k in ("coupled", "fe", "mca"))
-    peak = peak_rss_bytes()
+    peak, rss_after = peak_rss_bytes(), rss_bytes()
     dofs = comm.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM)
     setup_total = sum(v for k, v in setup.items() if "/" not in k)
     return {"width": float(width), "automata": n_aut, "fe_dofs": dofs, "interface_nodes": model.map.n_slots,
             "ranks": comm.size, "jit_warmup_s": jit, "setup_s": setup_total, "setup_parts_s": setup,
             "peak_rss_bytes": peak, "peak_rss_before_model_bytes": peak_before, "rss_before_model_bytes": rss_before,
+            "rss_after_steps_bytes": rss_after,
             "bytes_per_automaton": (peak - rss_before) / n_aut,
+            "resident_bytes_per_automaton": (rss_after - rss_before) / n_aut,
             "mca_bytes_per_automaton": (rss["model"] - rss["packing"]) / n_aut,
             "fe_bytes_per_dof": (rss["fe"] - rss["start"]) / dofs,
             "steps_timed": n_steps, "repeats": repeats,

@@ -121,13 +121,19 @@ def test_coupled_seismogram_is_the_per_step_state_beyond_the_first_buffer():
     assert np.abs(seis["u"][1]).max() > 0
 
 
-def test_scale_measure_reports_setup_parts_and_memory():
-    from hybrid.scale import measure
-    r = measure(24.0, n_steps=2, repeats=1)
-    parts = r["setup_parts_s"]
-    for key in ("mesh", "fe_solid", "packing", "coupled_model", "coupled_model/interface_map",
-                "coupled_model/mca_build"):
-        assert parts[key] >= 0.0
-    assert r["automata"] == len(lattice_points("hex", 1.0, 0.0, 23.5, 0.0, 450.0))
-    assert r["peak_rss_bytes"] >= r["rss_before_model_bytes"] > 0
-    assert r["bytes_per_automaton"] > 0 and r["coupled_step_ms"] > 0
+def test_scale_runs_report_setup_parts_memory_and_growth():
+    """Two small widths, each in its own process: set-up parts, memory per automaton and the growth
+    figures the bench reports."""
+    from hybrid.scale import run_sizes
+    r = run_sizes([24, 48], n_steps=2, repeats=1, timeout=600)
+    runs = r["scale_runs"]
+    assert all("error" not in run for run in runs), runs
+    for run, width in zip(runs, (24, 48)):
+        assert run["automata"] == len(lattice_points("hex", 1.0, 0.0, width - 0.5, 0.0, 450.0))
+        for key in ("mesh", "fe_solid", "packing", "coupled_model", "coupled_model/interface_map",
+                    "coupled_model/overlap_check", "coupled_model/mca_build"):
+            assert run["setup_parts_s"][key] >= 0.0
+        assert run["peak_rss_bytes"] > run["rss_before_model_bytes"] > 0
+        assert run["bytes_per_automaton"] > 0 and run["coupled_step_ms"] > 0
+    assert r["scale_automata_ratio"] == pytest.approx(runs[1]["automata"] / runs[0]["automata"])
+    assert set(r["scale_growth_over_linear"]) >= {"setup_s", "coupled_step_ms", "mesh"}
