@@ -284,6 +284,7 @@ class CoupledModel:
         self.slot_multiplicity = np.zeros_like(count)
         self.comm.Allreduce(count, self.slot_multiplicity, op=MPI.SUM)
         self._share = 1.0 / self.slot_multiplicity[self.node_slots]
+        self._fe_u, self._fe_v = solid.u.x.array, solid.v.x.array
         self._interface_ref = np.ascontiguousarray(packing.centres[self.map.automata], dtype=float)
         self._own_row = np.full(solid.n_nodes, -1, dtype=np.int64)
         self._own_row[nodes[:n_own]] = np.arange(n_own)
@@ -498,15 +499,27 @@ class CoupledModel:
         compat.scatter_add(self._torque_force.x)
         self._torque_dofs = np.flatnonzero(marker)
         marker[:] = 0.0
+        self._torque_compact = None
+        if self.comm.size == 1:
+            spin_nodes = np.unique(self._spin_nodes)
+            self._torque_compact = (np.searchsorted(spin_nodes, self._spin_nodes).astype(self._spin_nodes.dtype),
+                                    np.zeros(2 * len(spin_nodes)))
 
     def _spin_partial(self) -> np.ndarray:
         out = np.zeros(self.map.n_slots)
-        kernels.spin_partial(self.solid.v.x.array, self._spin_nodes, self._spin_grad, self._spin_slots,
+        kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_slots,
                              self._spin_weight, out)
         return out
 
     def _apply_torque(self, torque: np.ndarray) -> None:
-        """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated."""
+        """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated (one
+        rank: accumulated in a buffer of the spin nodes only, the same sums)."""
+        if self._torque_compact is not None:
+            local_nodes, buf = self._torque_compact
+            buf[:] = 0.0
+            kernels.torque_forces(torque, local_nodes, self._spin_grad, self._spin_slots, self._spin_weight, buf)
+            self.solid.force[self._torque_dofs] += buf
+            return
         buf = self._torque_force.x.array
         buf[self._torque_dofs] = 0.0
         kernels.torque_forces(torque, self._spin_nodes, self._spin_grad, self._spin_slots, self._spin_weight, buf)
@@ -645,7 +658,7 @@ class CoupledModel:
         slots = self.node_slots[: self.n_owned]
         share = self._share[: self.n_owned, None]
         local = np.zeros((4, self.map.n_slots, 2))
-        kernels.gather_slots(s.u.x.array, s.v.x.array, own, slots, self._share, local[0], local[1])
+        kernels.gather_slots(self._fe_u, self._fe_v, own, slots, self._share, local[0], local[1])
         respa = self.substeps > 1 and self.subcycling == "respa"
         if self.rotation:
             local[2, :, 0] = self._interior_spin() if respa else self._spin_partial()
