@@ -15,6 +15,7 @@ from typing import Sequence
 
 import numpy as np
 from mpi4py import MPI
+from scipy.spatial import cKDTree
 
 from continuum import compat, kernels, periodic as _periodic, q1
 from continuum.loads import Absorbing, PointSource, PrescribedVelocity, SpringDrive, Traction
@@ -414,15 +415,16 @@ class ExplicitSolid:
 
     def _setup_sources(self, sources: Sequence[PointSource]) -> None:
         self.sources: list[tuple[PointSource, int, np.ndarray, bool]] = []
+        tree = cKDTree(self.node_xy) if (len(sources) and self.n_nodes) else None
         for src in sources:
             p = np.asarray(src.point, dtype=float)[:2]
-            d = np.linalg.norm(self.node_xy - p, axis=1) if self.n_nodes else np.array([np.inf])
-            k = int(np.argmin(d))
-            dmin = self.comm.allreduce(float(d[k]), MPI.MIN)
+            dk, k = tree.query(p) if tree is not None else (np.inf, 0)
+            dk, k = float(dk), int(k)
+            dmin = self.comm.allreduce(dk, MPI.MIN)
             if dmin > 1e-6 * self.h_min:
                 raise ValueError(f"point source at {tuple(p)} is not on a mesh node (nearest node at "
                                  f"{dmin:.3g} m); put a gmsh point there")
-            node = k if d[k] <= 1e-6 * self.h_min else -1
+            node = k if dk <= 1e-6 * self.h_min else -1
             self.sources.append((src, node, src.unit_direction(), 0 <= node < self.n_owned_nodes))
 
     def group_nodes(self, name: str) -> tuple[np.ndarray, int]:
