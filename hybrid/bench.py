@@ -3,7 +3,9 @@
 ``hybrid_step_ms``: one coupled step on an FE block (>= 100k dofs) under an MCA block
 (>= 50k automata); ``coupling_overhead_fraction`` = (coupled step - FE step - MCA step) /
 coupled step, the FE and MCA steps timed alone on the same objects in the same run
-(three interleaved repetitions, the fastest of each kept). ``subcycling_*``: sub-cycling
+(five interleaved repetitions, the fastest of each kept; also the median and range of the
+repetitions' own ratios). ``scale`` (hybrid/scale.py, ``--only scale``, opt-in): the 10^6-automata
+coupled run at three sizes. ``subcycling_*``: sub-cycling
 against the common step; ``sliding_*``: two bodies in sliding contact (:func:`sliding_contact`);
 ``output_*`` (``--only output``): binary automata frame against the ASCII VTU writer (:func:`output`).
 """
@@ -35,7 +37,15 @@ def run(quick: bool = False) -> dict:
     return {**coupled_step(quick), **subcycling_speedup(quick), **sliding_contact(quick), **rough_sliding_rate(quick)}
 
 
-def coupled_step(quick: bool = False) -> dict:
+def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
+    """The coupled bench step (module docstring), ``repeats`` interleaved repetitions of coupled,
+    FE-alone and MCA-alone runs: ``coupling_overhead_fraction`` from the fastest of each,
+    ``coupling_overhead_fraction_median`` / ``_range`` over the repetitions (each repetition's
+    own ratio); ``hybrid_exchange_ms`` the coupled step's time outside the FE and MCA steps
+    (gather, interpolation, restriction, force scatter; ``model.timing``) and
+    ``hybrid_fe_in_coupled_ms`` / ``hybrid_mca_in_coupled_ms`` their times inside the coupled
+    step (the rest of the overhead: cache reloads of each model's arrays after the other ran)."""
+    import statistics
     comm = MPI.COMM_WORLD
     d = 1.0
     width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
@@ -48,18 +58,28 @@ def coupled_step(quick: bool = False) -> dict:
     model = CoupledModel(solid, packing, [mca_material(ROCK)], "interface")
     for _ in range(5):
         model.step()
-    times = {"coupled": [], "fe": [], "mca": []}
-    for _ in range(3):
+    times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": []}
+    for _ in range(repeats):
+        before = dict(model.timing)
         times["coupled"].append(_timed(model.step, n_steps, comm))
+        for key, part in (("exchange", "exchange"), ("fe_in_coupled", "fe"), ("mca_in_coupled", "mca")):
+            times[key].append(comm.allreduce((model.timing[part] - before[part]) / n_steps, MPI.MAX))
         times["fe"].append(_timed(solid.step, n_steps, comm))
         mca_t = _timed(model.mca.step, n_steps, MPI.COMM_SELF) if model.mca is not None else None
         times["mca"].append(model.comm.bcast(mca_t, root=0))
     coupled, fe, mca = (min(times[k]) for k in ("coupled", "fe", "mca"))
+    per_rep = [(c - f - m) / c for c, f, m in zip(times["coupled"], times["fe"], times["mca"])]
     dofs = comm.allreduce(2 * solid.n_owned_nodes, MPI.SUM)
     return {"hybrid_fe_dofs": dofs, "hybrid_automata": len(packing), "hybrid_interface_nodes": model.map.n_slots,
-            "hybrid_steps_timed": n_steps, "hybrid_ranks": comm.size,
+            "hybrid_steps_timed": n_steps, "hybrid_ranks": comm.size, "hybrid_repeats": repeats,
             "hybrid_step_ms": 1e3 * coupled, "hybrid_fe_step_ms": 1e3 * fe, "hybrid_mca_step_ms": 1e3 * mca,
-            "coupling_overhead_fraction": (coupled - fe - mca) / coupled}
+            "coupling_overhead_fraction": (coupled - fe - mca) / coupled,
+            "coupling_overhead_fraction_median": statistics.median(per_rep),
+            "coupling_overhead_fraction_range": [min(per_rep), max(per_rep)],
+            "hybrid_exchange_ms": 1e3 * min(times["exchange"]),
+            "coupling_exchange_fraction": min(times["exchange"]) / coupled,
+            "hybrid_fe_in_coupled_ms": 1e3 * min(times["fe_in_coupled"]),
+            "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"])}
 
 
 def subcycling_speedup(quick: bool = False, k: int = 4, repeats: int = 3) -> dict:
