@@ -90,11 +90,10 @@ def _owned_facet_nodes(tm: TaggedMesh, facets: np.ndarray, vertex_node: np.ndarr
     f2v = compat.connectivity(mesh.topology, tdim - 1, 0)
     f2c = mesh.topology.connectivity(tdim - 1, tdim)
     pairs = vertex_node[f2v[facets]]
-    third = np.empty(len(facets), dtype=np.int32)
-    for k, f in enumerate(facets):
-        cell = f2c.links(f)[0]
-        nodes = cell_nodes_all[cell]
-        third[k] = nodes[~np.isin(nodes, pairs[k])][0]
+    cells = np.asarray(f2c.array)[np.asarray(f2c.offsets)[facets]]
+    nodes = cell_nodes_all[cells]
+    off_facet = (nodes != pairs[:, :1]) & (nodes != pairs[:, 1:2])
+    third = nodes[np.arange(len(facets)), np.argmax(off_facet, axis=1)].astype(np.int32)
     return pairs, third
 
 

@@ -98,6 +98,11 @@ class InterfaceMap:
 
 def automata_tree(packing: Packing):
     """KD-tree of the automata centres and the map of points into the packing's x period."""
+    return cKDTree(packing.centres), periodic_wrap(packing)
+
+
+def periodic_wrap(packing: Packing):
+    """The map of points (n, 2) into the packing's x period (identity without a period)."""
     if packing.period_x > 0:
         x0 = float(packing.centres[:, 0].min())
         period = float(packing.period_x)
@@ -109,7 +114,7 @@ def automata_tree(packing: Packing):
     else:
         def wrap(p: np.ndarray) -> np.ndarray:
             return np.asarray(p, dtype=float)
-    return cKDTree(packing.centres), wrap
+    return wrap
 
 
 def interface_groups(interface: str | Sequence[str]) -> tuple[str, ...]:
@@ -277,7 +282,7 @@ class CoupledModel:
         check_no_overlap(solid, packing, self.map.automata)
         lap("overlap_check")
         nodes, n_own = interface_nodes(solid, self.interfaces)
-        _, wrap = automata_tree(packing)
+        wrap = periodic_wrap(packing)
         _, slots = cKDTree(self.map.slot_xy).query(wrap(solid.node_xy[nodes]))
         self.nodes, self.n_owned, self.node_slots = nodes, n_own, slots.astype(np.int64)
         count = np.bincount(self.node_slots[:n_own], minlength=self.map.n_slots).astype(np.int64)
@@ -458,7 +463,9 @@ class CoupledModel:
         """Root: Gershgorin stiffness 2 sum_a P_aj sum_pairs(a) (k_n + k_t) of the MCA on each slot."""
         p, n = self.mca.pairs, len(self.mca.aut)
         k_aut = np.zeros(n)
-        lk = p.linked == 1
+        on = np.zeros(n, bool)
+        on[self.map.automata] = True
+        lk = (p.linked == 1) & (on[p.pi] | on[p.pj])
         np.add.at(k_aut, p.pi[lk], p.kn[lk] + p.kt[lk])
         np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
         return self.map.restrict(2.0 * k_aut[self.map.automata])

@@ -125,8 +125,9 @@ def measure_to_file(path: str, width: float, n_steps: int, repeats: int) -> None
 
 
 def run_sizes(widths, n_steps: int, repeats: int, timeout: float = 3600.0) -> dict:
-    """:func:`measure` at each width in a fresh single-rank process; growth of each set-up part
-    and of the step time from the smallest to the largest size over the automata ratio."""
+    """:func:`measure` at each width in a fresh single-rank process; ``scale_growth_over_linear``:
+    for each pair of consecutive sizes, the growth of each set-up part, of the step time and of
+    the model's peak memory divided by the automata ratio (1 = linear)."""
     root = str(Path(__file__).resolve().parents[1])
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
@@ -142,14 +143,17 @@ def run_sizes(widths, n_steps: int, repeats: int, timeout: float = 3600.0) -> di
                 continue
             out["scale_runs"].append(json.loads(Path(path).read_text()))
     ok = [r for r in out["scale_runs"] if "error" not in r]
-    if len(ok) >= 2:
-        small, large = ok[0], ok[-1]
+    growth = {}
+    for small, large in zip(ok[:-1], ok[1:]):
         ratio = large["automata"] / small["automata"]
-        out["scale_automata_ratio"] = ratio
-        growth = {k: large["setup_parts_s"][k] / small["setup_parts_s"][k] / ratio
-                  for k in large["setup_parts_s"] if small["setup_parts_s"].get(k, 0.0) > 0.0}
-        growth["setup_s"] = large["setup_s"] / small["setup_s"] / ratio
-        growth["coupled_step_ms"] = large["coupled_step_ms"] / small["coupled_step_ms"] / ratio
+        g = {k: large["setup_parts_s"][k] / small["setup_parts_s"][k] / ratio
+             for k in large["setup_parts_s"] if small["setup_parts_s"].get(k, 0.0) > 0.0}
+        g["setup_s"] = large["setup_s"] / small["setup_s"] / ratio
+        g["coupled_step_ms"] = large["coupled_step_ms"] / small["coupled_step_ms"] / ratio
+        g["peak_rss_bytes"] = (large["peak_rss_bytes"] - large["rss_before_model_bytes"]) / (
+            small["peak_rss_bytes"] - small["rss_before_model_bytes"]) / ratio
+        growth[f"{small['automata']}->{large['automata']}"] = {"automata_ratio": ratio, **g}
+    if growth:
         out["scale_growth_over_linear"] = growth
     return out
 

@@ -135,5 +135,6 @@ def test_scale_runs_report_setup_parts_memory_and_growth():
             assert run["setup_parts_s"][key] >= 0.0
         assert run["peak_rss_bytes"] > run["rss_before_model_bytes"] > 0
         assert run["bytes_per_automaton"] > 0 and run["coupled_step_ms"] > 0
-    assert r["scale_automata_ratio"] == pytest.approx(runs[1]["automata"] / runs[0]["automata"])
-    assert set(r["scale_growth_over_linear"]) >= {"setup_s", "coupled_step_ms", "mesh"}
+    (growth,) = r["scale_growth_over_linear"].values()
+    assert growth["automata_ratio"] == pytest.approx(runs[1]["automata"] / runs[0]["automata"])
+    assert set(growth) >= {"setup_s", "coupled_step_ms", "mesh", "peak_rss_bytes"}
