@@ -250,7 +250,8 @@ class CoupledModel:
     stable one, with sub-cycling ``band_step_fraction`` x the FE stable step (the accuracy of the
     coarse/fine junction, MULTISTEP.md M4). ``self.scheme`` reports the choice.
     ``half_interface_pairs`` applies rule (ii) of the module docstring. ``self.setup_timing``: wall
-    seconds of the construction's parts (interface_map, overlap_check, mca_build, masses_and_scheme).
+    seconds of the construction's parts (interface_map, overlap_check, mca_build, masses_and_scheme),
+    ``self.setup_cpu`` their CPU seconds (this process).
     """
 
     def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
@@ -261,14 +262,16 @@ class CoupledModel:
         if subcycling not in ("band", "respa", "interpolation"):
             raise ValueError(f"subcycling must be 'band', 'respa' or 'interpolation', got {subcycling!r}")
         import time
-        clock = [time.perf_counter()]
+        clock = [time.perf_counter(), time.process_time()]
 
         def lap(name: str) -> None:
-            now = time.perf_counter()
-            self.setup_timing[name] = self.setup_timing.get(name, 0.0) + now - clock[0]
-            clock[0] = now
+            now = (time.perf_counter(), time.process_time())
+            self.setup_timing[name] = self.setup_timing.get(name, 0.0) + now[0] - clock[0]
+            self.setup_cpu[name] = self.setup_cpu.get(name, 0.0) + now[1] - clock[1]
+            clock[:] = now
 
         self.setup_timing: dict[str, float] = {}
+        self.setup_cpu: dict[str, float] = {}
         self.subcycling = subcycling
         self.solid, self.packing, self.comm = solid, packing, solid.comm
         self.rotation = rotation

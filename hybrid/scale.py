@@ -36,7 +36,8 @@ def peak_rss_bytes() -> int:
 
 
 def build(width: float, fe_height: float = FE_HEIGHT, mca_height: float = MCA_HEIGHT, d: float = 1.0):
-    """The widened bench model; returns (model, set-up seconds per part, RSS after each part)."""
+    """The widened bench model; returns (model, set-up wall seconds per part, CPU seconds per part,
+    RSS after each part)."""
     from continuum.loads import Fixed, PrescribedVelocity, Ricker
     from continuum.solver import ExplicitSolid
     from continuum.verification import ROCK
@@ -49,27 +50,31 @@ def build(width: float, fe_height: float = FE_HEIGHT, mca_height: float = MCA_HE
         raise ValueError(f"scale.build: width >= 4 d and heights >= d needed, got width {width}, fe_height "
                          f"{fe_height}, mca_height {mca_height} (d = {d})")
     comm = MPI.COMM_WORLD
-    setup, rss = {}, {"start": rss_bytes()}
-    t0 = time.perf_counter()
+    setup, cpu, rss = {}, {}, {"start": rss_bytes()}
+    clock = [time.perf_counter(), time.process_time()]
+
+    def lap(name: str) -> None:
+        now = (time.perf_counter(), time.process_time())
+        setup[name], cpu[name] = now[0] - clock[0], now[1] - clock[1]
+        clock[:] = now
+
     tm = rectangle(width, fe_height, d, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
-    setup["mesh"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    lap("mesh")
     wavelet = Ricker(ROCK.c_p / (20 * d))
     solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
                                          Fixed("left", 0), Fixed("right", 0)])
-    setup["fe_solid"] = time.perf_counter() - t0
+    lap("fe_solid")
     rss["fe"] = rss_bytes()
-    t0 = time.perf_counter()
     packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, mca_height), d, 0, "hex", period_x=width)
-    setup["packing"] = time.perf_counter() - t0
+    lap("packing")
     rss["packing"] = rss_bytes()
-    t0 = time.perf_counter()
     model = CoupledModel(solid, packing, [mca_material(ROCK)], "interface")
-    setup["coupled_model"] = time.perf_counter() - t0
+    lap("coupled_model")
     setup.update({f"coupled_model/{k}": v for k, v in model.setup_timing.items()})
+    cpu.update({f"coupled_model/{k}": v for k, v in model.setup_cpu.items()})
     rss["model"] = rss_bytes()
     comm.Barrier()
-    return model, setup, rss
+    return model, setup, cpu, rss
 
 
 def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
@@ -82,7 +87,7 @@ def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
     from hybrid.bench import _timed
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
-    warm, _, _ = build(16.0, 20.0, 10.0)
+    warm = build(16.0, 20.0, 10.0)[0]
     warm.step()
     warm.solid.step()
     if warm.mca is not None:
@@ -91,7 +96,7 @@ def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
     jit = time.perf_counter() - t0
     rss_before = rss_bytes()
     peak_before = peak_rss_bytes()
-    model, setup, rss = build(float(width))
+    model, setup, cpu, rss = build(float(width))
     n_aut = len(model.packing)
     model.step()
     times = {"coupled": [], "fe": [], "mca": []}
@@ -106,6 +111,7 @@ def measure(width: float, n_steps: int = 10, repeats: int = 3) -> dict:
     setup_total = sum(v for k, v in setup.items() if "/" not in k)
     return {"width": float(width), "automata": n_aut, "fe_dofs": dofs, "interface_nodes": model.map.n_slots,
             "ranks": comm.size, "jit_warmup_s": jit, "setup_s": setup_total, "setup_parts_s": setup,
+            "setup_cpu_s": sum(v for k, v in cpu.items() if "/" not in k), "setup_parts_cpu_s": cpu,
             "peak_rss_bytes": peak, "peak_rss_before_model_bytes": peak_before, "rss_before_model_bytes": rss_before,
             "rss_after_steps_bytes": rss_after,
             "bytes_per_automaton": (peak - rss_before) / n_aut,
@@ -126,8 +132,9 @@ def measure_to_file(path: str, width: float, n_steps: int, repeats: int) -> None
 
 def run_sizes(widths, n_steps: int, repeats: int, timeout: float = 3600.0) -> dict:
     """:func:`measure` at each width in a fresh single-rank process; ``scale_growth_over_linear``:
-    for each pair of consecutive sizes, the growth of each set-up part, of the step time and of
-    the model's peak memory divided by the automata ratio (1 = linear)."""
+    for each pair of consecutive sizes, the growth of each set-up part (wall, and CPU under
+    ``cpu/``: less disturbed on a shared machine), of the step time and of the model's peak
+    memory divided by the automata ratio (1 = linear)."""
     root = str(Path(__file__).resolve().parents[1])
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
@@ -149,6 +156,9 @@ def run_sizes(widths, n_steps: int, repeats: int, timeout: float = 3600.0) -> di
         g = {k: large["setup_parts_s"][k] / small["setup_parts_s"][k] / ratio
              for k in large["setup_parts_s"] if small["setup_parts_s"].get(k, 0.0) > 0.0}
         g["setup_s"] = large["setup_s"] / small["setup_s"] / ratio
+        g.update({f"cpu/{k}": large["setup_parts_cpu_s"][k] / small["setup_parts_cpu_s"][k] / ratio
+                  for k in large["setup_parts_cpu_s"] if small["setup_parts_cpu_s"].get(k, 0.0) > 0.0})
+        g["cpu/setup_s"] = large["setup_cpu_s"] / small["setup_cpu_s"] / ratio
         g["coupled_step_ms"] = large["coupled_step_ms"] / small["coupled_step_ms"] / ratio
         g["peak_rss_bytes"] = (large["peak_rss_bytes"] - large["rss_before_model_bytes"]) / (
             small["peak_rss_bytes"] - small["rss_before_model_bytes"]) / ratio
