@@ -153,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     verify.set_defaults(func=cmd_verify)
     bench = sub.add_parser("bench", help="performance figures as JSON")
     bench.add_argument("--json", help="write the figures to this path")
-    bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES))
+    bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES),
+                       help="run only this entry (repeatable); 'scale' (10^6 automata, minutes) runs only when named")
     bench.add_argument("--quick", action="store_true", help="smaller problems (smoke run)")
     bench.set_defaults(func=cmd_bench)
     run = sub.add_parser("run", help="run a study file (TOML)")
