@@ -20,8 +20,9 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "discrete.cattaneo", "discrete.rate_state_verification", "hybrid.rough_sliding",
                 "discrete.rough_verification")
 BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output",
-                 "checkpoint": "hybrid.bench:checkpoint",
-                 "lammps": "discrete.lammps:bench"}
+                 "checkpoint": "hybrid.bench:checkpoint", "lammps": "discrete.lammps:bench", "scale": "hybrid.scale"}
+BENCH_OPT_IN = ("scale",)
+"""Bench entries run only when named with ``--only`` (``scale``: the 10^6-automata coupled run, minutes)."""
 
 
 def _rank() -> int:
@@ -88,7 +89,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    which = args.only or list(BENCH_MODULES)
+    which = args.only or [k for k in BENCH_MODULES if k not in BENCH_OPT_IN]
     results: dict = {}
     for key in which:
         try:
@@ -152,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     verify.set_defaults(func=cmd_verify)
     bench = sub.add_parser("bench", help="performance figures as JSON")
     bench.add_argument("--json", help="write the figures to this path")
-    bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES))
+    bench.add_argument("--only", action="append", choices=sorted(BENCH_MODULES),
+                       help="run only this entry (repeatable); 'scale' (10^6 automata, minutes) runs only when named")
     bench.add_argument("--quick", action="store_true", help="smaller problems (smoke run)")
     bench.set_defaults(func=cmd_bench)
     run = sub.add_parser("run", help="run a study file (TOML)")

@@ -45,9 +45,11 @@ from typing import Sequence
 
 import numpy as np
 from mpi4py import MPI
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from continuum import compat
+from continuum.receivers import History
 from hybrid import kernels
 from hybrid.multistep import BandSubcycler, SubcyclingError
 from continuum.solver import ExplicitSolid, UnstableTimeStepError
@@ -96,6 +98,11 @@ class InterfaceMap:
 
 def automata_tree(packing: Packing):
     """KD-tree of the automata centres and the map of points into the packing's x period."""
+    return cKDTree(packing.centres), periodic_wrap(packing)
+
+
+def periodic_wrap(packing: Packing):
+    """The map of points (n, 2) into the packing's x period (identity without a period)."""
     if packing.period_x > 0:
         x0 = float(packing.centres[:, 0].min())
         period = float(packing.period_x)
@@ -107,7 +114,7 @@ def automata_tree(packing: Packing):
     else:
         def wrap(p: np.ndarray) -> np.ndarray:
             return np.asarray(p, dtype=float)
-    return cKDTree(packing.centres), wrap
+    return wrap
 
 
 def interface_groups(interface: str | Sequence[str]) -> tuple[str, ...]:
@@ -153,16 +160,21 @@ def build_interface_map(solid: ExplicitSolid, group: str | Sequence[str], packin
     tree, wrap = automata_tree(packing)
     d_min = float(np.min(packing.sizes))
     facet_d = packing.sizes[tree.query(wrap(facets[:, 0]))[1]] if len(facets) else np.zeros(0)
-    for f, d_f in zip(facets, facet_d):
-        length = float(np.linalg.norm(f[1] - f[0]))
-        k = length / d_f
-        if abs(k - round(k)) > 1e-3 or round(k) < 1:
-            raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
-                                f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
-                                f"length {length:.6g} m, automaton size {d_f:.6g} m (ratio {k:.4f}, must be "
-                                f"an integer)")
+    lengths = np.linalg.norm(facets[:, 1] - facets[:, 0], axis=1)
+    ratio = lengths / facet_d
+    off = np.flatnonzero((np.abs(ratio - np.rint(ratio)) > 1e-3) | (np.rint(ratio) < 1))
+    if off.size:
+        j = int(off[0])
+        f, length, d_f, k = facets[j], float(lengths[j]), float(facet_d[j]), float(ratio[j])
+        raise CouplingError(f"automata spacing not commensurate with the mesh step on the interface: "
+                            f"facet ({f[0, 0]:.6g}, {f[0, 1]:.6g})-({f[1, 0]:.6g}, {f[1, 1]:.6g}) has "
+                            f"length {length:.6g} m, automaton size {d_f:.6g} m (ratio {k:.4f}, must be "
+                            f"an integer)")
     d = d_min
-    node_xy = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0) * (tol * d)
+    keys, endpoint_node = np.unique(np.round(facets.reshape(-1, 2) / (tol * d)).astype(np.int64), axis=0,
+                                    return_inverse=True)
+    node_xy = keys * (tol * d)
+    endpoint_node = endpoint_node.reshape(-1, 2)
     dist, idx = tree.query(wrap(node_xy))
     bad = dist > 1e3 * tol * d
     if np.any(bad):
@@ -170,43 +182,49 @@ def build_interface_map(solid: ExplicitSolid, group: str | Sequence[str], packin
         raise CouplingError(f"interface automata not on nodes: FE interface node at ({node_xy[k, 0]:.6g}, "
                             f"{node_xy[k, 1]:.6g}) carries no automaton (nearest centre at {dist[k]:.3g} m, "
                             f"automaton size {d:.3g} m); {int(bad.sum())} of {len(node_xy)} nodes unmatched")
-    node_automata = np.unique(idx)
-    slot_of = {int(a): s for s, a in enumerate(node_automata)}
+    node_automata, slot_of_node = np.unique(idx, return_inverse=True)
     slot_xy = packing.centres[node_automata]
-    automata, sa, sb, wa = [int(a) for a in node_automata], list(range(len(node_automata))), \
-        list(range(len(node_automata))), [1.0] * len(node_automata)
-    seen_facets = set()
-    for f, d_f in zip(facets, facet_d):
-        ia = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[0], axis=1))])]
-        ib = slot_of[int(idx[np.argmin(np.linalg.norm(node_xy - f[1], axis=1))])]
-        mid = wrap((0.5 * (f[0] + f[1]))[None, :])[0]
-        key = tuple(np.round(mid / (tol * d)).astype(np.int64))
-        if key in seen_facets:
-            continue
-        seen_facets.add(key)
-        k = int(round(float(np.linalg.norm(f[1] - f[0])) / d_f))
-        for s in range(1, k):
-            p = f[0] + (f[1] - f[0]) * s / k
-            dist_p, a = tree.query(wrap(p[None, :])[0])
-            if dist_p > 1e3 * tol * d:
-                raise CouplingError(f"no automaton at ({p[0]:.6g}, {p[1]:.6g}) on the interface facet between "
-                                    f"nodes ({f[0, 0]:.6g}, {f[0, 1]:.6g}) and ({f[1, 0]:.6g}, {f[1, 1]:.6g}): "
-                                    f"mesh step = {k} automaton sizes needs {k - 1} automata in between")
-            automata.append(int(a))
-            sa.append(ia)
-            sb.append(ib)
-            wa.append(1.0 - s / k)
-    imap = InterfaceMap(np.asarray(node_automata, np.int64), np.asarray(automata, np.int64),
-                        np.asarray(sa, np.int64), np.asarray(sb, np.int64), np.asarray(wa), slot_xy)
+    mid_keys = np.round(wrap(0.5 * (facets[:, 0] + facets[:, 1])) / (tol * d)).astype(np.int64)
+    _, first = np.unique(mid_keys, axis=0, return_index=True)
+    keep = np.sort(first)
+    kept, k_facet = facets[keep], np.rint(ratio[keep]).astype(np.int64)
+    ia, ib = slot_of_node[endpoint_node[keep, 0]], slot_of_node[endpoint_node[keep, 1]]
+    owner = np.repeat(np.arange(len(keep)), np.maximum(k_facet - 1, 0))
+    start = np.concatenate([[0], np.cumsum(np.maximum(k_facet - 1, 0))])[:-1]
+    s_in = (np.arange(len(owner)) - start[owner] + 1).astype(float)
+    frac = s_in / k_facet[owner]
+    pts = kept[owner, 0] + (kept[owner, 1] - kept[owner, 0]) * s_in[:, None] / k_facet[owner, None]
+    dist_p, inner = tree.query(wrap(pts)) if len(pts) else (np.zeros(0), np.zeros(0, np.int64))
+    far = np.flatnonzero(dist_p > 1e3 * tol * d)
+    if far.size:
+        j = int(far[0])
+        p, f, k = pts[j], kept[owner[j]], int(k_facet[owner[j]])
+        raise CouplingError(f"no automaton at ({p[0]:.6g}, {p[1]:.6g}) on the interface facet between "
+                            f"nodes ({f[0, 0]:.6g}, {f[0, 1]:.6g}) and ({f[1, 0]:.6g}, {f[1, 1]:.6g}): "
+                            f"mesh step = {k} automaton sizes needs {k - 1} automata in between")
+    n = len(node_automata)
+    automata = np.concatenate([node_automata, inner]).astype(np.int64)
+    sa = np.concatenate([np.arange(n), ia[owner]]).astype(np.int64)
+    sb = np.concatenate([np.arange(n), ib[owner]]).astype(np.int64)
+    wa = np.concatenate([np.ones(n), 1.0 - frac])
+    imap = InterfaceMap(np.asarray(node_automata, np.int64), automata, sa, sb, wa, slot_xy)
     if len(np.unique(imap.automata)) != len(imap.automata):
         raise CouplingError("an automaton is attached to two interface facets")
     return imap
 
 
 def check_no_overlap(solid: ExplicitSolid, packing: Packing, interface_automata: np.ndarray) -> None:
-    """Automata other than the interface row must lie outside the FE cells."""
+    """Automata other than the interface row must lie outside the FE cells. Only the centres within
+    the bounding box of this rank's nodes (padded by 1e-9 of its size) go to the cell search."""
     others = np.setdiff1d(np.arange(len(packing)), interface_automata)
-    inside_local = compat.points_in_cells(solid.tm.mesh, packing.centres[others]) if len(others) else np.zeros(0, bool)
+    inside_local = np.zeros(len(others), bool)
+    if len(others) and len(solid.node_xy):
+        lo, hi = solid.node_xy.min(axis=0), solid.node_xy.max(axis=0)
+        pad = 1e-9 * float(np.max(hi - lo)) + 1e-300
+        c = packing.centres[others]
+        near = np.flatnonzero(np.all((c >= lo - pad) & (c <= hi + pad), axis=1))
+        if len(near):
+            inside_local[near] = compat.points_in_cells(solid.tm.mesh, c[near])
     inside = np.zeros_like(inside_local, dtype=np.int32)
     solid.comm.Allreduce(inside_local.astype(np.int32), inside, op=MPI.MAX)
     if np.any(inside):
@@ -231,7 +249,9 @@ class CoupledModel:
     sub-step bound of the MCA and band nodes, interface nodes with the common step); default the
     stable one, with sub-cycling ``band_step_fraction`` x the FE stable step (the accuracy of the
     coarse/fine junction, MULTISTEP.md M4). ``self.scheme`` reports the choice.
-    ``half_interface_pairs`` applies rule (ii) of the module docstring.
+    ``half_interface_pairs`` applies rule (ii) of the module docstring. ``self.setup_timing``: wall
+    seconds of the construction's parts (interface_map, overlap_check, mca_build, masses_and_scheme),
+    ``self.setup_cpu`` their CPU seconds (this process).
     """
 
     def __init__(self, solid: ExplicitSolid, packing: Packing, materials, interface: str, *,
@@ -241,6 +261,17 @@ class CoupledModel:
                  mca_options: dict | None = None):
         if subcycling not in ("band", "respa", "interpolation"):
             raise ValueError(f"subcycling must be 'band', 'respa' or 'interpolation', got {subcycling!r}")
+        import time
+        clock = [time.perf_counter(), time.process_time()]
+
+        def lap(name: str) -> None:
+            now = (time.perf_counter(), time.process_time())
+            self.setup_timing[name] = self.setup_timing.get(name, 0.0) + now[0] - clock[0]
+            self.setup_cpu[name] = self.setup_cpu.get(name, 0.0) + now[1] - clock[1]
+            clock[:] = now
+
+        self.setup_timing: dict[str, float] = {}
+        self.setup_cpu: dict[str, float] = {}
         self.subcycling = subcycling
         self.solid, self.packing, self.comm = solid, packing, solid.comm
         self.rotation = rotation
@@ -250,16 +281,23 @@ class CoupledModel:
             solid.tm.group(g, solid.tm.mesh.topology.dim - 1)
         self.interface = interface
         self.map = build_interface_map(solid, self.interfaces, packing)
+        lap("interface_map")
         check_no_overlap(solid, packing, self.map.automata)
+        lap("overlap_check")
         nodes, n_own = interface_nodes(solid, self.interfaces)
-        _, wrap = automata_tree(packing)
+        wrap = periodic_wrap(packing)
         _, slots = cKDTree(self.map.slot_xy).query(wrap(solid.node_xy[nodes]))
         self.nodes, self.n_owned, self.node_slots = nodes, n_own, slots.astype(np.int64)
         count = np.bincount(self.node_slots[:n_own], minlength=self.map.n_slots).astype(np.int64)
         self.slot_multiplicity = np.zeros_like(count)
         self.comm.Allreduce(count, self.slot_multiplicity, op=MPI.SUM)
         self._share = 1.0 / self.slot_multiplicity[self.node_slots]
+        self._fe_u, self._fe_v = solid.u.x.array, solid.v.x.array
+        self._interface_ref = np.ascontiguousarray(packing.centres[self.map.automata], dtype=float)
+        self._own_row = np.full(solid.n_nodes, -1, dtype=np.int64)
+        self._own_row[nodes[:n_own]] = np.arange(n_own)
         self._setup_spin()
+        lap("interface_map")
         self.mca = None
         mca_dt = 0.0
         mass = None
@@ -272,6 +310,7 @@ class CoupledModel:
             mca_dt = self.mca.dt_stable
             share = 1.0 if clipped else 0.5
             mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
+        lap("mca_build")
         self.mca_dt_stable = self.comm.bcast(mca_dt, root=self.root)
         slot_mass = self.comm.bcast(mass, root=self.root)
         fe_node_mass = np.zeros(self.map.n_slots)
@@ -312,6 +351,7 @@ class CoupledModel:
         self.scheme["dt"] = self.dt
         self.scheme["mca_substep"] = self.dt / self.substeps
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
+        lap("masses_and_scheme")
 
     def _choose_scheme(self, substeps, subcycling: str, layers: int, fraction: float) -> dict:
         """Sub-steps and scheme (``self._band`` set for the transition band); ``"auto"`` sub-cycles
@@ -377,19 +417,29 @@ class CoupledModel:
 
     def _setup_spin_matrix(self) -> None:
         """Split the node-automata spin omega = G v into the slot part M v_slot (integrated in the
-        fast loop, torques back as M^T T) and the interior part (FE nodes off the interface)."""
+        fast loop, torques back as M^T T) and the interior part (FE nodes off the interface).
+        M is sparse (n_slots x 2 n_slots, CSR, columns 2 j + c for velocity component c of slot j):
+        a slot's row holds only the slots of the FE cells at its nodes."""
         s = self.solid
         slot_of_node = np.full(s.n_nodes, -1, dtype=np.int64)
         slot_of_node[self.nodes] = self.node_slots
         corner_slot = slot_of_node[self._spin_nodes]
-        matrix = np.zeros((self.map.n_slots, self.map.n_slots, 2))
+        rows, cols, vals = [], [], []
         for a in range(corner_slot.shape[1]):
             m = corner_slot[:, a] >= 0
             w = 0.5 * self._spin_weight[m]
-            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 0), -w * self._spin_grad[m, a, 1])
-            np.add.at(matrix, (self._spin_slots[m], corner_slot[m, a], 1), w * self._spin_grad[m, a, 0])
-        self._spin_matrix = np.zeros_like(matrix)
-        self.comm.Allreduce(matrix, self._spin_matrix, op=MPI.SUM)
+            for c, value in ((0, -w * self._spin_grad[m, a, 1]), (1, w * self._spin_grad[m, a, 0])):
+                rows.append(self._spin_slots[m])
+                cols.append(2 * corner_slot[m, a] + c)
+                vals.append(value)
+        local = (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+        parts = self.comm.allgather(local)
+        n = self.map.n_slots
+        self._spin_matrix = sparse.csr_matrix(
+            (np.concatenate([p[2] for p in parts]), (np.concatenate([p[0] for p in parts]),
+                                                     np.concatenate([p[1] for p in parts]))), shape=(n, 2 * n))
+        self._spin_matrix.sum_duplicates()
+        self._spin_matrix_t = self._spin_matrix.T.tocsr()
         self._interior_corner = corner_slot < 0
 
     def _interior_spin(self) -> np.ndarray:
@@ -416,7 +466,9 @@ class CoupledModel:
         """Root: Gershgorin stiffness 2 sum_a P_aj sum_pairs(a) (k_n + k_t) of the MCA on each slot."""
         p, n = self.mca.pairs, len(self.mca.aut)
         k_aut = np.zeros(n)
-        lk = p.linked == 1
+        on = np.zeros(n, bool)
+        on[self.map.automata] = True
+        lk = (p.linked == 1) & (on[p.pi] | on[p.pj])
         np.add.at(k_aut, p.pi[lk], p.kn[lk] + p.kt[lk])
         np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
         return self.map.restrict(2.0 * k_aut[self.map.automata])
@@ -457,15 +509,27 @@ class CoupledModel:
         compat.scatter_add(self._torque_force.x)
         self._torque_dofs = np.flatnonzero(marker)
         marker[:] = 0.0
+        self._torque_compact = None
+        if self.comm.size == 1:
+            spin_nodes = np.unique(self._spin_nodes)
+            self._torque_compact = (np.searchsorted(spin_nodes, self._spin_nodes).astype(self._spin_nodes.dtype),
+                                    np.zeros(2 * len(spin_nodes)))
 
     def _spin_partial(self) -> np.ndarray:
         out = np.zeros(self.map.n_slots)
-        kernels.spin_partial(self.solid.v.x.array, self._spin_nodes, self._spin_grad, self._spin_slots,
+        kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_slots,
                              self._spin_weight, out)
         return out
 
     def _apply_torque(self, torque: np.ndarray) -> None:
-        """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated."""
+        """Nodal forces G^T T of the slot torques (virtual work of T omega), ghost-accumulated (one
+        rank: accumulated in a buffer of the spin nodes only, the same sums)."""
+        if self._torque_compact is not None:
+            local_nodes, buf = self._torque_compact
+            buf[:] = 0.0
+            kernels.torque_forces(torque, local_nodes, self._spin_grad, self._spin_slots, self._spin_weight, buf)
+            self.solid.force[self._torque_dofs] += buf
+            return
         buf = self._torque_force.x.array
         buf[self._torque_dofs] = 0.0
         kernels.torque_forces(torque, self._spin_nodes, self._spin_grad, self._spin_slots, self._spin_weight, buf)
@@ -491,6 +555,16 @@ class CoupledModel:
         the slot forces and torques are the sub-step averages (centred on t_n). n = 1 is the
         synchronous scheme (no prediction used)."""
         sim, imap, n = self.mca, self.map, self.substeps
+        if n == 1:
+            a = sim.aut
+            self._slot_force[:] = 0.0
+            self._slot_torque[:] = 0.0
+            kernels.interpolate_state(self._interface_ref, u_slot, v_slot, w_slot, imap.slot_a, imap.slot_b,
+                                      imap.weight_a, a.x, a.v, a.omg, imap.automata)
+            sim.step()
+            kernels.restrict_forces(a.force, a.torque, imap.slot_a, imap.slot_b, imap.weight_a, imap.automata,
+                                    self._slot_force, self._slot_torque)
+            return
         sub = self.dt / n
         ref = self.packing.centres[imap.automata]
         v_pred_slot = v_slot + self.dt * (f_slot + self._slot_force) / self.slot_total_mass[:, None]
@@ -531,12 +605,12 @@ class CoupledModel:
         for j in range(n):
             sim.set_coupled_state(x=ref + imap.interpolate(u), v=imap.interpolate(v))
             if matrix is not None:
-                sim.aut.omg[imap.automata] = imap.interpolate(w_interior + np.einsum("sjc,jc->s", matrix, v))
+                sim.aut.omg[imap.automata] = imap.interpolate(w_interior + matrix @ v.ravel())
             sim.step()
             force = imap.restrict(sim.aut.force[imap.automata])
             torque = imap.restrict(sim.aut.torque[imap.automata])
             if matrix is not None:
-                force += np.einsum("s,sjc->jc", torque, matrix)
+                force += (self._spin_matrix_t @ torque).reshape(-1, 2)
             torque_sum += torque
             v_old = v.copy()
             v += sub * force / m
@@ -594,22 +668,24 @@ class CoupledModel:
         slots = self.node_slots[: self.n_owned]
         share = self._share[: self.n_owned, None]
         local = np.zeros((4, self.map.n_slots, 2))
-        np.add.at(local[0], slots, share * s.u.x.array.reshape(-1, 2)[own])
-        np.add.at(local[1], slots, share * s.v.x.array.reshape(-1, 2)[own])
+        kernels.gather_slots(self._fe_u, self._fe_v, own, slots, self._share, local[0], local[1])
         respa = self.substeps > 1 and self.subcycling == "respa"
         if self.rotation:
             local[2, :, 0] = self._interior_spin() if respa else self._spin_partial()
         if respa:
             slow = s.force.reshape(-1, 2)[own].copy()
             for dofs, vals, _ in s.external_loads(self.t):
-                ext = np.zeros(2 * s.n_nodes)
-                ext[dofs] = vals
-                slow += ext.reshape(-1, 2)[own]
+                rows = self._own_row[dofs // 2]
+                hit = rows >= 0
+                np.add.at(slow, (rows[hit], dofs[hit] % 2), vals[hit])
             np.add.at(local[3], slots, slow)
         elif self.substeps > 1:
             np.add.at(local[3], slots, s.force.reshape(-1, 2)[own])
-        total = np.zeros_like(local) if self.comm.rank == self.root else None
-        self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
+        if self.comm.size == 1:
+            total = local
+        else:
+            total = np.zeros_like(local) if self.comm.rank == self.root else None
+            self.comm.Reduce(local, total, op=MPI.SUM, root=self.root)
         return None if total is None else (total[0], total[1], total[2, :, 0], total[3])
 
     def step(self, record_energy: bool = False) -> None:
@@ -634,11 +710,12 @@ class CoupledModel:
                 e = self.mca.energy()
                 mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
         t2 = time.perf_counter()
-        self.comm.Bcast(self._slot_force, root=self.root)
-        f = self.solid.force.reshape(-1, 2)
-        f[self.nodes] += self._slot_force[self.node_slots] * self._share[:, None]
+        if self.comm.size > 1:
+            self.comm.Bcast(self._slot_force, root=self.root)
+        kernels.scatter_slots(self._slot_force, self.nodes, self.node_slots, self._share, self.solid.force)
         if self.rotation:
-            self.comm.Bcast(self._slot_torque, root=self.root)
+            if self.comm.size > 1:
+                self.comm.Bcast(self._slot_torque, root=self.root)
             self._apply_torque(self._slot_torque)
         t3 = time.perf_counter()
         self.solid.step(record_energy=record_energy)
@@ -679,8 +756,10 @@ class CoupledModel:
             raise ValueError(f"receiver point(s) in neither domain: {bad} (outside the FE mesh and farther "
                              f"than one automaton size from any automaton)")
         self.solid.add_receivers(pts[fe_rows])
+        n_mca = len(mca_rows)
         self._receivers = {"points": pts, "fe_rows": fe_rows, "mca_rows": mca_rows,
-                           "automata": np.asarray(automata, dtype=np.int64), "record": []}
+                           "automata": np.asarray(automata, dtype=np.int64),
+                           "u": History((n_mca, 2)), "v": History((n_mca, 2))}
 
     @property
     def receiver_points(self) -> np.ndarray | None:
@@ -692,12 +771,21 @@ class CoupledModel:
         rec = getattr(self, "_receivers", None)
         if rec is None or self.mca is None or not len(rec["automata"]):
             return
-        idx = rec["automata"]
+        idx, sim = rec["automata"], self.mca
         if before:
-            rec["pending"] = (self.mca.displacement()[idx].copy(), self.mca.aut.v[idx].copy())
+            u = sim.aut.x[idx] - sim.packing.centres[idx]
+            if sim.period_x > 0:
+                u[:, 0] -= sim.period_x * np.floor(u[:, 0] / sim.period_x + 0.5)
+            rec["pending"] = (u, sim.aut.v[idx])
         else:
             u, v_old = rec.pop("pending")
-            rec["record"].append((u, 0.5 * (v_old + self.mca.aut.v[idx])))
+            rec["u"].append(u)
+            rec["v"].append(0.5 * (v_old + sim.aut.v[idx]))
+
+    def _mca_receiver_fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """Root: the MCA receivers' u, v records as (n, nt, 2) arrays."""
+        rec = self._receivers
+        return tuple(np.ascontiguousarray(rec[k].array().transpose(1, 0, 2)) for k in ("u", "v"))
 
     def seismogram(self) -> dict[str, np.ndarray]:
         """{'t', 'points', 'u' (nr, nt, 2), 'v' (nr, nt, 2)} of the receivers of both domains, in the
@@ -708,8 +796,8 @@ class CoupledModel:
         u, v = np.zeros((nr, nt, 2)), np.zeros((nr, nt, 2))
         u[rec["fe_rows"]], v[rec["fe_rows"]] = fe["u"], fe["v"]
         mca = None
-        if self.mca is not None and rec["record"]:
-            mca = (np.stack([r[0] for r in rec["record"]], axis=1), np.stack([r[1] for r in rec["record"]], axis=1))
+        if self.mca is not None and len(rec["u"]):
+            mca = self._mca_receiver_fields()
         mca = self.comm.bcast(mca, root=self.root)
         if mca is not None:
             u[rec["mca_rows"]], v[rec["mca_rows"]] = mca[0][:, :nt], mca[1][:, :nt]
@@ -740,9 +828,7 @@ class CoupledModel:
             out.update({f"coupling/band/{k}": v for k, v in self._band.state().items()})
         rec = getattr(self, "_receivers", None)
         if rec is not None:
-            n = len(rec["automata"])
-            u = np.stack([r[0] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
-            v = np.stack([r[1] for r in rec["record"]], axis=1) if rec["record"] else np.zeros((n, 0, 2))
+            u, v = self._mca_receiver_fields()
             out.update({"coupling/receiver_points": rec["points"].copy(), "coupling/receiver_u": u,
                         "coupling/receiver_v": v})
         return out
@@ -791,7 +877,8 @@ class CoupledModel:
         rec = getattr(self, "_receivers", None)
         if rec is not None and root:
             u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
-            rec["record"][:] = [(u[:, k].copy(), v[:, k].copy()) for k in range(u.shape[1])]
+            rec["u"].reset(u.transpose(1, 0, 2))
+            rec["v"].reset(v.transpose(1, 0, 2))
             rec.pop("pending", None)
 
     def energy_array(self) -> np.ndarray:
