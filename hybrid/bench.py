@@ -166,7 +166,7 @@ def output(quick: bool = False, repeats: int = 3) -> dict:
     VTU writer it replaces (``write_vtu``, as ``VTKSeries``), on the 200k-automata block of
     ``discrete.bench`` (20k with ``quick``): writer wall time per frame with the fields computed
     once (``automaton_fields`` / ``xdmf_fields``, timed apart), bytes per frame (the .vtu file;
-    the .h5 growth plus the rewritten .xdmf), ``repeats`` interleaved repetitions, the ratio
+    the growth of the .h5 and .xdmf files), ``repeats`` interleaved repetitions, the ratio
     ASCII / binary of each repetition (median and range); ``output_binary32_*`` the same with
     ``XDMFSeries(single=True)`` (float32). Rank 0 only."""
     import os
@@ -196,11 +196,11 @@ def output(quick: bool = False, repeats: int = 3) -> dict:
                 times["ascii"].append(time.perf_counter() - t0)
                 sizes["ascii"].append(vtu.stat().st_size)
                 for key, ser in series.items():
-                    h5_before = ser.h5_path.stat().st_size
+                    before = ser.h5_path.stat().st_size + os.path.getsize(ser.xdmf_path)
                     t0 = time.perf_counter()
                     ser.write_frame(sim.time, sim.aut.x, bin_fields)
                     times[key].append(time.perf_counter() - t0)
-                    sizes[key].append(ser.h5_path.stat().st_size - h5_before + os.path.getsize(ser.xdmf_path))
+                    sizes[key].append(ser.h5_path.stat().st_size + os.path.getsize(ser.xdmf_path) - before)
         result = {"output_automata": len(sim.aut), "output_repeats": repeats, "output_fields_s": t_fields,
                   "output_ascii_frame_s_median": statistics.median(times["ascii"]),
                   "output_ascii_frame_s_range": [min(times["ascii"]), max(times["ascii"])],
