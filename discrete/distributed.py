@@ -34,10 +34,11 @@ import numpy as np
 from . import domain as D
 from . import forces as K
 from . import materials as M
-from .contacts import candidate_pairs, max_displacement
+from .contacts import candidate_pairs
 from .dashpots import dashpot_power, has_dashpots
 from .friction import ContactLaw, assign_interface_laws
-from .integrate import COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows, wall_forces
+from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
+                        verlet_displacement, wall_forces)
 from .packing import Packing
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
@@ -365,7 +366,7 @@ class DistributedSimulation:
 
     def _refresh_ghosts_all(self):
         a = self.aut
-        D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress, a.theta,
+        D.refresh(self.comm, self.plan, [a.x, a.u, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress, a.theta,
                                          a.vol, a.coverage, a.finv, a.lam_eff, a.damage, a.mass, a.inertia,
                                          a.area])
         self.pair_plan.exchange(self.comm, self.pairs)
@@ -527,15 +528,23 @@ class DistributedSimulation:
             raise ValueError(f"{what}: automaton {int(g[~ok][0])} is not owned by rank {self.rank}")
         return rows
 
-    def set_coupled_state(self, x=None, v=None, indices=None):
-        """Positions and / or velocities (k, 2) of owned coupled automata (global ``indices``, default
+    def set_coupled_state(self, x=None, v=None, indices=None, u=None):
+        """Positions ``x`` or displacements ``u`` (the more precise form, THEORY.md T17) and / or
+        velocities (k, 2) of owned coupled automata (global ``indices``, default
         ``coupled_indices()``); ghosts receive them at the next force computation."""
         g = self.coupled_indices() if indices is None else indices
         rows = self._owned_rows_of(g, "set_coupled_state")
+        a = self.aut
+        if x is not None and u is not None:
+            raise ValueError("set_coupled_state: give positions x or displacements u, not both")
+        if u is not None:
+            a.u[rows] = u
+            a.x[rows] = a.x_ref[rows] + a.u[rows]
         if x is not None:
-            self.aut.x[rows] = x
+            a.x[rows] = x
+            a.u[rows] = a.x[rows] - a.x_ref[rows]
         if v is not None:
-            self.aut.v[rows] = v
+            a.v[rows] = v
 
     def coupled_force(self, indices=None) -> tuple[np.ndarray, np.ndarray]:
         """MCA force (k, 2) and torque (k,) of the last force computation on owned automata (global
@@ -683,7 +692,8 @@ class DistributedSimulation:
         return out
 
     def _maybe_rebuild(self):
-        moved = max_displacement(self.aut.x, self._x_build, self.period_x)
+        a = self.aut
+        moved, _ = verlet_displacement(a.x, a.x_ref, a.u, self._x_build, self.period_x)
         if 2.0 * D.allmax(self.comm, moved) >= self.skin_abs:
             self.rebuild_contacts()
 
@@ -805,7 +815,7 @@ class DistributedSimulation:
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
         a = self.aut
-        return K.pair_kinematics(a.x, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
+        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
                                  q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip, schedule=self._schedule if q is self.pairs else None)
@@ -823,7 +833,7 @@ class DistributedSimulation:
         forces on owned automata (ghost rows of ``aut.force`` are partial sums)."""
         t0 = _time.perf_counter()
         a = self.aut
-        D.refresh(self.comm, self.plan, [a.x, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress])
+        D.refresh(self.comm, self.plan, [a.x, a.u, a.v, a.omg, a.rot, a.stress_intensity, a.mean_stress])
         te0 = _time.perf_counter() - t0
         td = _time.perf_counter()
         self._book_dashpot_half()
@@ -939,8 +949,8 @@ class DistributedSimulation:
         worst = D.allmax(self.comm, bad_g)
         if worst >= 0:
             raise NonFiniteStateError(self.step_count + 1, int(worst), self.time + self.dt)
-        leapfrog(self.dt, a.x, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext, a.cons,
-                 a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
+        leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
+                 a.cons, a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
         self.time += self.dt
         self.step_count += 1
         self.timing["integration"] += _time.perf_counter() - t0

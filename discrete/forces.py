@@ -186,7 +186,7 @@ def _far_pairs(pi, pj, ub, bounds):
 
 
 @njit(nogil=True, cache=True)
-def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period_rate, dt, pi, pj, linked,
+def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
                           r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
                           adh, sint, smean, theta, events, ledger, slip):
     """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
@@ -197,17 +197,25 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period
             continue
         i = pi[k]
         j = pj[k]
-        dx = x[j, 0] - x[i, 0]
+        rx = x_ref[j, 0] - x_ref[i, 0]
+        ry = x_ref[j, 1] - x_ref[i, 1]
+        sx = u[j, 0] - u[i, 0]
+        sy = u[j, 1] - u[i, 1]
         wk = 0.0
         if period_x > 0.0:
-            wk = math.floor(dx / period_x + 0.5)
-            dx -= period_x * wk
+            wk = math.floor((rx + sx) / period_x + 0.5)
+            rx -= period_x * wk
         wrap[k] = wk
-        dy = x[j, 1] - x[i, 1]
+        dx = rx + sx
+        dy = ry + sy
         r = math.sqrt(dx * dx + dy * dy)
         ex = dx / r
         ey = dy / r
-        hk = r - r0[k]
+        if linked[k] == 1:
+            r_ref = math.sqrt(rx * rx + ry * ry)
+            hk = (r_ref - r0[k]) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + r_ref)
+        else:
+            hk = r - r0[k]
         vt = (-(v[j, 0] - v[i, 0] - wk * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
               - (omg[i] * qi[k] + omg[j] * qj[k]))
         nx[k] = ex
@@ -246,9 +254,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period
                 # is a function of the configuration and kt ut^2/2 the potential of the forces
                 dvx = v[j, 0] - v[i, 0] - wk * period_rate
                 dvy = v[j, 1] - v[i, 1]
-                px = dx - dt * dvx
-                py = dy - dt * dvy
-                dphi = math.atan2(px * dy - py * dx, px * dx + py * dy)
+                dphi = math.atan2(dt * (dvy * dx - dvx * dy), dx * dx + dy * dy - dt * (dvx * dx + dvy * dy))
                 ut[k] += r0[k] * (dphi - (wi[k] * omg[i] + (1.0 - wi[k]) * omg[j]) * dt)
         else:
             if hk < 0.0:
@@ -265,7 +271,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x, v, omg, period_x, period
 
 
 @njit(nogil=True, cache=True)
-def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x, v, omg,
+def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x_ref, u, v, omg,
                             period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig,
                             qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip):
     """``pair_kinematics_range`` over the listed regions in order (index ``nreg``: the far pairs,
@@ -276,7 +282,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
         r = regions[s]
         if r < nreg:
             k0 = bounds[r]
-            counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x, v, omg, period_x,
+            counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x_ref, u, v, omg, period_x,
                                               period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
                                               sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
                                               theta, events, rows[r], slip)
@@ -284,7 +290,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
             nfar = 0
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
-                nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x, v, omg, period_x, period_rate, dt,
+                nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x_ref, u, v, omg, period_x, period_rate, dt,
                                               pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
                                               ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
                                               rows[nreg], slip)
@@ -309,7 +315,7 @@ def gather_events(events, bounds, counts, far_events):
     return nev
 
 
-def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
+def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
                     hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
                     events, ledger, slip, schedule: PairSchedule | None = None) -> int:
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
@@ -319,6 +325,9 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
     the pairs linked before switching; ``refresh_weights`` fixes the automata involved.
     Along a periodic x the pair joins i to the image ``x_j - wrap P`` of j, whose velocity is
     ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
+    Positions are ``x_ref + u`` (THEORY.md T17): the centre difference is the reference difference
+    D plus the displacement difference s, and a linked pair's stretch is
+    ``h = (|D| - r0) + (2 D.s + s.s) / (r + |D|)``, whose round-off scales with s.
     An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
     friction) and its slip state.
 
@@ -335,7 +344,7 @@ def pair_kinematics(x, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi
     theta[:] = 0.0
     _run_colours(schedule, pair_kinematics_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, counts, rows, far_events,
-                  x, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, wi, ci, cj, kn, kt,
+                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, wi, ci, cj, kn, kt,
                   kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip))
     total = rows.sum(axis=0)
     ledger[L_BROKEN] += total[L_BROKEN]

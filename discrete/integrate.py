@@ -51,7 +51,7 @@ def first_nonfinite(f, fext, trq, v, omg, m, J, dt) -> int:
 
 
 @njit(nogil=True, cache=True)
-def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
+def leapfrog_range(i0, i1, dt, x, x_ref, u, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger):
     """``leapfrog`` of the automata i0 <= i < i1 (writes only their entries; ``ke`` and
     ``ledger`` are this block's rows)."""
     k_t = 0.0
@@ -80,7 +80,8 @@ def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, 
                 work_new += fext[i, c] * 0.5 * vn * dt
             k_t += 0.5 * mi * vo * vn
             v[i, c] = vn
-            x[i, c] += dt * vn
+            u[i, c] += dt * vn
+            x[i, c] = x_ref[i, c] + u[i, c]
         wo = omg[i]
         if cons[i, 2]:
             wn = vpres[i, 2]
@@ -102,28 +103,29 @@ def leapfrog_range(i0, i1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, 
 
 
 @njit(nogil=True, cache=True)
-def leapfrog_blocks(b0, b1, dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, kes, rows):
+def leapfrog_blocks(b0, b1, dt, x, x_ref, u, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, kes, rows):
     """``leapfrog_range`` of the blocks b0 <= b < b1 of ``BLOCK`` automata, block b's energies
     to ``kes[b]`` and ``rows[b]``."""
     n = x.shape[0]
     for b in range(b0, b1):
         i0 = b * BLOCK
-        leapfrog_range(i0, min(i0 + BLOCK, n), dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha,
-                       kes[b], rows[b])
+        leapfrog_range(i0, min(i0 + BLOCK, n), dt, x, x_ref, u, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
+                       alpha, kes[b], rows[b])
 
 
-def leapfrog(dt, x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger) -> None:
+def leapfrog(dt, x, x_ref, u, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag, alpha, ke, ledger) -> None:
     """One leapfrog step; constrained components take ``vpres`` (velocity at n+1/2) and the
     work of their reaction goes to the external-work slot, as does that of ``fext``: the work
     F^n (v^{n-1/2} + v^{n+1/2}) dt / 2, whose second half belongs after t_n and is kept in the
     pending slot (the balance at t_n, with the leapfrog kinetic energy, excludes it).
-    Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal).
+    Mass-proportional damping ``alpha`` (1/s) is integrated implicitly (trapezoidal). The
+    displacement ``u`` is integrated, the position follows as ``x = x_ref + u`` (THEORY.md T17).
     Threads: contiguous shares of fixed blocks of automata, the energies summed per block and
     added in block order (THEORY.md T-threads)."""
     nblock = -(-len(x) // BLOCK)
     kes = np.zeros((nblock, 2))
     rows = np.zeros((nblock, N_LEDGER))
-    threads.run([(leapfrog_blocks, (b0, b1, float(dt), x, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
+    threads.run([(leapfrog_blocks, (b0, b1, float(dt), x, x_ref, u, v, rot, omg, m, J, f, trq, fext, cons, vpres, flag,
                                     float(alpha), kes, rows))
                  for b0, b1 in threads.split(nblock, threads.get_threads())])
     k = kes.sum(axis=0)
@@ -237,3 +239,34 @@ def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, v
             best = r
             arg = i
     return best, arg
+
+
+@njit(nogil=True, cache=True)
+def _take_over_range(i0, i1, x, x_ref, u, x_build, period_x):
+    moved = 0
+    best = 0.0
+    for i in range(i0, i1):
+        for c in range(2):
+            if x[i, c] != x_ref[i, c] + u[i, c]:
+                u[i, c] = x[i, c] - x_ref[i, c]
+                moved += 1
+        dx = x[i, 0] - x_build[i, 0]
+        if period_x > 0.0:
+            dx -= period_x * np.floor(dx / period_x + 0.5)
+        dy = x[i, 1] - x_build[i, 1]
+        r2 = dx * dx + dy * dy
+        if r2 > best:
+            best = r2
+    return best, moved
+
+
+def verlet_displacement(x, x_ref, u, x_build, period_x) -> tuple[float, int]:
+    """Largest centre displacement since ``x_build`` (minimum image along a periodic x) for the
+    Verlet check, and the number of position components written into ``x`` since the last step,
+    whose displacements ``u = x - x_ref`` are taken over (THEORY.md T17). Threads over
+    contiguous shares (a maximum and a count: exact in any order)."""
+    shares = threads.split(len(x), min(threads.get_threads(), len(x) // 16384))
+    out = threads.run([(_take_over_range, (i0, i1, x, x_ref, u, x_build, float(period_x))) for i0, i1 in shares])
+    if not out:
+        return 0.0, 0
+    return float(np.sqrt(max(b for b, _ in out))), int(sum(m for _, m in out))

@@ -15,11 +15,11 @@ import numpy as np
 
 from . import forces as K
 from . import materials as M
-from .contacts import candidate_pairs, max_displacement
+from .contacts import candidate_pairs
 from .dashpots import dashpot_power, has_dashpots
 from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
-                        wall_forces)
+                        verlet_displacement, wall_forces)
 from .packing import Packing
 from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
@@ -293,13 +293,27 @@ class Simulation:
         self.aut.flag[idx] = COUPLED
         self.coupled = idx
 
-    def set_coupled_state(self, x=None, v=None, indices=None):
-        """Set positions and/or velocities (arrays (k, 2)) of the coupled automata."""
+    def set_coupled_state(self, x=None, v=None, indices=None, u=None):
+        """Set positions ``x`` or displacements ``u`` (from the build's centres; the more precise
+        form, THEORY.md T17) and/or velocities (arrays (k, 2)) of the coupled automata."""
         idx = self.coupled if indices is None else self._indices(indices, "set_coupled_state")
+        if x is not None and u is not None:
+            raise ValueError("set_coupled_state: give positions x or displacements u, not both")
+        if u is not None:
+            self.set_displacement(idx, u)
         if x is not None:
             self.aut.x[idx] = x
+            self.aut.u[idx] = self.aut.x[idx] - self.aut.x_ref[idx]
         if v is not None:
             self.aut.v[idx] = v
+
+    def set_displacement(self, indices, u):
+        """Displacements ``u`` (k, 2) (m, from the build's centres ``aut.x_ref``) of the given
+        automata; their positions become ``x_ref + u`` (THEORY.md T17)."""
+        idx = self._indices(indices, "set_displacement")
+        a = self.aut
+        a.u[idx] = u
+        a.x[idx] = a.x_ref[idx] + a.u[idx]
 
     def set_period_x(self, period):
         """Period along x (m) of a periodic packing: a float, or a function of time evaluated at
@@ -320,7 +334,8 @@ class Simulation:
 
     # ---------------------------------------------------------------- stepping
     def _maybe_rebuild(self):
-        moved = max_displacement(self.aut.x, self._x_build, self.period_x)
+        a = self.aut
+        moved, _ = verlet_displacement(a.x, a.x_ref, a.u, self._x_build, self.period_x)
         if 2.0 * moved >= self.skin_abs:
             self.rebuild_contacts()
 
@@ -361,7 +376,7 @@ class Simulation:
         log = self._break_log
         if log is not None:
             hp0, ut0 = p.hp.copy(), p.ut.copy()
-        nev = K.pair_kinematics(a.x, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
+        nev = K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
                                 p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
                                 a.mean_stress, a.theta, self._events, self.ledger, p.slip,
@@ -489,8 +504,8 @@ class Simulation:
         bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
         if bad >= 0:
             raise NonFiniteStateError(self.step_count + 1, int(bad), self.time + self.dt)
-        leapfrog(self.dt, a.x, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
-                 a.cons, a.vpres, a.flag, self.mass_damping, self.ke, self.ledger)
+        leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque,
+                 a.force_ext, a.cons, a.vpres, a.flag, self.mass_damping, self.ke, self.ledger)
         for item in self.interactions:
             item.advance(self)
         self.time += self.dt
@@ -623,9 +638,17 @@ class Simulation:
         contact = int(np.sum((p.linked == 0) & (p.h < 0)))
         return {"linked": linked, "broken": broken, "unlinked_in_contact": contact, "listed": len(p)}
 
-    def displacement(self) -> np.ndarray:
-        """Displacement from the packing positions (minimum image along a periodic x)."""
-        u = self.aut.x - self.packing.centres
+    def displacement(self, indices=None) -> np.ndarray:
+        """Displacement (n, 2) or (k, 2) of all or the given automata from the build's centres
+        ``aut.x_ref`` (minimum image along a periodic x); positions written into ``aut.x`` since the
+        last step are taken over first (THEORY.md T17)."""
+        a = self.aut
+        idx = slice(None) if indices is None else np.asarray(indices)
+        x, x_ref = a.x[idx], a.x_ref[idx]
+        moved = x != x_ref + a.u[idx]
+        if np.any(moved):
+            a.u[idx] = np.where(moved, x - x_ref, a.u[idx])
+        u = a.u[idx].copy()
         if self.period_x > 0:
             u[:, 0] -= self.period_x * np.floor(u[:, 0] / self.period_x + 0.5)
         return u

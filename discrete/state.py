@@ -17,7 +17,11 @@ class Automata:
     """Per-automaton arrays (n rows). Positions/velocities (n, 2), rotation/angular velocity,
     mass, moment of inertia, size d, cell area, material id, boundary flag, the areal strain
     theta, mean-stress volume, damage, accumulated plastic strain, stress (sxx, syy, sxy),
-    stress intensity and mean stress; ``body`` the body id of every automaton."""
+    stress intensity and mean stress; ``body`` the body id of every automaton. Positions are kept
+    as reference position ``x_ref`` (the build's centre, constant) plus displacement ``u``: the
+    pair geometry is computed from reference differences plus displacement differences, so that
+    its round-off scales with the displacement (THEORY.md T17); ``x = x_ref + u`` is kept by the
+    integrator, and a position written into ``x`` between steps is taken over into ``u``."""
 
     x: np.ndarray
     v: np.ndarray
@@ -47,10 +51,16 @@ class Automata:
     cons: np.ndarray
     vpres: np.ndarray
     body: np.ndarray = None
+    x_ref: np.ndarray = None
+    u: np.ndarray = None
 
     def __post_init__(self):
         if self.body is None:
             self.body = np.zeros(len(self.x), np.int32)
+        if self.x_ref is None:
+            self.x_ref = np.array(self.x, dtype=np.float64)
+        if self.u is None:
+            self.u = np.asarray(self.x, dtype=np.float64) - self.x_ref
 
     def __len__(self):
         return len(self.x)

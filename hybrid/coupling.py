@@ -559,14 +559,13 @@ class CoupledModel:
             a = sim.aut
             self._slot_force[:] = 0.0
             self._slot_torque[:] = 0.0
-            kernels.interpolate_state(self._interface_ref, u_slot, v_slot, w_slot, imap.slot_a, imap.slot_b,
-                                      imap.weight_a, a.x, a.v, a.omg, imap.automata)
+            kernels.interpolate_state(a.x_ref, u_slot, v_slot, w_slot, imap.slot_a, imap.slot_b,
+                                      imap.weight_a, a.x, a.u, a.v, a.omg, imap.automata)
             sim.step()
             kernels.restrict_forces(a.force, a.torque, imap.slot_a, imap.slot_b, imap.weight_a, imap.automata,
                                     self._slot_force, self._slot_torque)
             return
         sub = self.dt / n
-        ref = self.packing.centres[imap.automata]
         v_pred_slot = v_slot + self.dt * (f_slot + self._slot_force) / self.slot_total_mass[:, None]
         v_pred_slot[self.slot_constrained] = v_slot[self.slot_constrained]
         v_auto = imap.interpolate(v_slot)
@@ -578,7 +577,7 @@ class CoupledModel:
         for j in range(n):
             tau = (j + 0.5 - 0.5 * n) * sub
             vel = v_auto if tau <= 0.0 else v_next
-            sim.set_coupled_state(x=ref + u_auto + tau * vel, v=vel)
+            sim.set_coupled_state(u=u_auto + tau * vel, v=vel)
             sim.aut.omg[imap.automata] = w_auto
             sim.step()
             self._slot_force += imap.restrict(sim.aut.force[imap.automata])
@@ -595,7 +594,6 @@ class CoupledModel:
         interpolation at every sub-step. Symplectic: the coupled energy is conserved."""
         sim, imap, n = self.mca, self.map, self.substeps
         sub = self.dt / n
-        ref = self.packing.centres[imap.automata]
         m = self.slot_total_mass[:, None]
         held = self.slot_constrained
         u, v = u_slot.copy(), v_slot.copy()
@@ -603,7 +601,7 @@ class CoupledModel:
         torque_sum = np.zeros(imap.n_slots)
         energy = None
         for j in range(n):
-            sim.set_coupled_state(x=ref + imap.interpolate(u), v=imap.interpolate(v))
+            sim.set_coupled_state(u=imap.interpolate(u), v=imap.interpolate(v))
             if matrix is not None:
                 sim.aut.omg[imap.automata] = imap.interpolate(w_interior + matrix @ v.ravel())
             sim.step()
@@ -773,10 +771,7 @@ class CoupledModel:
             return
         idx, sim = rec["automata"], self.mca
         if before:
-            u = sim.aut.x[idx] - sim.packing.centres[idx]
-            if sim.period_x > 0:
-                u[:, 0] -= sim.period_x * np.floor(u[:, 0] / sim.period_x + 0.5)
-            rec["pending"] = (u, sim.aut.v[idx])
+            rec["pending"] = (sim.displacement(idx), sim.aut.v[idx])
         else:
             u, v_old = rec.pop("pending")
             rec["u"].append(u)

@@ -39,14 +39,16 @@ def gather_slots(u, v, own, slots, share, out_u, out_v):
 
 
 @jit
-def interpolate_state(ref, u_slot, v_slot, w_slot, slot_a, slot_b, weight_a, x, v, omg, automata):
-    """Interface automata from the slots (docs/DESIGN.md 5): x_i = ref_i + P u, v_i = P v,
-    omega_i = P w, P_i = w_a e_a + (1 - w_a) e_b; written into the MCA arrays at ``automata``."""
+def interpolate_state(x_ref, u_slot, v_slot, w_slot, slot_a, slot_b, weight_a, x, u, v, omg, automata):
+    """Interface automata from the slots (docs/DESIGN.md 5): u_i = P u, x_i = x_ref_i + u_i,
+    v_i = P v, omega_i = P w, P_i = w_a e_a + (1 - w_a) e_b; written into the MCA arrays at
+    ``automata`` (displacements, so that the MCA keeps the FE's digits, discrete/THEORY.md T17)."""
     for i in range(automata.shape[0]):
         a, b, wa = slot_a[i], slot_b[i], weight_a[i]
         j = automata[i]
         for c in range(2):
-            x[j, c] = ref[i, c] + (wa * u_slot[a, c] + (1.0 - wa) * u_slot[b, c])
+            u[j, c] = wa * u_slot[a, c] + (1.0 - wa) * u_slot[b, c]
+            x[j, c] = x_ref[j, c] + u[j, c]
             v[j, c] = wa * v_slot[a, c] + (1.0 - wa) * v_slot[b, c]
         omg[j] = wa * w_slot[a] + (1.0 - wa) * w_slot[b]
 

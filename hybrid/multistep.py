@@ -288,7 +288,6 @@ class BandSubcycler:
         m, b = self.model, self.band
         sim, imap, n, dt = m.mca, m.map, m.substeps, m.dt
         tau = dt / n
-        ref = m.packing.centres[imap.automata]
         ns = b.n_slots
         k_bb, k_br, g = b.k_bb, b.k_br, b.spin
         u = u_b.reshape(-1).copy()
@@ -302,7 +301,7 @@ class BandSubcycler:
         aut = imap.automata
         for j in range(n):
             us, vs = u[: 2 * ns].reshape(-1, 2), v[: 2 * ns].reshape(-1, 2)
-            sim.set_coupled_state(x=ref + interp @ us, v=interp @ vs)
+            sim.set_coupled_state(u=interp @ us, v=interp @ vs)
             if g is not None:
                 sim.aut.omg[aut] = interp @ (g @ v)
             sim.step()

@@ -44,12 +44,13 @@ ENERGY_REASONS = {
     "min_kinetic_max_fraction": "lower bound: the initial displacement is close to the fundamental "
                                 "mode, whose energy swings to kinetic: measured 0.74 (k = 1) / 0.75 (k = 2)",
 }
-MPI_TOL = {"rel_diff_u": 1e-11, "rel_diff_v": 5e-11}
+MPI_TOL = {"rel_diff_u": 1e-12, "rel_diff_v": 1e-12}
 MPI_REASONS = {
-    "rel_diff_u": "summation-order round-off: ulp of the absolute automaton coordinates (~1.4e-14 m "
-                  "at 1e2 m) over displacements ~1e-2 m (MPI_CHECK_AMPLITUDE), grown over the steps; "
-                  "measured 1.5e-12; 1e-11",
-    "rel_diff_v": "the same round-off differenced over one step: measured 9.3e-12; 5e-11",
+    "rel_diff_u": "summation-order round-off of the partitioned FE mesh, carried into the MCA as "
+                  "displacements (automata keep reference + displacement, discrete/THEORY.md T17), at the "
+                  "hybrid-lamb load of 1e6 N/m: measured 1.5e-15 (1.5e-12 at a 1e9 N/m load with absolute "
+                  "coordinates); 1e-12",
+    "rel_diff_v": "the same round-off differenced over one step: measured 7.3e-15; 1e-12",
 }
 
 
@@ -347,11 +348,10 @@ def hybrid_lamb(quick: bool = False, out: Path | None = None) -> dict:
 CASES["hybrid-lamb"] = hybrid_lamb
 
 
-MPI_CHECK_AMPLITUDE = 1e9
-"""Line load [N/m] of the 1-vs-2-rank check: automata positions are absolute coordinates
-(~1e2 m here, ulp ~1e-14 m), so the summation-order round-off of a partitioned FE mesh shows in
-MCA displacements at ~1e-14 m; a 1e9 N/m load (displacements ~1e-2 m, strains ~5e-4, still
-small) keeps that round-off below 1e-11 relative, as with 1e6 N/m it is ~1e-9."""
+MPI_CHECK_AMPLITUDE = 1e6
+"""Line load [N/m] of the 1-vs-2-rank check: the hybrid-lamb load (displacements ~1e-5 m). The
+automata carry the FE displacements as displacements (not as absolute coordinates of ~1e2 m,
+ulp ~1e-14 m, which needed a 1e9 N/m load to stay below 1e-11 relative)."""
 
 
 def lamb_seismogram_to_file(path: str) -> None:

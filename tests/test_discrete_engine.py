@@ -243,3 +243,44 @@ def test_dashpot_work_booked_with_the_leapfrog_kinetic_energy():
     damping = e["dissipated"]["damping"]
     assert damping > 0.9 * e0["kinetic"]                      # most of the motion is damped out
     assert abs(e["total"] - e0["total"]) < 1e-6 * damping
+
+
+def test_round_off_scales_with_the_displacement_not_the_position():
+    """A block 1 km from the origin vibrating at a tiny amplitude (velocities 1e-6 m/s,
+    displacements ~1e-11 m) responds linearly: doubling the velocities doubles the displacements
+    to 1e-6 of their size, because positions are kept as reference + displacement and a bond's
+    stretch is computed from the displacement difference (THEORY.md T17). From absolute
+    coordinates (ulp(1e3 m) = 1.1e-13 m) they are quantised: the same check fails by 75%."""
+    mat = Material(young=200e9, poisson=0.25)
+    v0 = None
+    runs = []
+    for factor in (1.0, 2.0):
+        sim = Simulation(P.box(0.008, 0.008, D).shifted(1e3, 1e3), [mat])
+        if v0 is None:
+            v0 = 1e-6 * np.random.default_rng(7).standard_normal(sim.aut.v.shape)
+        sim.aut.v[:] = factor * v0
+        sim.run(200)
+        runs.append(sim.displacement())
+    scale = np.max(np.abs(runs[0]))
+    assert 1e-13 < scale < 1e-9
+    assert np.max(np.abs(runs[1] - 2.0 * runs[0])) < 1e-6 * scale
+
+
+def test_positions_written_between_steps_are_taken_over():
+    """A position written into ``aut.x`` between steps becomes the displacement ``x - x_ref``
+    used by the pair kinematics: the same forces as ``set_displacement`` (to the round-off of
+    ``x_ref + u``), not the forces of the unmoved block (zero)."""
+    mat = Material(young=200e9, poisson=0.25)
+    forces = []
+    for how in ("x", "set_displacement"):
+        sim = Simulation(P.box(0.006, 0.006, D), [mat])
+        idx = np.arange(5)
+        u = np.full((5, 2), 1e-7)
+        if how == "x":
+            sim.aut.x[idx] = sim.aut.x_ref[idx] + u
+        else:
+            sim.set_displacement(idx, u)
+        f, _ = sim.compute_forces()
+        forces.append(f.copy())
+    assert np.max(np.abs(forces[0])) > 0.0
+    assert np.allclose(forces[0], forces[1], rtol=1e-6, atol=1e-6 * np.max(np.abs(forces[1])))
