@@ -346,7 +346,7 @@ class Output:
     ledger_every: int = key(10, "steps", "energy ledger row interval -> ledger.csv", sign="nonnegative")
     seismograms: bool = key(True, help="receivers -> seismograms.npz")
     fields_every: int = key(0, "steps", "FE fields -> fields.xdmf", sign="nonnegative")
-    automata_every: int = key(0, "steps", "automata -> mca.pvd + mca_*.vtu", sign="nonnegative")
+    automata_every: int = key(0, "steps", "automata -> mca.xdmf + mca.h5 (binary, ParaView)", sign="nonnegative")
     rigid_every: int = key(0, "steps", "rigid surface forces -> rigid.csv", sign="nonnegative")
     drives_every: int = key(0, "steps", "MCA drive reactions -> drives.csv", sign="nonnegative")
     summary: bool = key(True, help="summary.json")

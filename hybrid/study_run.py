@@ -362,8 +362,8 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         from continuum.output import FieldWriter
         fields = FieldWriter(solid, Path(out) / "fields.xdmf")
     if out is not None and o.automata_every and sim is not None:
-        from discrete.output import VTKSeries
-        automata = VTKSeries(Path(out), "mca")
+        from discrete.output import XDMFSeries
+        automata = XDMFSeries(Path(out), "mca")
     rigid_rows = [[] for _ in built.rigid]
     drive_rows = [[] for _ in built.drives]
     ledger_rows = model.ledger if sim is not None else solid.ledger.rows

@@ -345,10 +345,12 @@ def test_square_outputs_and_mca_conditions(tmp_path):
     out = tmp_path / "out"
     n = res["steps"]
     assert n == math.ceil(3e-3 / res["dt"] - 1e-9) and n >= 6
-    for name in ("ledger.csv", "seismograms.npz", "fields.xdmf", "fields.h5", "mca.pvd", "mca_00000.vtu",
+    for name in ("ledger.csv", "seismograms.npz", "fields.xdmf", "fields.h5", "mca.xdmf", "mca.h5",
                  "summary.json"):
         assert (out / name).exists(), name
-    assert len(list(out.glob("mca_*.vtu"))) == n // 3
+    import h5py
+    with h5py.File(out / "mca.h5", "r") as h5:
+        assert len([g for g in h5 if g.startswith("step_")]) == n // 3
     ledger = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
     assert len(ledger) == (n + 1) // 2
     seis = np.load(out / "seismograms.npz")
