@@ -166,23 +166,102 @@ def new_pairs(pi, pj, const: dict, linked) -> Pairs:
                  qj=r0 * (1.0 - wi), ci=z(), cj=z(), nx=z(), ny=z(), h=z())
 
 
+STATE_DTYPES = dict(linked=np.int8, ever_linked=np.int8, slip=np.int8)
+"""Dtypes of the pair state arrays that are not float64 (as ``new_pairs`` makes them)."""
+
+
+@njit(cache=True)
+def _merge_sorted_keys(key_new, key_old, keep, n_aut):
+    """Linear merge of two sorted pair-key lists: the keys of ``key_new`` (strictly increasing)
+    and the keys of ``key_old`` (non-decreasing) with ``keep`` set; ``src`` the first row of
+    ``key_old`` holding the key (for every key found there, kept or not), -1 for a new pair."""
+    na = key_new.shape[0]
+    nb = key_old.shape[0]
+    pi = np.empty(na + nb, np.int32)
+    pj = np.empty(na + nb, np.int32)
+    src = np.empty(na + nb, np.int64)
+    a = 0
+    b = 0
+    m = 0
+    while a < na or b < nb:
+        if b >= nb or (a < na and key_new[a] < key_old[b]):
+            k = key_new[a]
+            s = -1
+            a += 1
+            take = True
+        else:
+            k = key_old[b]
+            s = b
+            take = False
+            while b < nb and key_old[b] == k:
+                take = take or keep[b]
+                b += 1
+            if a < na and key_new[a] == k:
+                a += 1
+                take = True
+        if take:
+            pi[m] = k // n_aut
+            pj[m] = k % n_aut
+            src[m] = s
+            m += 1
+    return pi[:m], pj[:m], src[:m]
+
+
+@njit(cache=True)
+def _is_increasing(key, strict):
+    for k in range(1, key.shape[0]):
+        if key[k] < key[k - 1] or (strict and key[k] == key[k - 1]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _merge_column(out, old, fresh, src):
+    """``out[k] = old[src[k]]`` where ``src[k] >= 0``, else the next entry of ``fresh``."""
+    q = 0
+    for k in range(src.shape[0]):
+        s = src[k]
+        if s >= 0:
+            out[k] = old[s]
+        else:
+            out[k] = fresh[q]
+            q += 1
+
+
 def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
-    """Pair list (pi, pj) ∪ the linked pairs of ``old``, keeping the state of pairs in both."""
-    keep = old.linked == 1
+    """Pair list (pi, pj) ∪ the linked pairs of ``old``, sorted by key ``pi n_aut + pj``, keeping
+    the constants and state of pairs in ``old`` (linked or not); constants of the new pairs from
+    :func:`pair_constants`, their state as :func:`new_pairs` sets it. A linear merge when both key
+    lists are sorted (as ``candidate_pairs`` and ``merge_pairs`` make them), else sorted first."""
+    n_aut = int(n_aut)
     key_new = pi.astype(np.int64) * n_aut + pj
     key_old = old.pi.astype(np.int64) * n_aut + old.pj
-    keys = np.union1d(key_new, key_old[keep])
-    pos = np.searchsorted(key_old, keys)
-    pos_c = np.minimum(pos, max(len(key_old) - 1, 0))
-    found = (len(key_old) > 0) & (key_old[pos_c] == keys) if len(key_old) else np.zeros(len(keys), bool)
-    npi = (keys // n_aut).astype(np.int32)
-    npj = (keys % n_aut).astype(np.int32)
-    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x)
-    out = new_pairs(npi, npj, const, np.zeros(len(keys), np.int8))
-    src = pos_c[found]
+    keep = old.linked == 1
+    if not _is_increasing(key_new, True):
+        key_new = np.unique(key_new)
+    order = None
+    if not _is_increasing(key_old, False):
+        order = np.argsort(key_old, kind="stable")
+        key_old, keep = key_old[order], keep[order]
+    npi, npj, src = _merge_sorted_keys(key_new, key_old, keep, n_aut)
+    if order is not None:
+        src = np.where(src >= 0, order[np.maximum(src, 0)], -1)
+    fresh = np.flatnonzero(src < 0)
+    const = pair_constants(npi[fresh], npj[fresh], x, d, mat, table, width_factor, period_x)
+    m, nf = len(src), len(fresh)
+    init = dict(qi=const["r0"] * const["wi"], qj=const["r0"] * (1.0 - const["wi"]))
+    cols = {"pi": npi, "pj": npj}
     for name in PAIR_CONSTANTS + PAIR_STATE:
-        getattr(out, name)[found] = getattr(old, name)[src]
-    return out
+        if name in const:
+            value = const[name]
+        else:
+            value = init.get(name)
+            if value is None:
+                value = np.zeros(nf, STATE_DTYPES.get(name, np.float64))
+        out = np.empty(m, value.dtype)
+        _merge_column(out, getattr(old, name), value, src)
+        cols[name] = out
+    return Pairs(**cols)
 
 
 def adjacency(pi, pj, n):
