@@ -7,7 +7,7 @@ import pytest
 
 from discrete import packing as P
 from discrete.bodies import combine
-from discrete.contacts import candidate_pairs
+from discrete.contacts import ESCAPE_SPREADS, ContactSearchError, candidate_pairs, cell_grid
 from discrete.materials import Material
 from discrete.simulation import Simulation
 from discrete.state import PAIR_CONSTANTS, PAIR_STATE, Pairs, merge_pairs, new_pairs, pair_constants
@@ -82,7 +82,6 @@ def test_merge_pairs_equals_the_union1d_merge_bitwise():
             seen["kept_stretched"] += int(np.sum(lk & ~np.isin(k_old, k_cand)))
             seen["kept_unlinked"] += int(np.sum(~lk & np.isin(k_old, k_cand)))
             seen["broken"] += int(np.sum((sim.pairs.ever_linked == 1) & ~lk))
-    print(seen)
     assert sim.period_x > 0 and all(v > 0 for v in seen.values()), seen
 
 
@@ -97,3 +96,55 @@ def test_merge_pairs_order_of_the_old_list_does_not_matter():
     shuffled = Pairs(**{name: getattr(p, name)[perm] for name in ("pi", "pj") + PAIR_CONSTANTS + PAIR_STATE})
     args = (pi, pj, a.x, a.size, a.material, sim.table, sim.width_factor, sim.period_x, len(a))
     _assert_bitwise(merge_pairs(p, *args), merge_pairs(shuffled, *args))
+
+
+def _brute_force_pairs(x, d, skin, period_x):
+    """Every pair i < j with squared centre distance below ((d_i + d_j)/2 + skin)^2, the same
+    floating-point expression as the cell scan, over all n (n - 1)/2 pairs."""
+    i, j = np.triu_indices(len(x), 1)
+    dx = x[j, 0] - x[i, 0]
+    if period_x > 0:
+        dx -= period_x * np.floor(dx / period_x + 0.5)
+    dy = x[j, 1] - x[i, 1]
+    cut = 0.5 * (d[i] + d[j]) + skin
+    near = dx * dx + dy * dy < cut * cut
+    return i[near].astype(np.int32), j[near].astype(np.int32)
+
+
+@pytest.mark.parametrize("periodic", [False, True])
+def test_far_automaton_costs_one_cell(periodic):
+    """A packing plus one automaton 1e4 d away (diagonally; straight up along a periodic x): the
+    grid stores only occupied cells (at most one per automaton, against about 3e7 cells of the
+    bounding box), and the pair list equals the all-pairs search bit for bit."""
+    pk = P.box(20 * D, 15 * D, D, jitter=0.05, periodic_x=periodic)
+    n = len(pk)
+    x = np.vstack([pk.centres, pk.centres[:1] + (0.0 if periodic else 1e4 * D / math.sqrt(2.0),
+                                                 1e4 * D / (1.0 if periodic else math.sqrt(2.0)))])
+    d = np.append(pk.sizes, D)
+    skin = 0.3 * D
+    g = cell_grid(x, d, skin, pk.period_x)
+    box_cells = float(g.ncx) * float(g.ncy)
+    assert box_cells > (1e5 if periodic else 2e7) and g.n_cells <= n + 1 and g.neighbours.shape == (g.n_cells, 9)
+    assert g.n_cells == len(np.unique(g.cell_of)) and np.sum(g.cell_of == g.cell_of[-1]) == 1
+    got = candidate_pairs(x, d, skin, pk.period_x)
+    ref = _brute_force_pairs(x, d, skin, pk.period_x)
+    assert len(ref[0]) > 2 * n and all(u.tobytes() == v.tobytes() and u.dtype == v.dtype for u, v in zip(got, ref))
+
+
+def test_escaped_and_non_finite_automata_are_named():
+    """Beyond ESCAPE_SPREADS x (spread + cell) from the median the automaton is refused by index; a
+    non-finite position too; just inside the limit the search runs."""
+    pk = P.box(20 * D, 15 * D, D)
+    x, d, skin = pk.centres.copy(), pk.sizes, 0.3 * D
+    centre = np.median(x, axis=0)
+    spread = float(np.max(np.median(np.abs(x - centre), axis=0)))
+    limit = ESCAPE_SPREADS * (spread + float(d.max()) + skin)
+    x[7] = centre + (0.0, 0.99 * limit)
+    assert len(candidate_pairs(x, d, skin)[0]) > 0
+    x[7] = centre + (0.0, 1.01 * limit)
+    with pytest.raises(ContactSearchError, match=r"automaton 7 at .* from the packing's median position"):
+        candidate_pairs(x, d, skin)
+    x[7] = centre
+    x[11, 1] = np.nan
+    with pytest.raises(ContactSearchError, match=r"automaton 11 at .* non-finite"):
+        candidate_pairs(x, d, skin)
