@@ -4,7 +4,9 @@ Full model: many-body normal term, shear with rotation, pair damping, a break cr
 evaluated on every linked pair, unlinked contacts with friction, the Verlet / cell-list contact
 search, leapfrog. A pair update is one pair processed in one step. The ``mca_*`` figures are
 single-thread (comparable with earlier runs and with single-core LAMMPS); ``thread_scaling``
-times the same model at 1 and 2 threads (THEORY.md T-threads), interleaved repetitions.
+times the same model at 1 and 2 threads (THEORY.md T-threads), interleaved repetitions;
+``rebuild`` splits a contact rebuild and gives it in step-equivalents, with ``merge_pairs`` against
+the former union1d merge (issue 11).
 """
 from __future__ import annotations
 
@@ -16,10 +18,14 @@ import time
 import numba
 import numpy as np
 
+from . import forces as K
 from . import packing as P
 from . import threads as mca_threads
+from .contacts import candidate_pairs, cell_grid
+from .friction import assign_interface_laws
 from .materials import Material
 from .simulation import Simulation
+from .state import PAIR_CONSTANTS, PAIR_STATE, Pairs, adjacency, merge_pairs, new_pairs, pair_constants
 
 
 def build_problem(n_target: int = 200_000, d: float = 1e-3) -> Simulation:
@@ -132,6 +138,74 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     return out
 
 
+def merge_pairs_union1d(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
+    """``state.merge_pairs`` before issue 11 (a global sort of the union of the keys, constants of
+    every pair recomputed, a masked copy of every array): the reference of ``rebuild`` and of
+    tests/test_rebuild.py (same result bit for bit)."""
+    keep = old.linked == 1
+    key_new = pi.astype(np.int64) * n_aut + pj
+    key_old = old.pi.astype(np.int64) * n_aut + old.pj
+    keys = np.union1d(key_new, key_old[keep])
+    pos = np.searchsorted(key_old, keys)
+    pos_c = np.minimum(pos, max(len(key_old) - 1, 0))
+    found = (len(key_old) > 0) & (key_old[pos_c] == keys) if len(key_old) else np.zeros(len(keys), bool)
+    npi = (keys // n_aut).astype(np.int32)
+    npj = (keys % n_aut).astype(np.int32)
+    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x)
+    out = new_pairs(npi, npj, const, np.zeros(len(keys), np.int8))
+    src = pos_c[found]
+    for name in PAIR_CONSTANTS + PAIR_STATE:
+        getattr(out, name)[found] = getattr(old, name)[src]
+    return out
+
+
+def rebuild_cost(sim: Simulation, steps: int = 20, repeats: int = 5) -> dict:
+    """Contact rebuild of ``sim`` (``Simulation.rebuild_contacts``) in seconds and in
+    step-equivalents (over the median step time of ``steps`` steps), and its parts on the same
+    inputs: ``candidate_pairs`` (of it the sparse ``cell_grid``), ``merge_pairs`` and the former
+    ``merge_pairs_union1d``, ``assign_interface_laws``, ``adjacency``, ``pair_schedule``; the
+    fastest of ``repeats`` interleaved rounds (each round times every part once: a noisy machine
+    affects all parts alike), at unchanged positions (a rebuild then returns the same pair list).
+    ``rebuild_union1d``: the rebuild with the former merge substituted (rebuild - merge + union1d
+    merge); ``grid_cells`` the occupied cells stored, ``grid_box_cells`` those of the bounding box."""
+    step = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        sim.step()
+        step.append(time.perf_counter() - t0)
+    step_s = statistics.median(step)
+    a, p = sim.aut, sim.pairs
+    pi, pj = candidate_pairs(a.x, a.size, sim.skin_abs, sim.period_x)
+    args = (p, pi, pj, a.x, a.size, a.material, sim.table, sim.width_factor, sim.period_x, len(a))
+    merged = merge_pairs(*args)
+    n_new = int(len(merged) - np.count_nonzero(np.isin(merged.pi.astype(np.int64) * len(a) + merged.pj,
+                                                        p.pi.astype(np.int64) * len(a) + p.pj)))
+    parts = {
+        "candidate_pairs": lambda: candidate_pairs(a.x, a.size, sim.skin_abs, sim.period_x),
+        "cell_grid": lambda: cell_grid(a.x, a.size, sim.skin_abs, sim.period_x),
+        "merge_pairs": lambda: merge_pairs(*args),
+        "merge_pairs_union1d": lambda: merge_pairs_union1d(*args),
+        "adjacency": lambda: adjacency(merged.pi, merged.pj, len(a)),
+        "pair_schedule": lambda: K.pair_schedule(merged.pi, merged.pj, len(a)),
+    }
+    parts["assign_interface_laws"] = lambda: assign_interface_laws(sim)
+    parts["rebuild_contacts"] = sim.rebuild_contacts
+    split = {name: math.inf for name in parts}
+    for _ in range(repeats):
+        for name, fn in parts.items():
+            t0 = time.perf_counter()
+            fn()
+            split[name] = min(split[name], time.perf_counter() - t0)
+    rebuild_s = split.pop("rebuild_contacts")
+    before_s = rebuild_s - split["merge_pairs"] + split["merge_pairs_union1d"]
+    g = cell_grid(a.x, a.size, sim.skin_abs, sim.period_x)
+    return {"n_automata": len(a), "n_pairs": len(merged), "n_new_pairs": n_new, "step_s_median": step_s,
+            "rebuild_s": rebuild_s, "rebuild_step_equivalents": rebuild_s / step_s,
+            "rebuild_union1d_s": before_s, "rebuild_union1d_step_equivalents": before_s / step_s,
+            "merge_speedup": split["merge_pairs_union1d"] / split["merge_pairs"],
+            "split_s": split, "grid_cells": g.n_cells, "grid_box_cells": g.ncx * g.ncy}
+
+
 def run(quick: bool = False, threads: int = 1) -> dict:
     """The ``mca_*`` figures at ``threads`` threads (1: single core, the default) and
     ``thread_scaling`` (1 and 2 threads, 3 interleaved repetitions) on the same model."""
@@ -175,6 +249,10 @@ def run(quick: bool = False, threads: int = 1) -> dict:
         "mca_dt_s": sim.dt,
         "mca_threads": threads,
     }
+    out["rebuild"] = {str(len(sim.aut)): rebuild_cost(sim)}
+    small = build_problem(5_000 if quick else 50_000)
+    small.run(3)
+    out["rebuild"][str(len(small.aut))] = rebuild_cost(small)
     mca_threads.set_threads(before)
     out["thread_scaling"] = thread_scaling(sim, steps=10 if quick else 20)
     return out

@@ -232,7 +232,9 @@ def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_
     """Pair list (pi, pj) ∪ the linked pairs of ``old``, sorted by key ``pi n_aut + pj``, keeping
     the constants and state of pairs in ``old`` (linked or not); constants of the new pairs from
     :func:`pair_constants`, their state as :func:`new_pairs` sets it. A linear merge when both key
-    lists are sorted (as ``candidate_pairs`` and ``merge_pairs`` make them), else sorted first."""
+    lists are sorted (as ``candidate_pairs`` and ``merge_pairs`` make them), else sorted first.
+    The arrays of one dtype are the rows of one block (one allocation: a few large pages instead
+    of the page faults of some 30 fresh arrays, which dominated the copies)."""
     n_aut = int(n_aut)
     key_new = pi.astype(np.int64) * n_aut + pj
     key_old = old.pi.astype(np.int64) * n_aut + old.pj
@@ -250,17 +252,17 @@ def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_
     const = pair_constants(npi[fresh], npj[fresh], x, d, mat, table, width_factor, period_x)
     m, nf = len(src), len(fresh)
     init = dict(qi=const["r0"] * const["wi"], qj=const["r0"] * (1.0 - const["wi"]))
-    cols = {"pi": npi, "pj": npj}
+    fresh_values = {}
     for name in PAIR_CONSTANTS + PAIR_STATE:
-        if name in const:
-            value = const[name]
-        else:
-            value = init.get(name)
-            if value is None:
-                value = np.zeros(nf, STATE_DTYPES.get(name, np.float64))
-        out = np.empty(m, value.dtype)
-        _merge_column(out, getattr(old, name), value, src)
-        cols[name] = out
+        value = const.get(name, init.get(name))
+        fresh_values[name] = np.zeros(nf, STATE_DTYPES.get(name, np.float64)) if value is None else value
+    cols = {"pi": npi, "pj": npj}
+    for dtype in dict.fromkeys(v.dtype for v in fresh_values.values()):
+        names = [name for name, v in fresh_values.items() if v.dtype == dtype]
+        block = np.empty((len(names), m), dtype)
+        for row, name in zip(block, names):
+            _merge_column(row, getattr(old, name), fresh_values[name], src)
+            cols[name] = row
     return Pairs(**cols)
 
 

@@ -1,37 +1,20 @@
 """Contact rebuild (issue 11): the linear ``merge_pairs`` equals the former union1d version bitwise;
-the sparse cell grid of ``candidate_pairs`` stays bounded when an automaton is far away."""
+the sparse cell grid of ``candidate_pairs`` stays bounded when an automaton is far away.
+The reference ``bench.merge_pairs_union1d`` is the former ``state.merge_pairs``, unchanged."""
 import math
 
 import numpy as np
 import pytest
 
 from discrete import packing as P
+from discrete.bench import merge_pairs_union1d
 from discrete.bodies import combine
 from discrete.contacts import ESCAPE_SPREADS, ContactSearchError, candidate_pairs, cell_grid
 from discrete.materials import Material
 from discrete.simulation import Simulation
-from discrete.state import PAIR_CONSTANTS, PAIR_STATE, Pairs, merge_pairs, new_pairs, pair_constants
+from discrete.state import PAIR_CONSTANTS, PAIR_STATE, Pairs, merge_pairs
 
 D = 1e-3
-
-
-def merge_pairs_union1d(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
-    """``state.merge_pairs`` before issue 11 (global sort, constants of every pair), the reference."""
-    keep = old.linked == 1
-    key_new = pi.astype(np.int64) * n_aut + pj
-    key_old = old.pi.astype(np.int64) * n_aut + old.pj
-    keys = np.union1d(key_new, key_old[keep])
-    pos = np.searchsorted(key_old, keys)
-    pos_c = np.minimum(pos, max(len(key_old) - 1, 0))
-    found = (len(key_old) > 0) & (key_old[pos_c] == keys) if len(key_old) else np.zeros(len(keys), bool)
-    npi = (keys // n_aut).astype(np.int32)
-    npj = (keys % n_aut).astype(np.int32)
-    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x)
-    out = new_pairs(npi, npj, const, np.zeros(len(keys), np.int8))
-    src = pos_c[found]
-    for name in PAIR_CONSTANTS + PAIR_STATE:
-        getattr(out, name)[found] = getattr(old, name)[src]
-    return out
 
 
 def _assert_bitwise(a: Pairs, b: Pairs):
