@@ -68,9 +68,18 @@ def _cell_keys(x, period_x, cell, ncx, ncy, xmin, ymin):
 
 
 @njit(cache=True)
-def _find(slot_key, slot_id, key):
+def _slot(key, shift, direct):
+    """Home slot of a cell key: the key itself when the table covers the bounding box (no
+    collisions, neighbouring cells in neighbouring slots), else a Fibonacci hash."""
+    if direct:
+        return np.uint64(key)
+    return (np.uint64(key) * _HASH) >> shift
+
+
+@njit(cache=True)
+def _find(slot_key, slot_id, key, shift, direct):
     mask = np.uint64(slot_key.shape[0] - 1)
-    s = (np.uint64(key) * _HASH >> np.uint64(32)) & mask
+    s = _slot(key, shift, direct)
     while slot_key[s] != -1:
         if slot_key[s] == key:
             return slot_id[s]
@@ -82,12 +91,17 @@ def _find(slot_key, slot_id, key):
 def _hash_grid(key, ncx, ncy, periodic):
     """Occupied cells of the keys: compact id of every automaton's cell, CSR ``start``/``order``
     of the automata per cell (ascending index) and the compact ids of the 3 x 3 block of every
-    cell (-1: empty or outside the grid), from an open-addressing hash table of the cell keys."""
+    cell (-1: empty or outside the grid), from an open-addressing (linear probing) hash table of
+    the cell keys with 2-4 slots per automaton: direct-mapped when it covers the bounding box."""
     n = key.shape[0]
-    size = 1
+    size = 2
+    bits = 1
     while size < 2 * n:
         size *= 2
+        bits += 1
     mask = np.uint64(size - 1)
+    shift = np.uint64(64 - bits)
+    direct = ncx * ncy <= size
     slot_key = np.full(size, -1, np.int64)
     slot_id = np.empty(size, np.int64)
     cell_of = np.empty(n, np.int64)
@@ -95,7 +109,7 @@ def _hash_grid(key, ncx, ncy, periodic):
     nc = 0
     for i in range(n):
         k = key[i]
-        s = (np.uint64(k) * _HASH >> np.uint64(32)) & mask
+        s = _slot(k, shift, direct)
         while slot_key[s] != -1 and slot_key[s] != k:
             s = (s + np.uint64(1)) & mask
         if slot_key[s] == -1:
@@ -127,7 +141,7 @@ def _hash_grid(key, ncx, ncy, periodic):
                 if periodic:
                     nx = nx % ncx
                 if 0 <= ny < ncy and 0 <= nx < ncx:
-                    nbr[c, q] = _find(slot_key, slot_id, ny * ncx + nx)
+                    nbr[c, q] = _find(slot_key, slot_id, ny * ncx + nx, shift, direct)
                 q += 1
     return cell_of, start, order, nbr
 

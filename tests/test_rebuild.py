@@ -98,7 +98,8 @@ def _brute_force_pairs(x, d, skin, period_x):
 def test_far_automaton_costs_one_cell(periodic):
     """A packing plus one automaton 1e4 d away (diagonally; straight up along a periodic x): the
     grid stores only occupied cells (at most one per automaton, against about 3e7 cells of the
-    bounding box), and the pair list equals the all-pairs search bit for bit."""
+    bounding box), and the pair list equals the all-pairs search bit for bit, as it does without
+    the far automaton (a table covering the box: direct-mapped)."""
     pk = P.box(20 * D, 15 * D, D, jitter=0.05, periodic_x=periodic)
     n = len(pk)
     x = np.vstack([pk.centres, pk.centres[:1] + (0.0 if periodic else 1e4 * D / math.sqrt(2.0),
@@ -109,9 +110,10 @@ def test_far_automaton_costs_one_cell(periodic):
     box_cells = float(g.ncx) * float(g.ncy)
     assert box_cells > (1e5 if periodic else 2e7) and g.n_cells <= n + 1 and g.neighbours.shape == (g.n_cells, 9)
     assert g.n_cells == len(np.unique(g.cell_of)) and np.sum(g.cell_of == g.cell_of[-1]) == 1
-    got = candidate_pairs(x, d, skin, pk.period_x)
-    ref = _brute_force_pairs(x, d, skin, pk.period_x)
-    assert len(ref[0]) > 2 * n and all(u.tobytes() == v.tobytes() and u.dtype == v.dtype for u, v in zip(got, ref))
+    for xs, ds in ((x, d), (x[:n], d[:n])):
+        got = candidate_pairs(xs, ds, skin, pk.period_x)
+        ref = _brute_force_pairs(xs, ds, skin, pk.period_x)
+        assert len(ref[0]) > 2 * n and all(u.tobytes() == v.tobytes() and u.dtype == v.dtype for u, v in zip(got, ref))
 
 
 def test_escaped_and_non_finite_automata_are_named():
