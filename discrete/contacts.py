@@ -103,7 +103,7 @@ def _hash_grid(key, ncx, ncy, periodic):
     shift = np.uint64(64 - bits)
     direct = ncx * ncy <= size
     slot_key = np.full(size, -1, np.int64)
-    slot_id = np.empty(size, np.int64)
+    slot_id = np.empty(size, np.int32)
     cell_of = np.empty(n, np.int64)
     cell_key = np.empty(n, np.int64)
     nc = 0
@@ -129,7 +129,7 @@ def _hash_grid(key, ncx, ncy, periodic):
         c = cell_of[i]
         order[fill[c]] = i
         fill[c] += 1
-    nbr = np.full((nc, 9), -1, np.int64)
+    nbr = np.full((nc, 9), -1, np.int32)
     for c in range(nc):
         cx = cell_key[c] % ncx
         cy = cell_key[c] // ncx
