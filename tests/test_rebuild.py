@@ -133,3 +133,16 @@ def test_escaped_and_non_finite_automata_are_named():
     x[11, 1] = np.nan
     with pytest.raises(ContactSearchError, match=r"automaton 11 at .* non-finite"):
         candidate_pairs(x, d, skin)
+
+
+def test_merge_pairs_with_empty_lists_equals_the_union1d_merge():
+    """No old pairs (all new: constants and initial state of every pair), no candidates (the old
+    linked pairs only), neither: the same as the former implementation."""
+    sim = _sheared_bodies()
+    sim.run(300)
+    a, p = sim.aut, sim.pairs
+    pi, pj = candidate_pairs(a.x, a.size, sim.skin_abs, sim.period_x)
+    empty = Pairs(**{name: getattr(p, name)[:0] for name in ("pi", "pj") + PAIR_CONSTANTS + PAIR_STATE})
+    for old, ci, cj in ((empty, pi, pj), (p, pi[:0], pj[:0]), (empty, pi[:0], pj[:0])):
+        args = (old, ci, cj, a.x, a.size, a.material, sim.table, sim.width_factor, sim.period_x, len(a))
+        _assert_bitwise(merge_pairs_union1d(*args), merge_pairs(*args))
