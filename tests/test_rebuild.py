@@ -146,3 +146,22 @@ def test_merge_pairs_with_empty_lists_equals_the_union1d_merge():
     for old, ci, cj in ((empty, pi, pj), (p, pi[:0], pj[:0]), (empty, pi[:0], pj[:0])):
         args = (old, ci, cj, a.x, a.size, a.material, sim.table, sim.width_factor, sim.period_x, len(a))
         _assert_bitwise(merge_pairs_union1d(*args), merge_pairs(*args))
+
+
+def test_run_with_the_former_merge_ends_in_the_same_state(monkeypatch):
+    """The sheared two-body run over several contact rebuilds ends in the same automaton and pair
+    state, bit for bit, as with the former merge substituted in ``Simulation``."""
+    import discrete.simulation as simulation
+
+    def final_state():
+        sim = _sheared_bodies()
+        sim.run(600)
+        return sim
+    new = final_state()
+    monkeypatch.setattr(simulation, "merge_pairs", merge_pairs_union1d)
+    ref = final_state()
+    assert new.rebuilds == ref.rebuilds >= 3
+    _assert_bitwise(ref.pairs, new.pairs)
+    for name in ("x", "v", "rot", "omg", "theta", "force", "torque", "stress"):
+        assert getattr(ref.aut, name).tobytes() == getattr(new.aut, name).tobytes(), name
+    assert np.array_equal(ref.ledger, new.ledger)
