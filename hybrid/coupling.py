@@ -298,21 +298,8 @@ class CoupledModel:
         self._own_row[nodes[:n_own]] = np.arange(n_own)
         self._setup_spin()
         lap("interface_map")
-        self.mca = None
-        mca_dt = 0.0
-        mass = None
-        if self.comm.rank == self.root:
-            self.mca = Simulation(packing, materials, **(mca_options or {}))
-            self.mca.set_coupled(self.map.automata)
-            clipped = getattr(self.mca, "surface_cells", "full") == "clipped"
-            if half_interface_pairs and not clipped:
-                self._halve_interface_pairs()
-            mca_dt = self.mca.dt_stable
-            share = 1.0 if clipped else 0.5
-            mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
+        self.mca_dt_stable, slot_mass = self._build_mca(packing, materials, mca_options or {}, half_interface_pairs)
         lap("mca_build")
-        self.mca_dt_stable = self.comm.bcast(mca_dt, root=self.root)
-        slot_mass = self.comm.bcast(mass, root=self.root)
         fe_node_mass = np.zeros(self.map.n_slots)
         np.add.at(fe_node_mass, self.node_slots[:n_own], solid.mass[2 * nodes[:n_own]])
         fe_slot_mass = np.zeros_like(fe_node_mass)
@@ -337,10 +324,9 @@ class CoupledModel:
                 f"interface nodes {self.node_dt_stable:.6g} s)")
         self.dt = float(dt)
         solid.dt = self.dt
-        if self.mca is not None:
-            self.mca.set_time_step(self.dt / substeps)
-            if subcycling == "interpolation":
-                self.mca.time = -0.5 * (substeps - 1) * self.dt / substeps
+        self._set_mca_step(self.dt / substeps)
+        if self.mca is not None and subcycling == "interpolation":
+            self.mca.time = -0.5 * (substeps - 1) * self.dt / substeps
         self.ledger: list[tuple[float, ...]] = []
         self.t, self.step_count = 0.0, 0
         self._slot_force = np.zeros((self.map.n_slots, 2))
@@ -352,6 +338,32 @@ class CoupledModel:
         self.scheme["mca_substep"] = self.dt / self.substeps
         self.timing = {"fe": 0.0, "mca": 0.0, "exchange": 0.0}
         lap("masses_and_scheme")
+
+    def _build_mca(self, packing: Packing, materials, options: dict, half_interface_pairs: bool
+                   ) -> tuple[float, np.ndarray]:
+        """The MCA (``self.mca``, a serial :class:`Simulation` on the root, None elsewhere); returns
+        its stable step and the MCA mass of each slot (``P^T m_a`` of the MCA part), on every rank."""
+        self.mca = None
+        mca_dt = 0.0
+        mass = None
+        if self.comm.rank == self.root:
+            self.mca = Simulation(packing, materials, **options)
+            self.mca.set_coupled(self.map.automata)
+            clipped = getattr(self.mca, "surface_cells", "full") == "clipped"
+            if half_interface_pairs and not clipped:
+                self._halve_interface_pairs()
+            mca_dt = self.mca.dt_stable
+            share = 1.0 if clipped else 0.5
+            mass = self.map.restrict(share * self.mca.aut.mass[self.map.automata])
+        return self.comm.bcast(mca_dt, root=self.root), self.comm.bcast(mass, root=self.root)
+
+    def _set_mca_step(self, dt: float) -> None:
+        if self.mca is not None:
+            self.mca.set_time_step(dt)
+
+    def _global_mca_energy(self, mca_energy):
+        """The MCA energies (kinetic, elastic, dissipated, external work) on every rank."""
+        return self.comm.bcast(mca_energy, root=self.root)
 
     def _choose_scheme(self, substeps, subcycling: str, layers: int, fraction: float) -> dict:
         """Sub-steps and scheme (``self._band`` set for the transition band); ``"auto"`` sub-cycles
@@ -473,13 +485,16 @@ class CoupledModel:
         np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
         return self.map.restrict(2.0 * k_aut[self.map.automata])
 
+    def _slot_mca_stiffness_all(self) -> np.ndarray:
+        stiff = self.slot_mca_stiffness() if self.comm.rank == self.root else None
+        return self.comm.bcast(stiff, root=self.root)
+
     def _node_stable_step(self, fe_mass: np.ndarray, mca_mass: np.ndarray, fe_dt: float,
                           cfl: float = 0.9) -> float:
         """Stable step of the node-automata, integrated with the FE step but tied to stiff MCA
         pairs: Gershgorin bound omega^2 <= (m_FE omega_FE^2 + 2 sum_a P_aj sum_pairs(a) (k_n + k_t)) / m,
         with omega_FE = 2 / dt_FE (the FE row's own bound, the many-body term in the factor 2)."""
-        stiff = self.slot_mca_stiffness() if self.comm.rank == self.root else None
-        stiff = self.comm.bcast(stiff, root=self.root)
+        stiff = self._slot_mca_stiffness_all()
         omega2 = (fe_mass * (2.0 / fe_dt) ** 2 + stiff) / (fe_mass + mca_mass)
         return float(cfl * 2.0 / math.sqrt(np.max(omega2)))
 
@@ -726,7 +741,7 @@ class CoupledModel:
         """Ledger row of the whole model at t_n (FE row + MCA energies), timings, clock."""
         t0, t1, t2, t3, t4 = times
         if record_energy:
-            mca_energy = self.comm.bcast(mca_energy, root=self.root)
+            mca_energy = self._global_mca_energy(mca_energy)
             row = dict(zip(self.solid.ledger.columns, self.solid.ledger.rows[-1]))
             kin = row["kinetic"] + kinetic_fix + mca_energy[0]
             elastic = row["strain"] + row.get("hourglass", 0.0) + row.get("drive_spring", 0.0) + mca_energy[1]

@@ -1,0 +1,297 @@
+"""The coupled model with the MCA distributed over the MPI ranks (issue 11, discrete/THEORY.md T-mpi).
+
+:class:`DistributedCoupledModel` is :class:`hybrid.coupling.CoupledModel` with the MCA a
+:class:`discrete.distributed.DistributedSimulation` on the FE communicator. Every node-automaton is
+``pinned`` to the rank owning its FE interface node, so the coupling exchange of one step is
+rank-local (no gather of the interface, no broadcast of the forces):
+
+1. each rank sets the coupled automata it owns from its own FE nodes, x_a = X_a + u_j^n,
+   v_a = v_j^{n-1/2}, omega_a = the area average of the FE cell spins at node j (docs/DESIGN.md 5);
+   the spin's cell sums over the cells of other ranks arrive by the FE's own ghost accumulation
+   (``scatter_add`` of a nodal vector), not by a reduction to one rank;
+2. the distributed MCA takes its step (collective, neighbour exchanges only);
+3. each rank adds the MCA force F_a of its owned node-automata to its FE nodes; the ghost copies of
+   those nodes on the neighbour ranks receive it by the FE's forward scatter, the torque likewise,
+   and the torque's nodal forces G^T T are ghost-accumulated as in the rank-0 path.
+
+With one automaton per interface node (mesh step = automaton size, case b) the interpolation
+weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path. Supported: the
+common step (``substeps=1``), case b, rotation (spin and torque exchange), receivers in both domains
+(gathered for output only), the energy ledger (global sums in rank order). NotImplementedError:
+sub-cycling (``substeps`` other than 1), automata between interface nodes (mesh step k > 1
+automaton sizes), interface slots shared by two FE nodes (periodic FE seams), ``half_interface_pairs``
+without clipped surface cells, checkpoints (``state`` / ``load_state``), and whatever
+``DistributedSimulation`` refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from mpi4py import MPI
+
+from continuum import compat
+from discrete.distributed import DistributedSimulation
+from discrete.packing import Packing
+from hybrid import kernels
+from hybrid.coupling import CoupledModel
+
+
+class DistributedCoupledModel(CoupledModel):
+    """:class:`CoupledModel` with the MCA distributed over ``solid.comm`` (module docstring).
+
+    Same arguments as :class:`CoupledModel`; ``mca_options`` go to
+    :class:`discrete.distributed.DistributedSimulation` (``pinned`` is set here and may not be
+    given). ``self.mca`` is the distributed MCA on every rank; ``self.owned_slots`` the interface
+    slots whose node-automata this rank owns.
+    """
+
+    def __init__(self, solid, packing: Packing, materials, interface, *, dt: float | None = None,
+                 substeps: int | str = 1, subcycling: str = "band", band_layers: int = 1,
+                 band_step_fraction: float = 0.5, half_interface_pairs: bool = True, rotation: bool = True,
+                 mca_options: dict | None = None):
+        if substeps != 1:
+            raise NotImplementedError(f"DistributedCoupledModel: substeps = {substeps!r} (sub-cycling) is not "
+                                      f"supported; only the common step substeps=1")
+        if mca_options and "pinned" in mca_options:
+            raise ValueError("DistributedCoupledModel: mca_options may not contain 'pinned' (the node-automata "
+                             "are pinned to the owners of their FE nodes)")
+        super().__init__(solid, packing, materials, interface, dt=dt, substeps=1, subcycling=subcycling,
+                         band_layers=band_layers, band_step_fraction=band_step_fraction,
+                         half_interface_pairs=half_interface_pairs, rotation=rotation, mca_options=mca_options)
+
+    # ------------------------------------------------------------------ set-up hooks
+    def _build_mca(self, packing: Packing, materials, options: dict, half_interface_pairs: bool):
+        """The distributed MCA, node-automata pinned to the owners of their nodes; the stable step
+        and the slot masses (set-up only: one Allreduce)."""
+        imap, comm = self.map, self.comm
+        if len(imap.automata) != imap.n_slots:
+            raise NotImplementedError(
+                f"DistributedCoupledModel: {len(imap.automata) - imap.n_slots} automata lie between interface "
+                f"nodes (mesh step k > 1 automaton sizes); only one automaton per interface node (case b)")
+        if np.any(self.slot_multiplicity != 1):
+            raise NotImplementedError("DistributedCoupledModel: an interface slot is carried by two FE nodes "
+                                      "(a periodic FE seam); not supported")
+        own_nodes = self.nodes[: self.n_owned]
+        own_slots = self.node_slots[: self.n_owned]
+        slot_rank = np.zeros(imap.n_slots, np.int64)
+        slot_rank[own_slots] = comm.rank
+        total = np.zeros_like(slot_rank)
+        comm.Allreduce(slot_rank, total, op=MPI.SUM)
+        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.node_automata, total), **options)
+        sim = self.mca
+        sim.set_coupled(imap.automata)
+        clipped = sim.surface_cells == "clipped"
+        if half_interface_pairs and not clipped:
+            raise NotImplementedError("DistributedCoupledModel: half_interface_pairs with surface_cells='full' "
+                                      "is not supported (use the default clipped cells)")
+        order = np.argsort(own_slots, kind="stable")
+        self.owned_slots = own_slots[order]
+        self._own_slot_nodes = own_nodes[order].astype(np.int64)
+        self._own_gids = imap.node_automata[self.owned_slots]
+        self._own_ref = np.ascontiguousarray(packing.centres[self._own_gids], dtype=float)
+        self._rows_at = -1
+        share = 1.0 if clipped else 0.5
+        mass = np.zeros(imap.n_slots)
+        mass[self.owned_slots] = share * sim.aut.mass[self._rows()]
+        slot_mass = np.zeros_like(mass)
+        comm.Allreduce(mass, slot_mass, op=MPI.SUM)
+        self._setup_exchange()
+        return sim.dt_stable, slot_mass
+
+    def _setup_exchange(self) -> None:
+        s = self.solid
+        self._f_carrier = compat.dolfinx.fem.Function(s.V)
+        self._t_carrier = compat.dolfinx.fem.Function(s.V)
+        self._iface_dofs = np.sort(np.concatenate([2 * self.nodes, 2 * self.nodes + 1])).astype(np.int64)
+        self._own_dofs = np.stack([2 * self._own_slot_nodes, 2 * self._own_slot_nodes + 1], axis=1)
+        node_of_slot = np.full(self.map.n_slots, -1, np.int64)
+        node_of_slot[self.node_slots] = self.nodes
+        cell_node = node_of_slot[self._spin_slots]
+        if np.any(cell_node < 0):
+            raise RuntimeError("DistributedCoupledModel: a spin cell's interface node is not local")
+        self._spin_dof = (2 * cell_node).astype(self._spin_slots.dtype)
+        self._spin_dofs_all = np.unique(self._spin_dof)
+
+    def _slot_mca_stiffness_all(self) -> np.ndarray:
+        """Gershgorin stiffness 2 sum_pairs(a) (k_n + k_t) of each node-automaton (linked pairs), from
+        the owner's local pairs (it holds every pair of an owned automaton); one Allreduce."""
+        sim = self.mca
+        p, n = sim.pairs, len(sim.aut)
+        k_aut = np.zeros(n)
+        lk = p.linked == 1
+        np.add.at(k_aut, p.pi[lk], p.kn[lk] + p.kt[lk])
+        np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
+        local = np.zeros(self.map.n_slots)
+        local[self.owned_slots] = 2.0 * k_aut[self._rows()]
+        out = np.zeros_like(local)
+        self.comm.Allreduce(local, out, op=MPI.SUM)
+        return out
+
+    def _set_mca_step(self, dt: float) -> None:
+        if not dt <= self.mca.dt_stable * (1.0 + 1e-12):
+            raise ValueError(f"MCA time step {dt:.6g} s exceeds its stable step {self.mca.dt_stable:.6g} s")
+        self.mca.dt = float(dt)
+
+    def _global_mca_energy(self, mca_energy):
+        return mca_energy
+
+    def _rows(self) -> np.ndarray:
+        """Local rows of the owned node-automata in slot order (recomputed after a contact rebuild)."""
+        sim = self.mca
+        if self._rows_at != sim.rebuilds:
+            rows = np.searchsorted(sim.gid, self._own_gids)
+            if len(rows) and not (np.array_equal(sim.gid[rows], self._own_gids) and np.all(sim.owned[rows])):
+                raise RuntimeError("DistributedCoupledModel: a node-automaton left the rank of its FE node")
+            self._own_rows, self._rows_at = rows, sim.rebuilds
+        return self._own_rows
+
+    # ------------------------------------------------------------------ step
+    def step(self, record_energy: bool = False) -> None:
+        """One coupled step (CoupledModel.step), the exchange rank-local (module docstring)."""
+        import time
+        t0 = time.perf_counter()
+        sim, s = self.mca, self.solid
+        self._record_mca_receivers(before=True)
+        rows = self._rows()
+        a = sim.aut
+        u, v = self._fe_u.reshape(-1, 2), self._fe_v.reshape(-1, 2)
+        a.x[rows] = self._own_ref + u[self._own_slot_nodes]
+        a.v[rows] = v[self._own_slot_nodes]
+        if self.rotation:
+            a.omg[rows] = self._spin_owned()
+        t1 = time.perf_counter()
+        sim.step()
+        self._record_mca_receivers(before=False)
+        mca_energy = None
+        if record_energy:
+            e = sim.energy()
+            mca_energy = (e["kinetic"], e["elastic"], sum(e["dissipated"].values()), e["external_work"])
+        t2 = time.perf_counter()
+        rows = self._rows()
+        a = sim.aut
+        carrier = self._f_carrier.x.array
+        carrier[self._own_dofs] = a.force[rows]
+        compat.scatter_forward(self._f_carrier.x)
+        s.force[self._iface_dofs] += carrier[self._iface_dofs]
+        if self.rotation:
+            self._apply_owned_torque(a.torque[rows])
+        t3 = time.perf_counter()
+        s.step(record_energy=record_energy)
+        t4 = time.perf_counter()
+        self._finish_step(record_energy, mca_energy, 0.0, (t0, t1, t2, t3, t4))
+
+    def _spin_owned(self) -> np.ndarray:
+        """Spin of the owned node-automata: the cell sums of ``kernels.spin_partial`` at the nodal
+        dof 2 j, ghost-accumulated to the node's owner."""
+        buf = self._t_carrier.x.array
+        buf[self._spin_dofs_all] = 0.0
+        kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        if self.comm.size > 1:
+            compat.scatter_add(self._t_carrier.x)
+        return buf[2 * self._own_slot_nodes]
+
+    def _apply_owned_torque(self, torque: np.ndarray) -> None:
+        """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
+        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated."""
+        carrier = self._t_carrier.x.array
+        carrier[self._spin_dofs_all] = 0.0
+        carrier[2 * self._own_slot_nodes] = torque
+        if self.comm.size > 1:
+            compat.scatter_forward(self._t_carrier.x)
+        buf = self._torque_force.x.array
+        buf[self._torque_dofs] = 0.0
+        kernels.torque_forces(carrier, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        if self.comm.size > 1:
+            compat.scatter_add(self._torque_force.x)
+        self.solid.force[self._torque_dofs] += buf[self._torque_dofs]
+
+    # ------------------------------------------------------------------ receivers
+    def _record_mca_receivers(self, before: bool) -> None:
+        """Each rank records the receiver automata it owns (zeros elsewhere); summed over the ranks
+        in :meth:`seismogram` only."""
+        rec = getattr(self, "_receivers", None)
+        if rec is None or not len(rec["automata"]):
+            return
+        sim, idx = self.mca, rec["automata"]
+        pos = np.minimum(np.searchsorted(sim.gid, idx), len(sim.gid) - 1)
+        mine = (sim.gid[pos] == idx) & sim.owned[pos]
+        rows = pos[mine]
+        if before:
+            u = np.zeros((len(idx), 2))
+            du = sim.aut.x[rows] - self.packing.centres[idx[mine]]
+            if sim.period_x > 0:
+                du[:, 0] -= sim.period_x * np.floor(du[:, 0] / sim.period_x + 0.5)
+            u[mine] = du
+            vh = np.zeros((len(idx), 2))
+            vh[mine] = 0.5 * sim.aut.v[rows]
+            rec["pending"] = (u, vh)
+        else:
+            u, vh = rec.pop("pending")
+            vh[mine] += 0.5 * sim.aut.v[rows]
+            rec["u"].append(u)
+            rec["v"].append(vh)
+
+    def seismogram(self) -> dict[str, np.ndarray]:
+        """As :meth:`CoupledModel.seismogram`; the MCA records summed over the ranks (output only)."""
+        rec = self._receivers
+        fe = self.solid.seismogram()
+        nr, nt = len(rec["points"]), len(fe["t"])
+        u, v = np.zeros((nr, nt, 2)), np.zeros((nr, nt, 2))
+        u[rec["fe_rows"]], v[rec["fe_rows"]] = fe["u"], fe["v"]
+        if len(rec["automata"]) and len(rec["u"]):
+            local = np.stack(self._mca_receiver_fields())
+            total = np.zeros_like(local)
+            self.comm.Allreduce(local, total, op=MPI.SUM)
+            u[rec["mca_rows"]], v[rec["mca_rows"]] = total[0][:, :nt], total[1][:, :nt]
+        return {"t": fe["t"], "points": rec["points"].copy(), "u": u, "v": v}
+
+    # ------------------------------------------------------------------ not supported
+    def state(self):
+        raise NotImplementedError("DistributedCoupledModel: checkpoints (state) are not supported yet")
+
+    def load_state(self, state) -> None:
+        raise NotImplementedError("DistributedCoupledModel: checkpoints (load_state) are not supported yet")
+
+    def slot_mca_stiffness(self) -> np.ndarray:
+        return self._slot_mca_stiffness_all()
+
+
+def lamb_model(per_wavelength: int, offsets_in_wavelengths: list[float], amplitude: float = 1e6,
+               mca_parallel: str = "distributed", comm: MPI.Comm = MPI.COMM_WORLD):
+    """hybrid/lamb.py ``build`` with the MCA on rank 0 (``mca_parallel="rank0"``, CoupledModel) or
+    distributed (``"distributed"``): the model, its set-up and the receivers (FE side at -a, MCA side at +a)."""
+    from continuum.loads import Absorbing, PointSource, Ricker
+    from continuum.solver import ExplicitSolid
+    from continuum.verification import ROCK
+    from hybrid import lamb
+    from hybrid.verification import mca_material
+
+    if mca_parallel not in ("rank0", "distributed"):
+        raise ValueError(f"mca_parallel must be 'rank0' or 'distributed', got {mca_parallel!r}")
+    setup = lamb.lamb_setup(per_wavelength, offsets_in_wavelengths, ROCK)
+    tm = lamb.fe_mesh(setup, comm)
+    source = PointSource((0.0, 0.0), (0.0, -1.0), amplitude, Ricker(setup.f0))
+    solid = ExplicitSolid(tm, ROCK, bcs=[Absorbing("left"), Absorbing("bottom")], sources=[source])
+    cls = DistributedCoupledModel if mca_parallel == "distributed" else CoupledModel
+    model = cls(solid, lamb.mca_packing(setup), [mca_material(ROCK)], "interface")
+    points = [(-a, 0.0) for a in setup.offsets] + [(a, 0.0) for a in setup.offsets]
+    model.add_receivers(points)
+    return model, setup
+
+
+def lamb_records_to_file(path: str, per_wavelength: int, offsets_in_wavelengths: list[float], amplitude: float,
+                         mca_parallel: str, steps: int | None = None) -> None:
+    """Run :func:`lamb_model` to its end time (or ``steps`` steps), energy every 10 steps; rank 0 writes
+    the seismograms and the energy rows to ``path`` (.npz)."""
+    import time
+    model, setup = lamb_model(per_wavelength, offsets_in_wavelengths, amplitude, mca_parallel)
+    t0 = time.perf_counter()
+    if steps is None:
+        model.run(setup.t_end, energy_every=10)
+    else:
+        for _ in range(steps):
+            model.step(record_energy=model.step_count % 10 == 0)
+    wall = time.perf_counter() - t0
+    seis = model.seismogram()
+    if model.comm.rank == 0:
+        np.savez(path, t=seis["t"], u=seis["u"], v=seis["v"], energy=model.energy_array(),
+                 steps=model.step_count, wall=wall)
