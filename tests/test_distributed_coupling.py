@@ -1,0 +1,106 @@
+"""The coupled model with the distributed MCA (hybrid/distributed_coupling.py): the hybrid Lamb
+model at 10 automata per S wavelength (receivers at 2 and 3 wavelengths on both sides, 323 steps)
+on 1 rank equals the rank-0 path bitwise, and on 2 ranks (mpirun subprocess) within 1e-10
+relative at the 1e9 N/m line load of hybrid-mpi; unsupported options raise."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+
+from continuum.loads import Fixed
+from continuum.solver import ExplicitSolid
+from continuum.verification import ROCK
+from discrete.packing import Packing, lattice_points
+from hybrid import verification as hv
+from hybrid.distributed_coupling import DistributedCoupledModel, lamb_model
+from meshes.builders import rectangle
+
+ROOT = Path(__file__).resolve().parents[1]
+PER_WAVELENGTH = 10
+OFFSETS = [2.0, 3.0]
+AMPLITUDE = hv.MPI_CHECK_AMPLITUDE
+
+
+def _run(mode: str, amplitude: float) -> dict:
+    model, setup = lamb_model(PER_WAVELENGTH, OFFSETS, amplitude, mode)
+    model.run(setup.t_end, energy_every=10)
+    seis = model.seismogram()
+    return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array(), "n_fe": len(setup.offsets)}
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
+
+
+def _mpirun(n: int, code: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run(["mpirun", "-n", str(n), "--oversubscribe", sys.executable, "-c", code], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def rank0_run() -> dict:
+    return _run("rank0", AMPLITUDE)
+
+
+def test_one_rank_equals_the_rank0_path_bitwise(rank0_run):
+    """Case b: interpolation weights 1 and 0, so state, forces, spin and torque are the rank-0
+    path's exactly; the MCA receivers (rows n_fe:) see the wave."""
+    dist = _run("distributed", AMPLITUDE)
+    n_fe = rank0_run["n_fe"]
+    assert np.max(np.abs(rank0_run["u"][n_fe:])) > 1e-2   # the wave reached the MCA receivers (~7e-2 m)
+    for key in ("u", "v", "energy"):
+        np.testing.assert_array_equal(dist[key], rank0_run[key])
+
+
+def test_two_ranks_equal_one_rank(rank0_run, tmp_path):
+    """mpirun -n 2: seismograms (FE and MCA receivers) and energy rows within 1e-10 relative of the
+    1-rank rank-0 path at 1e9 N/m (measured 6.4e-13 u, 1.6e-12 v, 2.3e-14 energy)."""
+    path = tmp_path / "two.npz"
+    code = ("from hybrid.distributed_coupling import lamb_records_to_file as f; "
+            f"f({str(path)!r}, {PER_WAVELENGTH}, {OFFSETS!r}, {AMPLITUDE!r}, 'distributed')")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        n_fe = rank0_run["n_fe"]
+        for key in ("u", "v"):
+            assert _rel(rank0_run[key][:n_fe], two[key][:n_fe]) < 1e-10, key
+            assert _rel(rank0_run[key][n_fe:], two[key][n_fe:]) < 1e-10, key
+        e1, e2 = rank0_run["energy"], two["energy"]
+        assert e1.shape == e2.shape
+        np.testing.assert_array_equal(e1[:, 0], e2[:, 0])
+        assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10
+
+
+def _column(k: int, periodic: bool, **kw):
+    width, height = 6.0, 6.0
+    tm = rectangle(width, height, k * 1.0, origin=(0.0, -height), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
+    pts = lattice_points("hex", 1.0, 0.0, width - (0.5 if periodic else 0.0), 0.0, height)
+    packing = Packing(pts, 1.0, 0, "hex", period_x=width if periodic else 0.0)
+    return DistributedCoupledModel(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+
+
+def test_unsupported_options_raise():
+    with pytest.raises(NotImplementedError, match="substeps"):
+        _column(1, False, substeps=2)
+    with pytest.raises(NotImplementedError, match="between interface nodes"):
+        _column(2, False)
+    with pytest.raises(NotImplementedError, match="periodic FE seam"):
+        _column(1, True)
+    with pytest.raises(ValueError, match="pinned"):
+        _column(1, False, mca_options={"pinned": ([0], [0])})
+    model = _column(1, False)
+    with pytest.raises(NotImplementedError, match="state"):
+        model.state()
+    with pytest.raises(NotImplementedError, match="interactions"):
+        model.mca.add_interaction(object())
