@@ -19,7 +19,8 @@ weights are 1 and 0, so the state and forces are bitwise those of the rank-0 pat
 common step (``substeps=1``), case b, rotation (spin and torque exchange), receivers in both domains
 (gathered for output only), the energy ledger (global sums in rank order). NotImplementedError:
 sub-cycling (``substeps`` other than 1), automata between interface nodes (mesh step k > 1
-automaton sizes), interface slots shared by two FE nodes (periodic FE seams), ``half_interface_pairs``
+automaton sizes), an interface slot carried by FE nodes of two ranks (a periodic seam cut by the
+FE partition; a seam within one rank is supported), ``half_interface_pairs``
 without clipped surface cells, checkpoints (``state`` / ``load_state``), and whatever
 ``DistributedSimulation`` refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
 """
@@ -67,25 +68,32 @@ class DistributedCoupledModel(CoupledModel):
             raise NotImplementedError(
                 f"DistributedCoupledModel: {len(imap.automata) - imap.n_slots} automata lie between interface "
                 f"nodes (mesh step k > 1 automaton sizes); only one automaton per interface node (case b)")
-        if np.any(self.slot_multiplicity != 1):
-            raise NotImplementedError("DistributedCoupledModel: an interface slot is carried by two FE nodes "
-                                      "(a periodic FE seam); not supported")
-        own_nodes = self.nodes[: self.n_owned]
+        own_nodes = self.nodes[: self.n_owned].astype(np.int64)
         own_slots = self.node_slots[: self.n_owned]
-        slot_rank = np.zeros(imap.n_slots, np.int64)
-        slot_rank[own_slots] = comm.rank
-        total = np.zeros_like(slot_rank)
-        comm.Allreduce(slot_rank, total, op=MPI.SUM)
-        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.node_automata, total), **options)
+        lo = np.full(imap.n_slots, comm.size, np.int64)
+        hi = np.full(imap.n_slots, -1, np.int64)
+        lo[own_slots] = comm.rank
+        hi[own_slots] = comm.rank
+        slot_lo, slot_hi = np.zeros_like(lo), np.zeros_like(hi)
+        comm.Allreduce(lo, slot_lo, op=MPI.MIN)
+        comm.Allreduce(hi, slot_hi, op=MPI.MAX)
+        if np.any(slot_lo != slot_hi):
+            k = int(np.flatnonzero(slot_lo != slot_hi)[0])
+            x, y = imap.slot_xy[k]
+            raise NotImplementedError(f"DistributedCoupledModel: the interface slot at ({x:.6g}, {y:.6g}) is carried "
+                                      f"by FE nodes owned by ranks {int(slot_lo[k])} and {int(slot_hi[k])} (a periodic "
+                                      f"FE seam cut by the partition); not supported")
+        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.node_automata, slot_lo), **options)
         sim = self.mca
         sim.set_coupled(imap.automata)
         clipped = sim.surface_cells == "clipped"
         if half_interface_pairs and not clipped:
             raise NotImplementedError("DistributedCoupledModel: half_interface_pairs with surface_cells='full' "
                                       "is not supported (use the default clipped cells)")
-        order = np.argsort(own_slots, kind="stable")
-        self.owned_slots = own_slots[order]
-        self._own_slot_nodes = own_nodes[order].astype(np.int64)
+        self.owned_slots = np.unique(own_slots)
+        self._own_nodes = own_nodes
+        self._own_compact = np.searchsorted(self.owned_slots, own_slots).astype(np.int64)
+        self._own_share = np.ascontiguousarray(self._share[: self.n_owned])
         self._own_gids = imap.node_automata[self.owned_slots]
         self._own_ref = np.ascontiguousarray(packing.centres[self._own_gids], dtype=float)
         self._rows_at = -1
@@ -102,12 +110,14 @@ class DistributedCoupledModel(CoupledModel):
         self._f_carrier = compat.dolfinx.fem.Function(s.V)
         self._t_carrier = compat.dolfinx.fem.Function(s.V)
         self._iface_dofs = np.sort(np.concatenate([2 * self.nodes, 2 * self.nodes + 1])).astype(np.int64)
-        self._own_dofs = np.stack([2 * self._own_slot_nodes, 2 * self._own_slot_nodes + 1], axis=1)
-        node_of_slot = np.full(self.map.n_slots, -1, np.int64)
-        node_of_slot[self.node_slots] = self.nodes
-        cell_node = node_of_slot[self._spin_slots]
-        if np.any(cell_node < 0):
-            raise RuntimeError("DistributedCoupledModel: a spin cell's interface node is not local")
+        self._own_dofs = np.stack([2 * self._own_nodes, 2 * self._own_nodes + 1], axis=1)
+        slot_of_node = np.full(s.n_nodes, -1, np.int64)
+        slot_of_node[self.nodes] = self.node_slots
+        match = slot_of_node[self._spin_nodes] == self._spin_slots[:, None]
+        if len(match) and not np.all(match.any(axis=1)):
+            raise RuntimeError("DistributedCoupledModel: a spin cell has no corner on its interface slot")
+        corner = np.argmax(match, axis=1) if len(match) else np.zeros(0, np.int64)
+        cell_node = self._spin_nodes[np.arange(len(corner)), corner]
         self._spin_dof = (2 * cell_node).astype(self._spin_slots.dtype)
         self._spin_dofs_all = np.unique(self._spin_dof)
 
@@ -153,9 +163,12 @@ class DistributedCoupledModel(CoupledModel):
         self._record_mca_receivers(before=True)
         rows = self._rows()
         a = sim.aut
-        u, v = self._fe_u.reshape(-1, 2), self._fe_v.reshape(-1, 2)
-        a.x[rows] = self._own_ref + u[self._own_slot_nodes]
-        a.v[rows] = v[self._own_slot_nodes]
+        n_os = len(self.owned_slots)
+        u_slot, v_slot = np.zeros((n_os, 2)), np.zeros((n_os, 2))
+        kernels.gather_slots(self._fe_u, self._fe_v, self._own_nodes, self._own_compact, self._own_share,
+                             u_slot, v_slot)
+        a.x[rows] = self._own_ref + u_slot
+        a.v[rows] = v_slot
         if self.rotation:
             a.omg[rows] = self._spin_owned()
         t1 = time.perf_counter()
@@ -169,7 +182,7 @@ class DistributedCoupledModel(CoupledModel):
         rows = self._rows()
         a = sim.aut
         carrier = self._f_carrier.x.array
-        carrier[self._own_dofs] = a.force[rows]
+        carrier[self._own_dofs] = a.force[rows][self._own_compact] * self._own_share[:, None]
         compat.scatter_forward(self._f_carrier.x)
         s.force[self._iface_dofs] += carrier[self._iface_dofs]
         if self.rotation:
@@ -187,14 +200,16 @@ class DistributedCoupledModel(CoupledModel):
         kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
         if self.comm.size > 1:
             compat.scatter_add(self._t_carrier.x)
-        return buf[2 * self._own_slot_nodes]
+        spin = np.zeros(len(self.owned_slots))
+        np.add.at(spin, self._own_compact, buf[2 * self._own_nodes])
+        return spin
 
     def _apply_owned_torque(self, torque: np.ndarray) -> None:
         """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
         the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated."""
         carrier = self._t_carrier.x.array
         carrier[self._spin_dofs_all] = 0.0
-        carrier[2 * self._own_slot_nodes] = torque
+        carrier[2 * self._own_nodes] = torque[self._own_compact]
         if self.comm.size > 1:
             compat.scatter_forward(self._t_carrier.x)
         buf = self._torque_force.x.array

@@ -19,6 +19,7 @@ from continuum.solver import ExplicitSolid
 from continuum.verification import ROCK
 from discrete.packing import Packing, lattice_points
 from hybrid import verification as hv
+from hybrid.coupling import CoupledModel
 from hybrid.distributed_coupling import DistributedCoupledModel, lamb_model
 from meshes.builders import rectangle
 
@@ -81,13 +82,33 @@ def test_two_ranks_equal_one_rank(rank0_run, tmp_path):
         assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10
 
 
-def _column(k: int, periodic: bool, **kw):
+def _column(k: int, periodic: bool, cls=DistributedCoupledModel, **kw):
     width, height = 6.0, 6.0
     tm = rectangle(width, height, k * 1.0, origin=(0.0, -height), names={"top": "interface"}, structured=True)
     solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
     pts = lattice_points("hex", 1.0, 0.0, width - (0.5 if periodic else 0.0), 0.0, height)
     packing = Packing(pts, 1.0, 0, "hex", period_x=width if periodic else 0.0)
-    return DistributedCoupledModel(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+    return cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+
+
+def test_periodic_seam_on_one_rank_equals_the_rank0_path():
+    """A periodic MCA on a non-periodic FE column: the two seam nodes share a slot (state averaged,
+    force shared, as CoupledModel); a shear pulse from an initial FE displacement, 60 steps."""
+    runs = []
+    for cls in (CoupledModel, DistributedCoupledModel):
+        model = _column(1, True, cls)
+        s = model.solid
+        assert np.max(model.slot_multiplicity) == 2
+        xy = s.node_xy
+        s.set_initial_displacement(np.stack([1e-3 * np.exp(-((xy[:, 1] + 2.0) / 1.0) ** 2), 0.0 * xy[:, 1]], axis=1))
+        for k in range(60):
+            model.step(record_energy=k % 10 == 0)
+        gid = np.arange(len(model.packing))
+        x = model.mca.gather(("x", "omg")) if cls is DistributedCoupledModel else {"x": model.mca.aut.x, "omg": model.mca.aut.omg}
+        runs.append((s.u.x.array.copy(), x["x"][gid], x["omg"][gid], model.energy_array()))
+    assert np.max(np.abs(runs[0][1] - model.packing.centres)) > 1e-6   # the pulse reached the MCA
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_unsupported_options_raise():
@@ -95,8 +116,6 @@ def test_unsupported_options_raise():
         _column(1, False, substeps=2)
     with pytest.raises(NotImplementedError, match="between interface nodes"):
         _column(2, False)
-    with pytest.raises(NotImplementedError, match="periodic FE seam"):
-        _column(1, True)
     with pytest.raises(ValueError, match="pinned"):
         _column(1, False, mca_options={"pinned": ([0], [0])})
     model = _column(1, False)
