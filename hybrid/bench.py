@@ -47,15 +47,9 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
     step (the rest of the overhead: cache reloads of each model's arrays after the other ran)."""
     import statistics
     comm = MPI.COMM_WORLD
-    d = 1.0
-    width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
     n_steps = 10 if quick else 50
-    tm = rectangle(width, fe_height, d, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
-    wavelet = Ricker(ROCK.c_p / (20 * d))
-    solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
-                                         Fixed("left", 0), Fixed("right", 0)])
-    packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, mca_height), d, 0, "hex", period_x=width)
-    model = CoupledModel(solid, packing, [mca_material(ROCK)], "interface")
+    model = _bench_model(quick, comm, CoupledModel)
+    solid, packing = model.solid, model.packing
     for _ in range(5):
         model.step()
     times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": []}
@@ -80,6 +74,61 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
             "coupling_exchange_fraction": min(times["exchange"]) / coupled,
             "hybrid_fe_in_coupled_ms": 1e3 * min(times["fe_in_coupled"]),
             "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"])}
+
+
+def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel) -> CoupledModel:
+    """The coupled bench geometry: FE block (bottom driven by a Ricker velocity pulse, rollers at
+    the sides) under a periodic MCA block, mesh step = automaton size, on ``comm``."""
+    d = 1.0
+    width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
+    tm = rectangle(width, fe_height, d, comm, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
+    wavelet = Ricker(ROCK.c_p / (20 * d))
+    solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
+                                         Fixed("left", 0), Fixed("right", 0)])
+    packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, mca_height), d, 0, "hex", period_x=width)
+    return cls(solid, packing, [mca_material(ROCK)], "interface")
+
+
+def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
+    """The coupled bench step (:func:`coupled_step` geometry) with the distributed MCA
+    (hybrid/distributed_coupling.py) on all ranks of COMM_WORLD, and (when run on 2 ranks) the same
+    model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
+    interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
+    of the repetitions' own ratios), the MCA imbalance and the exchange time of the 2-rank step."""
+    import statistics
+
+    from hybrid.distributed_coupling import DistributedCoupledModel
+    world = MPI.COMM_WORLD
+    n_steps = 10 if quick else 50
+    model = _bench_model(quick, world, DistributedCoupledModel)
+    single = _bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel) if world.size > 1 and world.rank == 0 else None
+    for m in (model, single):
+        if m is not None:
+            for _ in range(5):
+                m.step()
+    t_world, t_single, exch = [], [], []
+    for _ in range(repeats):
+        if world.size > 1:
+            world.Barrier()
+            t1 = _timed(single.step, n_steps, MPI.COMM_SELF) if single is not None else None
+            world.Barrier()
+            t_single.append(world.bcast(t1, root=0))
+        before = model.timing["exchange"]
+        t_world.append(_timed(model.step, n_steps, world))
+        exch.append(world.allreduce((model.timing["exchange"] - before) / n_steps, MPI.MAX))
+    out = {"dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
+           "dcouple_automata": len(model.packing), "dcouple_interface_nodes": model.map.n_slots,
+           "dcouple_steps_timed": n_steps, "dcouple_repeats": repeats,
+           "dcouple_step_ms": 1e3 * statistics.median(t_world),
+           "dcouple_step_ms_range": [1e3 * min(t_world), 1e3 * max(t_world)],
+           "dcouple_exchange_ms": 1e3 * statistics.median(exch), "dcouple_mca_imbalance": model.mca.imbalance()}
+    if t_single:
+        eff = [a / (world.size * b) for a, b in zip(t_single, t_world)]
+        out.update({"dcouple_step_ms_1rank": 1e3 * statistics.median(t_single),
+                    "dcouple_step_ms_1rank_range": [1e3 * min(t_single), 1e3 * max(t_single)],
+                    "dcouple_parallel_efficiency": statistics.median(eff),
+                    "dcouple_parallel_efficiency_range": [min(eff), max(eff)]})
+    return out
 
 
 def subcycling_speedup(quick: bool = False, k: int = 4, repeats: int = 3) -> dict:
