@@ -36,6 +36,14 @@ from hybrid import kernels
 from hybrid.coupling import CoupledModel
 
 
+def _reverse_add(x) -> None:
+    """Ghost entries of the la.Vector ``x`` added to their owners (ghosts left as they are)."""
+    if compat.LEGACY:
+        x.scatter_reverse(compat.dolfinx.la.ScatterMode.add)
+    else:
+        x.scatter_reverse(compat.dolfinx.la.InsertMode.add)
+
+
 class DistributedCoupledModel(CoupledModel):
     """:class:`CoupledModel` with the MCA distributed over ``solid.comm`` (module docstring).
 
@@ -120,6 +128,7 @@ class DistributedCoupledModel(CoupledModel):
         cell_node = self._spin_nodes[np.arange(len(corner)), corner]
         self._spin_dof = (2 * cell_node).astype(self._spin_slots.dtype)
         self._spin_dofs_all = np.unique(self._spin_dof)
+        self._force_dofs = np.union1d(self._torque_dofs, self._iface_dofs).astype(np.int64)
 
     def _slot_mca_stiffness_all(self) -> np.ndarray:
         """Gershgorin stiffness 2 sum_pairs(a) (k_n + k_t) of each node-automaton (linked pairs), from
@@ -181,12 +190,17 @@ class DistributedCoupledModel(CoupledModel):
         t2 = time.perf_counter()
         rows = self._rows()
         a = sim.aut
-        carrier = self._f_carrier.x.array
-        carrier[self._own_dofs] = a.force[rows][self._own_compact] * self._own_share[:, None]
-        compat.scatter_forward(self._f_carrier.x)
-        s.force[self._iface_dofs] += carrier[self._iface_dofs]
-        if self.rotation:
-            self._apply_owned_torque(a.torque[rows])
+        force = a.force[rows][self._own_compact] * self._own_share[:, None]
+        if self.rotation and self.comm.size > 1:
+            self._apply_owned_torque(a.torque[rows], force)
+        else:
+            carrier = self._f_carrier.x.array
+            carrier[self._own_dofs] = force
+            if self.comm.size > 1:
+                compat.scatter_forward(self._f_carrier.x)
+            s.force[self._iface_dofs] += carrier[self._iface_dofs]
+            if self.rotation:
+                self._apply_owned_torque(a.torque[rows])
         t3 = time.perf_counter()
         s.step(record_energy=record_energy)
         t4 = time.perf_counter()
@@ -199,25 +213,29 @@ class DistributedCoupledModel(CoupledModel):
         buf[self._spin_dofs_all] = 0.0
         kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
         if self.comm.size > 1:
-            compat.scatter_add(self._t_carrier.x)
+            _reverse_add(self._t_carrier.x)
         spin = np.zeros(len(self.owned_slots))
         np.add.at(spin, self._own_compact, buf[2 * self._own_nodes])
         return spin
 
-    def _apply_owned_torque(self, torque: np.ndarray) -> None:
+    def _apply_owned_torque(self, torque: np.ndarray, force: np.ndarray | None = None) -> None:
         """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
-        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated."""
+        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated; with
+        ``force`` (the owned nodes' MCA forces) added to the owned nodes before that accumulation,
+        so that one scatter carries both to the ghost copies."""
         carrier = self._t_carrier.x.array
         carrier[self._spin_dofs_all] = 0.0
         carrier[2 * self._own_nodes] = torque[self._own_compact]
         if self.comm.size > 1:
             compat.scatter_forward(self._t_carrier.x)
         buf = self._torque_force.x.array
-        buf[self._torque_dofs] = 0.0
+        buf[self._force_dofs] = 0.0
         kernels.torque_forces(carrier, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        if force is not None:
+            buf[self._own_dofs] += force
         if self.comm.size > 1:
             compat.scatter_add(self._torque_force.x)
-        self.solid.force[self._torque_dofs] += buf[self._torque_dofs]
+        self.solid.force[self._force_dofs] += buf[self._force_dofs]
 
     # ------------------------------------------------------------------ receivers
     def _record_mca_receivers(self, before: bool) -> None:
