@@ -94,7 +94,9 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
     (hybrid/distributed_coupling.py) on all ranks of COMM_WORLD, and (when run on 2 ranks) the same
     model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
     interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
-    of the repetitions' own ratios), the MCA imbalance and the exchange time of the 2-rank step."""
+    of the repetitions' own ratios), the MCA imbalance and the exchange time of the 2-rank step;
+    ``dcouple_cpu_*``: the same from CPU seconds (the busiest rank's), a figure less sensitive to
+    other load on a shared machine (MPI waits busy-poll, so waiting still counts)."""
     import statistics
 
     from hybrid.distributed_coupling import DistributedCoupledModel
@@ -106,24 +108,34 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
         if m is not None:
             for _ in range(5):
                 m.step()
-    t_world, t_single, exch = [], [], []
+    t_world, t_single, exch, cpu_world, cpu_single = [], [], [], [], []
     for _ in range(repeats):
         if world.size > 1:
             world.Barrier()
+            c0 = time.process_time()
             t1 = _timed(single.step, n_steps, MPI.COMM_SELF) if single is not None else None
+            c1 = (time.process_time() - c0) / n_steps
             world.Barrier()
             t_single.append(world.bcast(t1, root=0))
+            cpu_single.append(world.bcast(c1, root=0))
         before = model.timing["exchange"]
+        c0 = time.process_time()
         t_world.append(_timed(model.step, n_steps, world))
+        cpu_world.append(world.allreduce((time.process_time() - c0) / n_steps, MPI.MAX))
         exch.append(world.allreduce((model.timing["exchange"] - before) / n_steps, MPI.MAX))
     out = {"dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
            "dcouple_automata": len(model.packing), "dcouple_interface_nodes": model.map.n_slots,
            "dcouple_steps_timed": n_steps, "dcouple_repeats": repeats,
            "dcouple_step_ms": 1e3 * statistics.median(t_world),
            "dcouple_step_ms_range": [1e3 * min(t_world), 1e3 * max(t_world)],
-           "dcouple_exchange_ms": 1e3 * statistics.median(exch), "dcouple_mca_imbalance": model.mca.imbalance()}
+           "dcouple_exchange_ms": 1e3 * statistics.median(exch), "dcouple_mca_imbalance": model.mca.imbalance(),
+           "dcouple_cpu_ms_max_rank": 1e3 * statistics.median(cpu_world)}
     if t_single:
         eff = [a / (world.size * b) for a, b in zip(t_single, t_world)]
+        eff_cpu = [a / (world.size * b) for a, b in zip(cpu_single, cpu_world)]
+        out.update({"dcouple_cpu_ms_1rank": 1e3 * statistics.median(cpu_single),
+                    "dcouple_cpu_efficiency": statistics.median(eff_cpu),
+                    "dcouple_cpu_efficiency_range": [min(eff_cpu), max(eff_cpu)]})
         out.update({"dcouple_step_ms_1rank": 1e3 * statistics.median(t_single),
                     "dcouple_step_ms_1rank_range": [1e3 * min(t_single), 1e3 * max(t_single)],
                     "dcouple_parallel_efficiency": statistics.median(eff),
