@@ -127,7 +127,7 @@ class DistributedCoupledModel(CoupledModel):
         corner = np.argmax(match, axis=1) if len(match) else np.zeros(0, np.int64)
         cell_node = self._spin_nodes[np.arange(len(corner)), corner]
         self._spin_dof = (2 * cell_node).astype(self._spin_slots.dtype)
-        self._spin_dofs_all = np.unique(self._spin_dof)
+        self._spin_dofs_all = np.union1d(self._spin_dof, 2 * self.nodes).astype(np.int64)
         self._force_dofs = np.union1d(self._torque_dofs, self._iface_dofs).astype(np.int64)
 
     def _slot_mca_stiffness_all(self) -> np.ndarray:

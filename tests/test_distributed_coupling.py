@@ -111,6 +111,63 @@ def test_periodic_seam_on_one_rank_equals_the_rank0_path():
         np.testing.assert_array_equal(a, b)
 
 
+STRIP = {"width": 40.0, "fe_height": 8.0, "mca_height": 6.0, "steps": 200}
+STRIP_RECEIVERS = [(10.0, -1.0), (25.0, -1.0), (10.0, 3.0), (25.0, 3.0)]
+
+
+def strip_model(cls=DistributedCoupledModel, **kw):
+    """A wide FE strip (bottom fixed) under an MCA layer, non-periodic, so that a 2-rank FE
+    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA."""
+    w, h = STRIP["width"], STRIP["fe_height"]
+    tm = rectangle(w, h, 1.0, origin=(0.0, -h), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
+    packing = Packing(lattice_points("hex", 1.0, 0.0, w, 0.0, STRIP["mca_height"]), 1.0, 0, "hex")
+    model = cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+    xy = solid.node_xy
+    bump = 1e-2 * np.exp(-((xy[:, 0] - 15.0) / 3.0) ** 2) * (xy[:, 1] + h) / h
+    solid.set_initial_displacement(np.stack([0.5 * bump, bump], axis=1))
+    model.add_receivers(STRIP_RECEIVERS)
+    return model
+
+
+def strip_records(model) -> dict:
+    for k in range(STRIP["steps"]):
+        model.step(record_energy=k % 10 == 0)
+    seis = model.seismogram()
+    return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array()}
+
+
+def strip_to_file(path: str) -> None:
+    """mpirun driver: the strip on the distributed path; rank 0 writes the records and the slots
+    owned per rank."""
+    from mpi4py import MPI
+    model = strip_model()
+    out = strip_records(model)
+    slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, slots=np.array(slots), **out)
+
+
+def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
+    """Both ranks own interface nodes (spin cells, ghost interface nodes and pair ghosts across the
+    cut): the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
+    receivers, energy rows)."""
+    one = strip_records(strip_model(CoupledModel))
+    assert np.max(np.abs(one["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    path = tmp_path / "strip.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0), two["slots"]
+        for key in ("u", "v"):
+            assert _rel(one[key][:2], two[key][:2]) < 1e-10, key
+            assert _rel(one[key][2:], two[key][2:]) < 1e-10, key
+        e1, e2 = one["energy"], two["energy"]
+        assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10
+
+
 def test_unsupported_options_raise():
     with pytest.raises(NotImplementedError, match="substeps"):
         _column(1, False, substeps=2)
