@@ -65,7 +65,9 @@ def test_one_rank_equals_the_rank0_path_bitwise(rank0_run):
 
 def test_two_ranks_equal_one_rank(rank0_run, tmp_path):
     """mpirun -n 2: seismograms (FE and MCA receivers) and energy rows within 1e-10 relative of the
-    1-rank rank-0 path at 1e9 N/m (measured 6.4e-13 u, 1.6e-12 v, 2.3e-14 energy)."""
+    1-rank rank-0 path at 1e9 N/m (measured 6.4e-13 u, 1.6e-12 v, 2.3e-14 energy). In this model's
+    2-rank FE partitions seen so far the interface lies on one rank; the cut is tested below. At
+    1e6 N/m the absolute automaton coordinates leave ~1e-9 (the rank-0 path on 2 ranks likewise)."""
     path = tmp_path / "two.npz"
     code = ("from hybrid.distributed_coupling import lamb_records_to_file as f; "
             f"f({str(path)!r}, {PER_WAVELENGTH}, {OFFSETS!r}, {AMPLITUDE!r}, 'distributed')")
@@ -151,7 +153,8 @@ def strip_to_file(path: str) -> None:
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
     """Both ranks own interface nodes (spin cells, ghost interface nodes and pair ghosts across the
     cut): the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
-    receivers, energy rows)."""
+    receivers, energy rows; measured 1.3e-11 MCA v, 8e-12 FE v, 4e-13 energy at a 1 cm pulse). The
+    partition varies from run to run; some put an interface node on a rank without cells at it."""
     one = strip_records(strip_model(CoupledModel))
     assert np.max(np.abs(one["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
     path = tmp_path / "strip.npz"
