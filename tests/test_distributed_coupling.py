@@ -143,8 +143,10 @@ def strip_to_file(path: str) -> None:
     """mpirun driver: the strip on the distributed path; rank 0 writes the records and the slots
     owned per rank."""
     from mpi4py import MPI
-    model = strip_model()
-    out = strip_records(model)
+    out = {}
+    for rotation in (True, False):
+        model = strip_model(rotation=rotation)
+        out.update({f"{k}_{rotation}": v for k, v in strip_records(model).items()})
     slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
     if MPI.COMM_WORLD.rank == 0:
         np.savez(path, slots=np.array(slots), **out)
@@ -152,11 +154,11 @@ def strip_to_file(path: str) -> None:
 
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
     """Both ranks own interface nodes (spin cells, ghost interface nodes and pair ghosts across the
-    cut): the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
+    cut), with and without rotation: the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
     receivers, energy rows; measured 1.3e-11 MCA v, 8e-12 FE v, 4e-13 energy at a 1 cm pulse). The
     partition varies from run to run; some put an interface node on a rank without cells at it."""
-    one = strip_records(strip_model(CoupledModel))
-    assert np.max(np.abs(one["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    ones = {rotation: strip_records(strip_model(CoupledModel, rotation=rotation)) for rotation in (True, False)}
+    assert np.max(np.abs(ones[True]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
     path = tmp_path / "strip.npz"
     code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
             f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r})")
@@ -164,11 +166,14 @@ def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     with np.load(path) as two:
         assert np.all(two["slots"] > 0), two["slots"]
-        for key in ("u", "v"):
-            assert _rel(one[key][:2], two[key][:2]) < 1e-10, key
-            assert _rel(one[key][2:], two[key][2:]) < 1e-10, key
-        e1, e2 = one["energy"], two["energy"]
-        assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+        assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
 
 
 def test_unsupported_options_raise():
