@@ -95,6 +95,8 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
     model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
     interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
     of the repetitions' own ratios), the MCA imbalance and the exchange time of the 2-rank step;
+    The 1-rank model runs inside the same ``mpirun``, so its MCA has the thread count of one rank
+    there (``discrete.threads``: cores / local ranks = 1 on 2 cores): 1 core against 2 cores.
     ``dcouple_cpu_*``: the same from CPU seconds (the busiest rank's), a figure less sensitive to
     other load on a shared machine (MPI waits busy-poll, so waiting still counts)."""
     import statistics

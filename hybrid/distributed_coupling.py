@@ -245,8 +245,8 @@ class DistributedCoupledModel(CoupledModel):
         if rec is None or not len(rec["automata"]):
             return
         sim, idx = self.mca, rec["automata"]
-        pos = np.minimum(np.searchsorted(sim.gid, idx), len(sim.gid) - 1)
-        mine = (sim.gid[pos] == idx) & sim.owned[pos]
+        pos = np.minimum(np.searchsorted(sim.gid, idx), max(len(sim.gid) - 1, 0))
+        mine = (sim.gid[pos] == idx) & sim.owned[pos] if len(sim.gid) else np.zeros(len(idx), bool)
         rows = pos[mine]
         if before:
             u = np.zeros((len(idx), 2))
