@@ -1,0 +1,190 @@
+"""The coupled model with the distributed MCA (hybrid/distributed_coupling.py): the hybrid Lamb
+model at 10 automata per S wavelength (receivers at 2 and 3 wavelengths on both sides, 323 steps)
+on 1 rank equals the rank-0 path bitwise, and on 2 ranks (mpirun subprocess) within 1e-10
+relative at the 1e9 N/m line load of hybrid-mpi; unsupported options raise."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+
+from continuum.loads import Fixed
+from continuum.solver import ExplicitSolid
+from continuum.verification import ROCK
+from discrete.packing import Packing, lattice_points
+from hybrid import verification as hv
+from hybrid.coupling import CoupledModel
+from hybrid.distributed_coupling import DistributedCoupledModel, lamb_model
+from meshes.builders import rectangle
+
+ROOT = Path(__file__).resolve().parents[1]
+PER_WAVELENGTH = 10
+OFFSETS = [2.0, 3.0]
+AMPLITUDE = hv.MPI_CHECK_AMPLITUDE
+
+
+def _run(mode: str, amplitude: float) -> dict:
+    model, setup = lamb_model(PER_WAVELENGTH, OFFSETS, amplitude, mode)
+    model.run(setup.t_end, energy_every=10)
+    seis = model.seismogram()
+    return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array(), "n_fe": len(setup.offsets)}
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
+
+
+def _mpirun(n: int, code: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    return subprocess.run(["mpirun", "-n", str(n), "--oversubscribe", sys.executable, "-c", code], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def rank0_run() -> dict:
+    return _run("rank0", AMPLITUDE)
+
+
+def test_one_rank_equals_the_rank0_path_bitwise(rank0_run):
+    """Case b: interpolation weights 1 and 0, so state, forces, spin and torque are the rank-0
+    path's exactly; the MCA receivers (rows n_fe:) see the wave."""
+    dist = _run("distributed", AMPLITUDE)
+    n_fe = rank0_run["n_fe"]
+    assert np.max(np.abs(rank0_run["u"][n_fe:])) > 1e-2   # the wave reached the MCA receivers (~7e-2 m)
+    for key in ("u", "v", "energy"):
+        np.testing.assert_array_equal(dist[key], rank0_run[key])
+
+
+def test_two_ranks_equal_one_rank(rank0_run, tmp_path):
+    """mpirun -n 2: seismograms (FE and MCA receivers) and energy rows within 1e-10 relative of the
+    1-rank rank-0 path at 1e9 N/m (measured 6.4e-13 u, 1.6e-12 v, 2.3e-14 energy). In this model's
+    2-rank FE partitions seen so far the interface lies on one rank; the cut is tested below. At
+    1e6 N/m the absolute automaton coordinates leave ~1e-9 (the rank-0 path on 2 ranks likewise)."""
+    path = tmp_path / "two.npz"
+    code = ("from hybrid.distributed_coupling import lamb_records_to_file as f; "
+            f"f({str(path)!r}, {PER_WAVELENGTH}, {OFFSETS!r}, {AMPLITUDE!r}, 'distributed')")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        n_fe = rank0_run["n_fe"]
+        for key in ("u", "v"):
+            assert _rel(rank0_run[key][:n_fe], two[key][:n_fe]) < 1e-10, key
+            assert _rel(rank0_run[key][n_fe:], two[key][n_fe:]) < 1e-10, key
+        e1, e2 = rank0_run["energy"], two["energy"]
+        assert e1.shape == e2.shape
+        np.testing.assert_array_equal(e1[:, 0], e2[:, 0])
+        assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10
+
+
+def _column(k: int, periodic: bool, cls=DistributedCoupledModel, **kw):
+    width, height = 6.0, 6.0
+    tm = rectangle(width, height, k * 1.0, origin=(0.0, -height), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
+    pts = lattice_points("hex", 1.0, 0.0, width - (0.5 if periodic else 0.0), 0.0, height)
+    packing = Packing(pts, 1.0, 0, "hex", period_x=width if periodic else 0.0)
+    return cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+
+
+def test_periodic_seam_on_one_rank_equals_the_rank0_path():
+    """A periodic MCA on a non-periodic FE column: the two seam nodes share a slot (state averaged,
+    force shared, as CoupledModel); a shear pulse from an initial FE displacement, 60 steps."""
+    runs = []
+    for cls in (CoupledModel, DistributedCoupledModel):
+        model = _column(1, True, cls)
+        s = model.solid
+        assert np.max(model.slot_multiplicity) == 2
+        xy = s.node_xy
+        s.set_initial_displacement(np.stack([1e-3 * np.exp(-((xy[:, 1] + 2.0) / 1.0) ** 2), 0.0 * xy[:, 1]], axis=1))
+        for k in range(60):
+            model.step(record_energy=k % 10 == 0)
+        gid = np.arange(len(model.packing))
+        x = model.mca.gather(("x", "omg")) if cls is DistributedCoupledModel else {"x": model.mca.aut.x, "omg": model.mca.aut.omg}
+        runs.append((s.u.x.array.copy(), x["x"][gid], x["omg"][gid], model.energy_array()))
+    assert np.max(np.abs(runs[0][1] - model.packing.centres)) > 1e-6   # the pulse reached the MCA
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+
+
+STRIP = {"width": 40.0, "fe_height": 8.0, "mca_height": 6.0, "steps": 200}
+STRIP_RECEIVERS = [(10.0, -1.0), (25.0, -1.0), (10.0, 3.0), (25.0, 3.0)]
+
+
+def strip_model(cls=DistributedCoupledModel, **kw):
+    """A wide FE strip (bottom fixed) under an MCA layer, non-periodic, so that a 2-rank FE
+    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA."""
+    w, h = STRIP["width"], STRIP["fe_height"]
+    tm = rectangle(w, h, 1.0, origin=(0.0, -h), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
+    packing = Packing(lattice_points("hex", 1.0, 0.0, w, 0.0, STRIP["mca_height"]), 1.0, 0, "hex")
+    model = cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
+    xy = solid.node_xy
+    bump = 1e-2 * np.exp(-((xy[:, 0] - 15.0) / 3.0) ** 2) * (xy[:, 1] + h) / h
+    solid.set_initial_displacement(np.stack([0.5 * bump, bump], axis=1))
+    model.add_receivers(STRIP_RECEIVERS)
+    return model
+
+
+def strip_records(model) -> dict:
+    for k in range(STRIP["steps"]):
+        model.step(record_energy=k % 10 == 0)
+    seis = model.seismogram()
+    return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array()}
+
+
+def strip_to_file(path: str) -> None:
+    """mpirun driver: the strip on the distributed path; rank 0 writes the records and the slots
+    owned per rank."""
+    from mpi4py import MPI
+    out = {}
+    for rotation in (True, False):
+        model = strip_model(rotation=rotation)
+        out.update({f"{k}_{rotation}": v for k, v in strip_records(model).items()})
+    slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, slots=np.array(slots), **out)
+
+
+def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
+    """Both ranks own interface nodes (spin cells, ghost interface nodes and pair ghosts across the
+    cut), with and without rotation: the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
+    receivers, energy rows; measured 1.3e-11 MCA v, 8e-12 FE v, 4e-13 energy at a 1 cm pulse). The
+    partition varies from run to run; some put an interface node on a rank without cells at it."""
+    ones = {rotation: strip_records(strip_model(CoupledModel, rotation=rotation)) for rotation in (True, False)}
+    assert np.max(np.abs(ones[True]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    path = tmp_path / "strip.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0), two["slots"]
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+        assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
+
+
+def test_unsupported_options_raise():
+    with pytest.raises(NotImplementedError, match="substeps"):
+        _column(1, False, substeps=2)
+    with pytest.raises(NotImplementedError, match="between interface nodes"):
+        _column(2, False)
+    with pytest.raises(ValueError, match="pinned"):
+        _column(1, False, mca_options={"pinned": ([0], [0])})
+    model = _column(1, False)
+    with pytest.raises(NotImplementedError, match="state"):
+        model.state()
+    with pytest.raises(NotImplementedError, match="interactions"):
+        model.mca.add_interaction(object())
