@@ -20,7 +20,8 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "discrete.cattaneo", "discrete.rate_state_verification", "hybrid.rough_sliding",
                 "discrete.rough_verification")
 BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output",
-                 "checkpoint": "hybrid.bench:checkpoint", "lammps": "discrete.lammps:bench", "scale": "hybrid.scale"}
+                 "checkpoint": "hybrid.bench:checkpoint", "lammps": "discrete.lammps:bench", "scale": "hybrid.scale",
+                 "dcouple": "hybrid.bench:distributed_coupled_step"}
 BENCH_OPT_IN = ("scale",)
 """Bench entries run only when named with ``--only`` (``scale``: the 10^6-automata coupled run, minutes)."""
 

@@ -103,7 +103,6 @@ class DistributedCoupledModel(CoupledModel):
         self._own_compact = np.searchsorted(self.owned_slots, own_slots).astype(np.int64)
         self._own_share = np.ascontiguousarray(self._share[: self.n_owned])
         self._own_gids = imap.node_automata[self.owned_slots]
-        self._own_ref = np.ascontiguousarray(packing.centres[self._own_gids], dtype=float)
         self._rows_at = -1
         share = 1.0 if clipped else 0.5
         mass = np.zeros(imap.n_slots)
@@ -176,7 +175,8 @@ class DistributedCoupledModel(CoupledModel):
         u_slot, v_slot = np.zeros((n_os, 2)), np.zeros((n_os, 2))
         kernels.gather_slots(self._fe_u, self._fe_v, self._own_nodes, self._own_compact, self._own_share,
                              u_slot, v_slot)
-        a.x[rows] = self._own_ref + u_slot
+        a.u[rows] = u_slot
+        a.x[rows] = a.x_ref[rows] + a.u[rows]
         a.v[rows] = v_slot
         if self.rotation:
             a.omg[rows] = self._spin_owned()
@@ -250,7 +250,7 @@ class DistributedCoupledModel(CoupledModel):
         rows = pos[mine]
         if before:
             u = np.zeros((len(idx), 2))
-            du = sim.aut.x[rows] - self.packing.centres[idx[mine]]
+            du = sim.aut.u[rows].copy()
             if sim.period_x > 0:
                 du[:, 0] -= sim.period_x * np.floor(du[:, 0] / sim.period_x + 0.5)
             u[mine] = du

@@ -1,7 +1,7 @@
 """The coupled model with the distributed MCA (hybrid/distributed_coupling.py): the hybrid Lamb
 model at 10 automata per S wavelength (receivers at 2 and 3 wavelengths on both sides, 323 steps)
 on 1 rank equals the rank-0 path bitwise, and on 2 ranks (mpirun subprocess) within 1e-10
-relative at the 1e9 N/m line load of hybrid-mpi; unsupported options raise."""
+relative at the 1e6 N/m line load of hybrid-mpi; unsupported options raise."""
 from __future__ import annotations
 
 import os
@@ -58,16 +58,17 @@ def test_one_rank_equals_the_rank0_path_bitwise(rank0_run):
     path's exactly; the MCA receivers (rows n_fe:) see the wave."""
     dist = _run("distributed", AMPLITUDE)
     n_fe = rank0_run["n_fe"]
-    assert np.max(np.abs(rank0_run["u"][n_fe:])) > 1e-2   # the wave reached the MCA receivers (~7e-2 m)
+    assert np.max(np.abs(rank0_run["u"][n_fe:])) > 1e-11 * AMPLITUDE   # the wave reached the MCA receivers (~7e-11 m per N/m)
     for key in ("u", "v", "energy"):
         np.testing.assert_array_equal(dist[key], rank0_run[key])
 
 
 def test_two_ranks_equal_one_rank(rank0_run, tmp_path):
     """mpirun -n 2: seismograms (FE and MCA receivers) and energy rows within 1e-10 relative of the
-    1-rank rank-0 path at 1e9 N/m (measured 6.4e-13 u, 1.6e-12 v, 2.3e-14 energy). In this model's
-    2-rank FE partitions seen so far the interface lies on one rank; the cut is tested below. At
-    1e6 N/m the absolute automaton coordinates leave ~1e-9 (the rank-0 path on 2 ranks likewise)."""
+    1-rank rank-0 path at hybrid-mpi's 1e6 N/m (automata keep reference + displacement,
+    discrete/THEORY.md T17; with absolute coordinates this was ~1e-9 at 1e6 N/m and 6.4e-13 at 1e9).
+    In this model's 2-rank FE partitions seen so far the interface lies on one rank; the cut is
+    tested below."""
     path = tmp_path / "two.npz"
     code = ("from hybrid.distributed_coupling import lamb_records_to_file as f; "
             f"f({str(path)!r}, {PER_WAVELENGTH}, {OFFSETS!r}, {AMPLITUDE!r}, 'distributed')")
