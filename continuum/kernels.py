@@ -95,16 +95,20 @@ def stress_forces(stress, cell_nodes, grad, area, force):
 
 
 @inline
-def elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu):
-    """sigma = C : eps for the displacement gradient of cell c, stored in ``stress[c]``; returns (s_xx, s_yy, s_xy)."""
+def elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu):
+    """sigma = C : eps of plane strain from a displacement gradient: (s_xx, s_yy, s_zz, s_xy)."""
     exy2 = uxy + uyx
     tr = exx + eyy
-    sxx = lam * tr + 2.0 * mu * exx
-    syy = lam * tr + 2.0 * mu * eyy
-    sxy = mu * exy2
+    return lam * tr + 2.0 * mu * exx, lam * tr + 2.0 * mu * eyy, lam * tr, mu * exy2
+
+
+@inline
+def elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu):
+    """sigma = C : eps for the displacement gradient of cell c, stored in ``stress[c]``; returns (s_xx, s_yy, s_xy)."""
+    sxx, syy, szz, sxy = elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu)
     stress[c, 0] = sxx
     stress[c, 1] = syy
-    stress[c, 2] = lam * tr
+    stress[c, 2] = szz
     stress[c, 3] = sxy
     return sxx, syy, sxy
 
@@ -125,6 +129,30 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
             ok = False
         scatter_stress(force, cell_nodes, grad, c, area[c], sxx, syy, sxy)
     return ok
+
+
+@jit
+def elastic_nodal_forces(u, cell_nodes, grad, area, lam, mu, force):
+    """:func:`elastic_forces` without storing the cell stress (bitwise the same force): the time step's
+    kernel, which streams per cell only ``cell_nodes``, ``grad`` and ``area`` (60 B) and per dof ``u`` and
+    ``force``; the stress is recomputed from u by :func:`elastic_stress` when asked for."""
+    force[:] = 0.0
+    ok = True
+    for c in range(cell_nodes.shape[0]):
+        exx, uxy, uyx, eyy = cell_gradient(u, cell_nodes, grad, c)
+        sxx, syy, szz, sxy = elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu)
+        if not math.isfinite(sxx + syy + sxy):
+            ok = False
+        scatter_stress(force, cell_nodes, grad, c, area[c], sxx, syy, sxy)
+    return ok
+
+
+@jit
+def elastic_stress(u, cell_nodes, grad, lam, mu, stress):
+    """stress[c] = C : eps(u) per cell (the values :func:`elastic_forces` stores)."""
+    for c in range(cell_nodes.shape[0]):
+        exx, uxy, uyx, eyy = cell_gradient(u, cell_nodes, grad, c)
+        elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu)
 
 
 @inline

@@ -174,7 +174,9 @@ class ExplicitSolid:
             self.gamma = q1.hourglass_vectors(self.cell_nodes, self.node_xy, self.grad)
             self.kappa = q1.hourglass_stiffness(self.area, self.grad, 2.0 / 3.0 * (material.lam + 3.0 * material.mu),
                                                 self.hourglass)
-        self.stress = np.zeros((self.n_owned_cells, 4))
+        self._stress = np.zeros((self.n_owned_cells, 4))
+        self._stress_from_u = self.is_elastic and self.element == "p1"
+        self._good_arrays: list[np.ndarray] = []
         self.eps_p = np.zeros(self.n_owned_cells)
         self.plastic_work = np.zeros(self.n_owned_cells)
         self.viscous_work = np.zeros(self.n_owned_cells)
@@ -569,7 +571,7 @@ class ExplicitSolid:
         self.u.x.array[:] = np.asarray(state["u"])[pos].ravel()
         self.v.x.array[:] = np.asarray(state["v"])[pos].ravel()
         self.force[:] = np.asarray(state["force"])[pos].ravel()
-        self.stress[:] = np.asarray(state["stress"])[cpos]
+        self._stress[:] = np.asarray(state["stress"])[cpos]
         self.eps_p[:] = np.asarray(state["eps_p"])[cpos]
         self.plastic_work[:] = np.asarray(state["plastic_work"])[cpos]
         self.viscous_work[:] = np.asarray(state["viscous_work"])[cpos]
@@ -601,13 +603,23 @@ class ExplicitSolid:
     def is_elastic(self) -> bool:
         return not isinstance(self.material, WilkinsPlastic)
 
+    @property
+    def stress(self) -> np.ndarray:
+        """Cell stress (n_owned_cells, 4) = (s_xx, s_yy, s_zz, s_xy) [Pa] at t_n (the stress of the last force
+        evaluation). For LinearElastic P1 it is sigma = C : eps(u^n), recomputed from u on each access (the
+        step does not store it); otherwise the evolved state array itself (writes change the state)."""
+        if self._stress_from_u:
+            kernels.elastic_stress(self.u.x.array, self.cell_nodes, self.grad, self.material.lam, self.material.mu,
+                                   self._stress)
+        return self._stress
+
     def set_initial_displacement(self, values: np.ndarray) -> None:
         """u^0 from an (n_nodes, 2) array of nodal values (e.g. a function of ``node_xy``); periodic
         nodes take their class representative's value."""
         self.u.x.array[:] = np.asarray(values, dtype=float).reshape(-1)
         if self._periodic is not None:
             self._periodic.sync(self.u.x.array.reshape(-1, 2))
-        self._elastic_forces(self.u.x.array, self.stress, self.force)
+        self._elastic_forces(self.u.x.array, self._stress, self.force)
         compat.scatter_add(self._f.x)
         self._checkpoint()
 
@@ -630,8 +642,11 @@ class ExplicitSolid:
 
     def _internal_forces(self) -> bool:
         mat = self.material
-        if self.is_elastic:
-            ok = self._elastic_forces(self.u.x.array, self.stress, self.force)
+        if self._stress_from_u:
+            ok = kernels.elastic_nodal_forces(self.u.x.array, self.cell_nodes, self.grad, self.area, mat.lam, mat.mu,
+                                              self.force)
+        elif self.is_elastic:
+            ok = self._elastic_forces(self.u.x.array, self._stress, self.force)
         elif self.element == "q1":
             ok = self._q1_wilkins_forces()
         else:
@@ -644,7 +659,7 @@ class ExplicitSolid:
                 area_f, grad_f, _ = kernels.p1_geometry(self.cell_nodes, x_new)
             ok = kernels.wilkins_update(self.v.x.array, self.dt, self.cell_nodes, grad, area,
                                         mat.lam, mat.mu, mat.rho, mat.c_p, mat.yield_stress, mat.hardening,
-                                        visc.c_quad, visc.c_lin, self.stress, self.eps_p, self.plastic_work,
+                                        visc.c_quad, visc.c_lin, self._stress, self.eps_p, self.plastic_work,
                                         self.viscous_work, self.force, True, grad_f, area_f)
         compat.scatter_add(self._f.x)
         return ok
@@ -663,7 +678,7 @@ class ExplicitSolid:
             gamma_f = q1.hourglass_vectors(self.cell_nodes, x_new, grad_f)
         return q1.q1_wilkins_update(self.v.x.array, self.dt, self.cell_nodes, grad, area, gamma, self.kappa,
                                     mat.lam, mat.mu, mat.rho, mat.c_p, mat.yield_stress, mat.hardening,
-                                    visc.c_quad, visc.c_lin, self.stress, self.eps_p, self.plastic_work,
+                                    visc.c_quad, visc.c_lin, self._stress, self.eps_p, self.plastic_work,
                                     self.viscous_work, self.hourglass_force, self.force, grad_f, area_f, gamma_f)
 
     def external_loads(self, t: float) -> list[tuple[np.ndarray, np.ndarray, int]]:
@@ -685,22 +700,34 @@ class ExplicitSolid:
             blocks.append((dofs, vals, 2 * n_own))
         return blocks
 
+    def _state_arrays(self) -> list[np.ndarray]:
+        """The arrays a roll-back restores: u, v, force, the drive state and the cell state the material
+        evolves (none for LinearElastic P1, whose stress follows from u; no plastic state for LinearElastic)."""
+        arrays = [self.u.x.array, self.v.x.array, self.force, self._drive_pending]
+        if not self._stress_from_u:
+            arrays.append(self._stress)
+        if not self.is_elastic:
+            arrays += [self.eps_p, self.plastic_work, self.viscous_work]
+        if self.element == "q1":
+            arrays.append(self.hourglass_force)
+        return arrays
+
     def _checkpoint(self) -> None:
-        self._good = (self.t, self.step_count, self.u.x.array.copy(), self.v.x.array.copy(), self.force.copy(),
-                      self.stress.copy(), self.eps_p.copy(), self.plastic_work.copy(), self.viscous_work.copy(),
-                      self._absorbed, self._external_work, len(self.ledger.rows), len(self._record),
-                      self.hourglass_force.copy(), self._drive_work, self._drive_damping,
-                      self._drive_pending.copy(), [len(h) for h in self._drive_history])
+        live = self._state_arrays()
+        if [a.shape for a in live] != [b.shape for b in self._good_arrays]:
+            self._good_arrays = [np.empty_like(a) for a in live]
+        for a, b in zip(live, self._good_arrays):
+            np.copyto(b, a)
+        self._good = (self.t, self.step_count, self._absorbed, self._external_work, len(self.ledger.rows),
+                      len(self._record), self._drive_work, self._drive_damping, [len(h) for h in self._drive_history])
 
     def _restore(self) -> None:
-        (self.t, self.step_count, u, v, f, s, e, w, q, self._absorbed, self._external_work,
-         n_ledger, n_rec, hg, self._drive_work, self._drive_damping, pending, n_hist) = self._good
-        self._drive_pending[:] = pending
+        (self.t, self.step_count, self._absorbed, self._external_work, n_ledger, n_rec,
+         self._drive_work, self._drive_damping, n_hist) = self._good
+        for a, b in zip(self._state_arrays(), self._good_arrays):
+            np.copyto(a, b)
         for h, n in zip(self._drive_history, n_hist):
             del h[n:]
-        self.hourglass_force[:] = hg
-        self.u.x.array[:], self.v.x.array[:], self.force[:] = u, v, f
-        self.stress[:], self.eps_p[:], self.plastic_work[:], self.viscous_work[:] = s, e, w, q
         del self.ledger.rows[n_ledger:]
         self._record.truncate(n_rec)
 
@@ -854,7 +881,7 @@ class ExplicitSolid:
         compat.scatter_forward(x.x)
         if self._periodic is not None:
             self._periodic.sync(x.x.array.reshape(-1, 2))
-        stress = np.zeros_like(self.stress)
+        stress = np.zeros_like(self._stress)
         hg_state = self.hourglass_force.copy()
         lam_max = 0.0
         g = compat.dolfinx.fem.Function(self.V)

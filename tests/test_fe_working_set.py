@@ -1,0 +1,87 @@
+"""The FE time step's reduced working set changes no result bit (continuum/kernels.py, ExplicitSolid.step).
+
+LinearElastic P1 steps no longer store the cell stress (``ExplicitSolid.stress`` recomputes it from u),
+and the roll-back checkpoint copies into preallocated buffers only the arrays the material evolves.
+References: the stress-storing kernel :func:`continuum.kernels.elastic_forces` and the ledger's
+:func:`continuum.kernels.strain_energy` on its stress.
+"""
+import numpy as np
+import pytest
+
+pytest.importorskip("dolfinx")
+
+from continuum import kernels
+from continuum.loads import Fixed, PointSource, PrescribedVelocity, Ricker
+from continuum.materials import LinearElastic, WilkinsPlastic
+from continuum.solver import ExplicitSolid, NonFiniteStateError
+from meshes.builders import rectangle
+
+STEEL = LinearElastic(E=200e9, nu=0.3, rho=7800.0)
+
+
+@pytest.fixture(scope="module")
+def block():
+    return rectangle(1.0, 0.5, 0.05)
+
+
+def _loaded(block, material, **kw):
+    wavelet = Ricker(4000.0)
+    s = ExplicitSolid(block, material, bcs=[Fixed("bottom"), PrescribedVelocity("top", 1, lambda t: 2.0 * wavelet(t))],
+                      sources=[PointSource((0.5, 0.5), (1, -1), 1e6, wavelet)], **kw)
+    rng = np.random.default_rng(3)
+    s.set_initial_displacement(1e-6 * rng.standard_normal((s.n_nodes, 2)))
+    return s
+
+
+def test_elastic_step_forces_and_stress_are_bitwise_the_stored_stress_kernel(block):
+    """After every step: force == elastic_forces(u) and stress == its stored stress, bit for bit; the
+    ledger's strain energy at t_n == strain_energy of the stored stress of u^n."""
+    s = _loaded(block, STEEL)
+    mat = STEEL
+    ref_stress = np.zeros((s.n_owned_cells, 4))
+    ref_force = np.zeros_like(s.force)
+    for k in range(40):
+        kernels.elastic_forces(s.u.x.array, s.cell_nodes, s.grad, s.area, mat.lam, mat.mu, ref_stress, ref_force)
+        energy_n = kernels.strain_energy(ref_stress, s.area, mat.lam, mat.mu, s.n_owned_cells)
+        s.step(record_energy=True)
+        assert s.ledger.column("strain")[-1] == energy_n
+        kernels.elastic_forces(s.u.x.array, s.cell_nodes, s.grad, s.area, mat.lam, mat.mu, ref_stress, ref_force)
+        assert np.array_equal(s.force, ref_force), k
+        assert np.array_equal(s.stress, ref_stress), k
+    assert np.abs(ref_stress).max() > 0.0 and np.abs(s.v.x.array).max() > 0.0
+
+
+def test_elastic_stress_follows_u_written_between_steps(block):
+    """The recomputed stress is C : eps of the current u (here u scaled by 2 -> stress doubled exactly)."""
+    s = _loaded(block, STEEL)
+    s.step()
+    before = s.stress.copy()
+    s.u.x.array[:] *= 2.0
+    assert np.array_equal(s.stress, 2.0 * before)
+
+
+@pytest.mark.parametrize("material", [STEEL, WilkinsPlastic(E=200e9, nu=0.3, rho=7800.0, yield_stress=2e6,
+                                                             hardening=1e9)])
+def test_roll_back_restores_the_last_good_state_bitwise(block, material):
+    """A non-finite step rolls u, v, force, stress and the plastic state back to the last check (step 30):
+    the continued run then repeats an uninterrupted run bit for bit."""
+    a, b = _loaded(block, material, check_every=10), _loaded(block, material, check_every=10)
+    for s in (a, b):
+        for _ in range(30):
+            s.step(record_energy=True)
+    for _ in range(4):
+        a.step(record_energy=True)
+    a.v.x.array[5] = np.nan
+    with pytest.raises(NonFiniteStateError):
+        for _ in range(10):
+            a.step(record_energy=True)
+    assert a.step_count == 30
+    for s in (a, b):
+        for _ in range(15):
+            s.step(record_energy=True)
+    for name in ("force", "stress", "eps_p", "plastic_work", "viscous_work"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.u.x.array, b.u.x.array) and np.array_equal(a.v.x.array, b.v.x.array)
+    assert np.array_equal(a.ledger.array(), b.ledger.array())
+    if isinstance(material, WilkinsPlastic):
+        assert a.eps_p.max() > 0.0
