@@ -4,11 +4,15 @@
 forces, lumped-mass leapfrog) in million dofs x steps per second; ``fe_baseline_mdof_steps_per_s``:
 the same step with the force re-assembled every step from ``inner(sigma, grad(w)) dx`` by
 ``dolfinx.fem.petsc.assemble_vector`` with a DG0 stress, on the same mesh and state.
+``fe_cache_*`` (:func:`cache_flush`): the coupled bench's FE block (LinearElastic P1) stepped alone and
+right after a 40 MB write (an MCA step's worth of cache eviction), and the bytes each kernel of its
+step streams.
 """
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import tempfile
 import time
 
@@ -89,6 +93,69 @@ def measure(h: float, n_steps: int) -> dict:
             "force_max_rel_difference": diff / scale, "plastic_cells_at_check": plastic_cells}
 
 
+def step_traffic(solver) -> dict:
+    """Bytes one LinearElastic P1 step streams, per kernel, from the arrays' sizes: kick (v read and
+    written, force, inv_mass), drift (u read and written, v), forces (per cell: cell_nodes, grad, area;
+    per dof: u, force zeroed then accumulated); ``working_set`` the distinct arrays the step touches."""
+    nodal = solver.u.x.array.nbytes
+    cells = solver.cell_nodes.nbytes + solver.grad.nbytes + solver.area.nbytes
+    kick = 3 * nodal + solver.inv_mass.nbytes
+    drift = 3 * nodal
+    forces = cells + nodal + 3 * nodal
+    working = cells + 3 * nodal + solver.inv_mass.nbytes
+    dofs = solver.u.x.array.size
+    return {"kick": kick, "drift": drift, "forces": forces, "per_dof": (kick + drift + forces) / dofs,
+            "working_set": working, "per_cell_arrays": cells / solver.n_owned_cells}
+
+
+def cache_flush(quick: bool = False, repeats: int = 3, flush_mb: float = 40.0) -> dict:
+    """The FE step of ``hybrid.bench.coupled_step`` (same mesh, material and boundary conditions, no
+    MCA) timed ``repeats`` times alone (back to back) and after a write of ``flush_mb`` MB before each
+    step (only the step timed): ms per step, median and range over the repetitions, and
+    :func:`step_traffic` of the step."""
+    from continuum.loads import Ricker
+    from continuum.solver import ExplicitSolid
+    from continuum.verification import ROCK
+    from meshes.builders import rectangle
+
+    comm = MPI.COMM_WORLD
+    width, height = (40.0, 100.0) if quick else (100.0, 520.0)
+    n_steps = 10 if quick else 50
+    tm = rectangle(width, height, 1.0, comm, origin=(0.0, -height), names={"top": "interface"}, structured=True)
+    wavelet = Ricker(ROCK.c_p / 20.0)
+    solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
+                                         Fixed("left", 0), Fixed("right", 0)])
+    for _ in range(5):
+        solid.step()
+    flush = np.zeros(int(flush_mb * 1e6 / 8))
+    alone, flushed = [], []
+    for _ in range(repeats):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        for _ in range(n_steps):
+            solid.step()
+        alone.append(comm.allreduce((time.perf_counter() - t0) / n_steps, MPI.MAX))
+        total = 0.0
+        for _ in range(n_steps):
+            flush += 1.0
+            comm.Barrier()
+            t0 = time.perf_counter()
+            solid.step()
+            total += time.perf_counter() - t0
+        flushed.append(comm.allreduce(total / n_steps, MPI.MAX))
+    traffic = step_traffic(solid)
+    ms = [1e3 * a for a in alone], [1e3 * f for f in flushed]
+    return {"fe_cache_dofs": comm.allreduce(2 * solid.n_owned_nodes, MPI.SUM), "fe_cache_steps": n_steps,
+            "fe_cache_flush_mb": flush_mb, "fe_cache_step_ms": statistics.median(ms[0]),
+            "fe_cache_step_ms_range": [min(ms[0]), max(ms[0])],
+            "fe_cache_flushed_step_ms": statistics.median(ms[1]),
+            "fe_cache_flushed_step_ms_range": [min(ms[1]), max(ms[1])],
+            "fe_cache_flush_penalty_ms": statistics.median(ms[1]) - statistics.median(ms[0]),
+            "fe_step_bytes": {k: traffic[k] for k in ("kick", "drift", "forces")},
+            "fe_step_bytes_per_dof": traffic["per_dof"], "fe_step_working_set_mb": traffic["working_set"] / 1e6,
+            "fe_step_cell_bytes": traffic["per_cell_arrays"]}
+
+
 def measure_to_file(path: str, h: float, n_steps: int) -> None:
     result = measure(h, n_steps)
     if MPI.COMM_WORLD.rank == 0:
@@ -116,4 +183,5 @@ def run(quick: bool = False) -> dict:
            "fe_plastic_cells": one["plastic_cells_at_check"]}
     if "error" in two:
         out["fe_2_ranks_error"] = two["error"]
+    out.update(cache_flush(quick))
     return out

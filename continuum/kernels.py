@@ -246,6 +246,66 @@ def kick(v, force, inv_mass, dt):
 
 
 @jit
+def pairwise_sum(a, lo, n):
+    """sum of a[lo:lo + n] in numpy's pairwise order (8 running sums in blocks of <= 128, halves above)."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(a, lo, n2) + pairwise_sum(a, lo + n2, n - n2)
+
+
+@jit
+def numpy_sum(a):
+    """sum(a) of a contiguous float64 vector bitwise as ``np.sum`` (pairwise within 8192-element buffers)."""
+    res = 0.0
+    lo = 0
+    while lo < a.shape[0]:
+        m = min(8192, a.shape[0] - lo)
+        res += pairwise_sum(a, lo, m)
+        lo += m
+    return res
+
+
+@jit
+def prescribe_velocity(v, force, kick_mass, dofs, n_own, v_old, target, dt):
+    """Held dofs after the kick: reaction r = m (target - v^{n-1/2}) / dt - f^n, v^{n+1/2} = target.
+    Returns (sum r v^{n-1/2}, sum r target) over the first n_own (counted) dofs, each summed as np.sum."""
+    w_old = np.empty(n_own)
+    w_new = np.empty(n_own)
+    for k in range(n_own):
+        d = dofs[k]
+        r = kick_mass[d] * (target - v_old[k]) / dt - force[d]
+        w_old[k] = r * v_old[k]
+        w_new[k] = r * target
+    for k in range(dofs.shape[0]):
+        v[dofs[k]] = target
+    return numpy_sum(w_old), numpy_sum(w_new)
+
+
+@jit
 def drift(u, v, dt):
     """u^{n+1} = u^n + dt v^{n+1/2}."""
     for i in range(u.shape[0]):

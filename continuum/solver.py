@@ -177,6 +177,7 @@ class ExplicitSolid:
         self._stress = np.zeros((self.n_owned_cells, 4))
         self._stress_from_u = self.is_elastic and self.element == "p1"
         self._good_arrays: list[np.ndarray] = []
+        self._pres_old: list[np.ndarray] = []
         self.eps_p = np.zeros(self.n_owned_cells)
         self.plastic_work = np.zeros(self.n_owned_cells)
         self.viscous_work = np.zeros(self.n_owned_cells)
@@ -753,8 +754,11 @@ class ExplicitSolid:
         v_old = v.copy() if record_energy else None
         rec = self._receivers
         v_rec_old = rec.sample(v) if rec is not None else None
-        damped_old = v.reshape(-1, 2)[self.damped_nodes].copy()
-        pres_old = [v[dofs] for _, dofs, _ in self.prescribed]
+        damped_old = v.reshape(-1, 2)[self.damped_nodes] if len(self.damped_nodes) else None
+        if len(self._pres_old) != len(self.prescribed):
+            self._pres_old = [np.empty(len(dofs)) for _, dofs, _ in self.prescribed]
+        for (_, dofs, _), old in zip(self.prescribed, self._pres_old):
+            np.take(v, dofs, out=old)
         ext_old = [v[dofs] for dofs, _, _ in ext]
         kernels.kick(v, f, self.inv_mass, dt)
         absorbed_old = absorbed_new = 0.0
@@ -762,12 +766,11 @@ class ExplicitSolid:
             absorbed_old, absorbed_new = kernels.dashpot_kick(v, damped_old, f, self._kick_mass, self.damping,
                                                               self.damped_nodes, self.n_owned_damped, dt)
         work_old = work_new = 0.0
-        for (bc, dofs, n_own), old in zip(self.prescribed, pres_old):
-            target = bc.at(t + 0.5 * dt)
-            reaction = self._kick_mass[dofs[:n_own]] * (target - old[:n_own]) / dt - f[dofs[:n_own]]
-            work_old += 0.5 * dt * float(np.sum(reaction * old[:n_own]))
-            work_new += 0.5 * dt * float(np.sum(reaction * target))
-            v[dofs] = target
+        for (bc, dofs, n_own), old in zip(self.prescribed, self._pres_old):
+            w_old, w_new = kernels.prescribe_velocity(v, f, self._kick_mass, dofs, n_own, old,
+                                                      float(bc.at(t + 0.5 * dt)), dt)
+            work_old += 0.5 * dt * w_old
+            work_new += 0.5 * dt * w_new
         for (dofs, vals, n_own), old in zip(ext, ext_old):
             work_old += 0.5 * dt * float(np.sum(vals[:n_own] * old[:n_own]))
             work_new += 0.5 * dt * float(np.sum(vals[:n_own] * v[dofs[:n_own]]))

@@ -85,3 +85,20 @@ def test_roll_back_restores_the_last_good_state_bitwise(block, material):
     assert np.array_equal(a.ledger.array(), b.ledger.array())
     if isinstance(material, WilkinsPlastic):
         assert a.eps_p.max() > 0.0
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 127, 128, 129, 1000, 8192, 8193, 20001])
+def test_prescribed_velocity_kernel_is_bitwise_the_numpy_expression(n):
+    """prescribe_velocity: r = m (target - v_old)/dt - f, sums of r v_old and r target == np.sum, v = target."""
+    rng = np.random.default_rng(n)
+    n_dofs = n + 5
+    v = rng.standard_normal(2 * n_dofs)
+    force = 1e3 * rng.standard_normal(2 * n_dofs)
+    mass = rng.uniform(0.5, 2.0, 2 * n_dofs) * 10.0 ** rng.integers(-3, 3, 2 * n_dofs)
+    dofs = rng.permutation(2 * n_dofs)[:n_dofs].astype(np.int64)
+    v_old = v[dofs]
+    target, dt = 0.37, 1.3e-6
+    reaction = mass[dofs[:n]] * (target - v_old[:n]) / dt - force[dofs[:n]]
+    w_old, w_new = kernels.prescribe_velocity(v, force, mass, dofs, n, v_old, target, dt)
+    assert w_old == np.sum(reaction * v_old[:n]) and w_new == np.sum(reaction * target)
+    assert np.all(v[dofs] == target)
