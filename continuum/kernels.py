@@ -20,7 +20,9 @@ inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 @jit
 def p1_geometry(cell_nodes, node_xy):
-    """Area and shape-function gradients of straight triangles: grad[c, a] = dN_a/dx."""
+    """Area and shape-function gradients of straight triangles: grad[c, a] = dN_a/dx, the third as
+    grad N_2 = -(grad N_0 + grad N_1), so that sum_a grad N_a = 0 holds in floating point (a rigid
+    translation strains no cell; within 3 ulp of max_a |grad N_a| of the quotient (y0 - y1) / det)."""
     nc = cell_nodes.shape[0]
     area = np.empty(nc)
     grad = np.empty((nc, 3, 2))
@@ -35,8 +37,8 @@ def p1_geometry(cell_nodes, node_xy):
         grad[c, 0, 1] = (x2 - x1) / det
         grad[c, 1, 0] = (y2 - y0) / det
         grad[c, 1, 1] = (x0 - x2) / det
-        grad[c, 2, 0] = (y0 - y1) / det
-        grad[c, 2, 1] = (x1 - x0) / det
+        grad[c, 2, 0] = -(grad[c, 0, 0] + grad[c, 1, 0])
+        grad[c, 2, 1] = -(grad[c, 0, 1] + grad[c, 1, 1])
         area[c] = 0.5 * abs(det)
         e0 = math.hypot(x1 - x2, y1 - y2)
         e1 = math.hypot(x2 - x0, y2 - y0)
@@ -132,18 +134,45 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
 
 
 @jit
-def elastic_nodal_forces(u, cell_nodes, grad, area, lam, mu, force):
-    """:func:`elastic_forces` without storing the cell stress (bitwise the same force): the time step's
-    kernel, which streams per cell only ``cell_nodes``, ``grad`` and ``area`` (60 B) and per dof ``u`` and
-    ``force``; the stress is recomputed from u by :func:`elastic_stress` when asked for."""
+def elastic_nodal_forces(u, cell_nodes, grad01, area, lam, mu, force):
+    """:func:`elastic_forces` of P1 triangles without storing the cell stress, bitwise the same force:
+    the time step's kernel. ``grad01[c] = (dN_0/dx, dN_0/dy, dN_1/dx, dN_1/dy)`` and grad N_2 =
+    -(grad N_0 + grad N_1) (as :func:`p1_geometry` defines it), so that it streams per cell only
+    ``cell_nodes``, ``grad01`` and ``area`` (52 B) and per dof ``u`` and ``force``; the stress is
+    recomputed from u by :func:`elastic_stress` when asked for."""
     force[:] = 0.0
     ok = True
     for c in range(cell_nodes.shape[0]):
-        exx, uxy, uyx, eyy = cell_gradient(u, cell_nodes, grad, c)
+        n0, n1, n2 = cell_nodes[c, 0], cell_nodes[c, 1], cell_nodes[c, 2]
+        g0x, g0y, g1x, g1y = grad01[c, 0], grad01[c, 1], grad01[c, 2], grad01[c, 3]
+        g2x = -(g0x + g1x)
+        g2y = -(g0y + g1y)
+        exx = 0.0
+        uxy = 0.0
+        uyx = 0.0
+        eyy = 0.0
+        exx += u[2 * n0] * g0x
+        uxy += u[2 * n0] * g0y
+        uyx += u[2 * n0 + 1] * g0x
+        eyy += u[2 * n0 + 1] * g0y
+        exx += u[2 * n1] * g1x
+        uxy += u[2 * n1] * g1y
+        uyx += u[2 * n1 + 1] * g1x
+        eyy += u[2 * n1 + 1] * g1y
+        exx += u[2 * n2] * g2x
+        uxy += u[2 * n2] * g2y
+        uyx += u[2 * n2 + 1] * g2x
+        eyy += u[2 * n2 + 1] * g2y
         sxx, syy, szz, sxy = elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu)
         if not math.isfinite(sxx + syy + sxy):
             ok = False
-        scatter_stress(force, cell_nodes, grad, c, area[c], sxx, syy, sxy)
+        a = area[c]
+        force[2 * n0] -= a * (sxx * g0x + sxy * g0y)
+        force[2 * n0 + 1] -= a * (sxy * g0x + syy * g0y)
+        force[2 * n1] -= a * (sxx * g1x + sxy * g1y)
+        force[2 * n1 + 1] -= a * (sxy * g1x + syy * g1y)
+        force[2 * n2] -= a * (sxx * g2x + sxy * g2y)
+        force[2 * n2 + 1] -= a * (sxy * g2x + syy * g2y)
     return ok
 
 
@@ -303,6 +332,15 @@ def prescribe_velocity(v, force, kick_mass, dofs, n_own, v_old, target, dt):
     for k in range(dofs.shape[0]):
         v[dofs[k]] = target
     return numpy_sum(w_old), numpy_sum(w_new)
+
+
+@jit
+def kick_nodal(v, force, inv_node_mass, dt):
+    """:func:`kick` with one inverse mass per node (both components): v_i += dt m_n^{-1} f_i, i = 2n, 2n + 1."""
+    for n in range(inv_node_mass.shape[0]):
+        w = dt * inv_node_mass[n]
+        v[2 * n] += w * force[2 * n]
+        v[2 * n + 1] += w * force[2 * n + 1]
 
 
 @jit

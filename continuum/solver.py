@@ -176,6 +176,7 @@ class ExplicitSolid:
                                                 self.hourglass)
         self._stress = np.zeros((self.n_owned_cells, 4))
         self._stress_from_u = self.is_elastic and self.element == "p1"
+        self._grad01 = np.ascontiguousarray(self.grad[:, :2, :].reshape(-1, 4)) if self._stress_from_u else None
         self._good_arrays: list[np.ndarray] = []
         self._pres_old: list[np.ndarray] = []
         self.eps_p = np.zeros(self.n_owned_cells)
@@ -324,6 +325,8 @@ class ExplicitSolid:
             self._periodic.sum(km.reshape(-1, 2))
         self._kick_mass = km
         self.inv_mass = 1.0 / km
+        nodal = self.inv_mass.reshape(-1, 2)
+        self._inv_node_mass = np.ascontiguousarray(nodal[:, 0]) if np.array_equal(nodal[:, 0], nodal[:, 1]) else None
 
     def _setup_bcs(self, bcs: Sequence) -> None:
         mat = self.material
@@ -644,8 +647,8 @@ class ExplicitSolid:
     def _internal_forces(self) -> bool:
         mat = self.material
         if self._stress_from_u:
-            ok = kernels.elastic_nodal_forces(self.u.x.array, self.cell_nodes, self.grad, self.area, mat.lam, mat.mu,
-                                              self.force)
+            ok = kernels.elastic_nodal_forces(self.u.x.array, self.cell_nodes, self._grad01, self.area, mat.lam,
+                                              mat.mu, self.force)
         elif self.is_elastic:
             ok = self._elastic_forces(self.u.x.array, self._stress, self.force)
         elif self.element == "q1":
@@ -760,7 +763,10 @@ class ExplicitSolid:
         for (_, dofs, _), old in zip(self.prescribed, self._pres_old):
             np.take(v, dofs, out=old)
         ext_old = [v[dofs] for dofs, _, _ in ext]
-        kernels.kick(v, f, self.inv_mass, dt)
+        if self._inv_node_mass is not None:
+            kernels.kick_nodal(v, f, self._inv_node_mass, dt)
+        else:
+            kernels.kick(v, f, self.inv_mass, dt)
         absorbed_old = absorbed_new = 0.0
         if len(self.damped_nodes):
             absorbed_old, absorbed_new = kernels.dashpot_kick(v, damped_old, f, self._kick_mass, self.damping,

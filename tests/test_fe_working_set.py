@@ -102,3 +102,18 @@ def test_prescribed_velocity_kernel_is_bitwise_the_numpy_expression(n):
     w_old, w_new = kernels.prescribe_velocity(v, force, mass, dofs, n, v_old, target, dt)
     assert w_old == np.sum(reaction * v_old[:n]) and w_new == np.sum(reaction * target)
     assert np.all(v[dofs] == target)
+
+
+def test_p1_gradients_sum_to_zero_exactly_and_stay_within_3_ulp(block):
+    """grad N_2 = -(grad N_0 + grad N_1) (what lets the step stream two gradients per cell): the sum is
+    bitwise zero, and grad N_2 is within 3 ulp of max_a |grad N_a| of the quotient (y0 - y1, x1 - x0) / det
+    the solver used before (on an unstructured mesh, where they differ)."""
+    s = ExplicitSolid(block, STEEL)
+    assert np.array_equal(s.grad.sum(axis=1), np.zeros((s.n_owned_cells, 2)))
+    xy = s.node_xy[s.cell_nodes]
+    det = ((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
+           - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
+    quotient = np.stack([(xy[:, 0, 1] - xy[:, 1, 1]) / det, (xy[:, 1, 0] - xy[:, 0, 0]) / det], axis=1)
+    scale = np.abs(s.grad).max(axis=(1, 2))[:, None]
+    assert np.all(np.abs(s.grad[:, 2] - quotient) <= 3 * np.finfo(float).eps / 2 * scale)
+    assert np.count_nonzero(s.grad[:, 2] - quotient) > 0
