@@ -94,18 +94,22 @@ def measure(h: float, n_steps: int) -> dict:
 
 
 def step_traffic(solver) -> dict:
-    """Bytes one LinearElastic P1 step streams, per kernel, from the arrays' sizes: kick (v read and
-    written, force, inv_mass), drift (u read and written, v), forces (per cell: cell_nodes, grad, area;
-    per dof: u, force zeroed then accumulated); ``working_set`` the distinct arrays the step touches."""
+    """Bytes one LinearElastic P1 step streams, per kernel, from the sizes of the arrays it uses: kick
+    (v read and written, force, the inverse mass: per node when both components agree), drift (u read
+    and written, v), forces (per cell: cell_nodes, the two stored gradients, area; per dof: u read,
+    force zeroed then accumulated); ``working_set`` the distinct arrays the step touches, and
+    ``stored_stress`` the cell stress array the step no longer writes."""
     nodal = solver.u.x.array.nbytes
-    cells = solver.cell_nodes.nbytes + solver.grad.nbytes + solver.area.nbytes
-    kick = 3 * nodal + solver.inv_mass.nbytes
+    inv_mass = solver._inv_node_mass if solver._inv_node_mass is not None else solver.inv_mass
+    grad = solver._grad01 if solver._grad01 is not None else solver.grad
+    cells = solver.cell_nodes.nbytes + grad.nbytes + solver.area.nbytes
+    kick = 3 * nodal + inv_mass.nbytes
     drift = 3 * nodal
-    forces = cells + nodal + 3 * nodal
-    working = cells + 3 * nodal + solver.inv_mass.nbytes
+    forces = cells + 4 * nodal
     dofs = solver.u.x.array.size
     return {"kick": kick, "drift": drift, "forces": forces, "per_dof": (kick + drift + forces) / dofs,
-            "working_set": working, "per_cell_arrays": cells / solver.n_owned_cells}
+            "working_set": cells + 3 * nodal + inv_mass.nbytes, "per_cell_arrays": cells / solver.n_owned_cells,
+            "stored_stress": solver.n_owned_cells * 4 * 8}
 
 
 def cache_flush(quick: bool = False, repeats: int = 3, flush_mb: float = 40.0) -> dict:
@@ -153,7 +157,8 @@ def cache_flush(quick: bool = False, repeats: int = 3, flush_mb: float = 40.0) -
             "fe_cache_flush_penalty_ms": statistics.median(ms[1]) - statistics.median(ms[0]),
             "fe_step_bytes": {k: traffic[k] for k in ("kick", "drift", "forces")},
             "fe_step_bytes_per_dof": traffic["per_dof"], "fe_step_working_set_mb": traffic["working_set"] / 1e6,
-            "fe_step_cell_bytes": traffic["per_cell_arrays"]}
+            "fe_step_cell_bytes": traffic["per_cell_arrays"],
+            "fe_step_stress_not_written_mb": traffic["stored_stress"] / 1e6}
 
 
 def measure_to_file(path: str, h: float, n_steps: int) -> None:
