@@ -176,6 +176,7 @@ class ExplicitSolid:
                                                 self.hourglass)
         self._stress = np.zeros((self.n_owned_cells, 4))
         self._stress_from_u = self.is_elastic and self.element == "p1"
+        self._stress_loaded = False
         self._grad01 = np.ascontiguousarray(self.grad[:, :2, :].reshape(-1, 4)) if self._stress_from_u else None
         self._good_arrays: list[np.ndarray] = []
         self._pres_old: list[np.ndarray] = []
@@ -576,6 +577,7 @@ class ExplicitSolid:
         self.v.x.array[:] = np.asarray(state["v"])[pos].ravel()
         self.force[:] = np.asarray(state["force"])[pos].ravel()
         self._stress[:] = np.asarray(state["stress"])[cpos]
+        self._stress_loaded = self._stress_from_u
         self.eps_p[:] = np.asarray(state["eps_p"])[cpos]
         self.plastic_work[:] = np.asarray(state["plastic_work"])[cpos]
         self.viscous_work[:] = np.asarray(state["viscous_work"])[cpos]
@@ -611,8 +613,9 @@ class ExplicitSolid:
     def stress(self) -> np.ndarray:
         """Cell stress (n_owned_cells, 4) = (s_xx, s_yy, s_zz, s_xy) [Pa] at t_n (the stress of the last force
         evaluation). For LinearElastic P1 it is sigma = C : eps(u^n), recomputed from u on each access (the
-        step does not store it); otherwise the evolved state array itself (writes change the state)."""
-        if self._stress_from_u:
+        step does not store it; after :meth:`load_state` the loaded stress until the next step); otherwise
+        the evolved state array itself (writes change the state)."""
+        if self._stress_from_u and not self._stress_loaded:
             kernels.elastic_stress(self.u.x.array, self.cell_nodes, self.grad, self.material.lam, self.material.mu,
                                    self._stress)
         return self._stress
@@ -647,6 +650,7 @@ class ExplicitSolid:
     def _internal_forces(self) -> bool:
         mat = self.material
         if self._stress_from_u:
+            self._stress_loaded = False
             ok = kernels.elastic_nodal_forces(self.u.x.array, self.cell_nodes, self._grad01, self.area, mat.lam,
                                               mat.mu, self.force)
         elif self.is_elastic:
@@ -706,9 +710,10 @@ class ExplicitSolid:
 
     def _state_arrays(self) -> list[np.ndarray]:
         """The arrays a roll-back restores: u, v, force, the drive state and the cell state the material
-        evolves (none for LinearElastic P1, whose stress follows from u; no plastic state for LinearElastic)."""
+        evolves (none for LinearElastic P1, whose stress follows from u unless loaded; no plastic state for
+        LinearElastic)."""
         arrays = [self.u.x.array, self.v.x.array, self.force, self._drive_pending]
-        if not self._stress_from_u:
+        if not self._stress_from_u or self._stress_loaded:
             arrays.append(self._stress)
         if not self.is_elastic:
             arrays += [self.eps_p, self.plastic_work, self.viscous_work]
@@ -723,11 +728,12 @@ class ExplicitSolid:
         for a, b in zip(live, self._good_arrays):
             np.copyto(b, a)
         self._good = (self.t, self.step_count, self._absorbed, self._external_work, len(self.ledger.rows),
-                      len(self._record), self._drive_work, self._drive_damping, [len(h) for h in self._drive_history])
+                      len(self._record), self._drive_work, self._drive_damping, [len(h) for h in self._drive_history],
+                      self._stress_loaded)
 
     def _restore(self) -> None:
         (self.t, self.step_count, self._absorbed, self._external_work, n_ledger, n_rec,
-         self._drive_work, self._drive_damping, n_hist) = self._good
+         self._drive_work, self._drive_damping, n_hist, self._stress_loaded) = self._good
         for a, b in zip(self._state_arrays(), self._good_arrays):
             np.copyto(a, b)
         for h, n in zip(self._drive_history, n_hist):

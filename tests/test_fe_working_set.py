@@ -117,3 +117,18 @@ def test_p1_gradients_sum_to_zero_exactly_and_stay_within_3_ulp(block):
     scale = np.abs(s.grad).max(axis=(1, 2))[:, None]
     assert np.all(np.abs(s.grad[:, 2] - quotient) <= 3 * np.finfo(float).eps / 2 * scale)
     assert np.count_nonzero(s.grad[:, 2] - quotient) > 0
+
+
+def test_loaded_stress_is_kept_until_the_next_step(block):
+    """load_state restores the stored stress verbatim (a state written on another partition carries its own
+    round-off); the next step's stress is C : eps(u) again."""
+    s = _loaded(block, STEEL)
+    s.step()
+    state = s.state()
+    state["stress"] = state["stress"] * (1.0 + 1e-3)
+    s.load_state(state)
+    assert np.array_equal(s.state()["stress"], state["stress"])
+    s.step()
+    ref_stress, ref_force = np.zeros((s.n_owned_cells, 4)), np.zeros_like(s.force)
+    kernels.elastic_forces(s.u.x.array, s.cell_nodes, s.grad, s.area, STEEL.lam, STEEL.mu, ref_stress, ref_force)
+    assert np.array_equal(s.stress, ref_stress)
