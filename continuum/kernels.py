@@ -20,7 +20,9 @@ inline = numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 @jit
 def p1_geometry(cell_nodes, node_xy):
-    """Area and shape-function gradients of straight triangles: grad[c, a] = dN_a/dx."""
+    """Area and shape-function gradients of straight triangles: grad[c, a] = dN_a/dx, the third as
+    grad N_2 = -(grad N_0 + grad N_1), so that sum_a grad N_a = 0 holds in floating point (a rigid
+    translation strains no cell; within 3 ulp of max_a |grad N_a| of the quotient (y0 - y1) / det)."""
     nc = cell_nodes.shape[0]
     area = np.empty(nc)
     grad = np.empty((nc, 3, 2))
@@ -35,8 +37,8 @@ def p1_geometry(cell_nodes, node_xy):
         grad[c, 0, 1] = (x2 - x1) / det
         grad[c, 1, 0] = (y2 - y0) / det
         grad[c, 1, 1] = (x0 - x2) / det
-        grad[c, 2, 0] = (y0 - y1) / det
-        grad[c, 2, 1] = (x1 - x0) / det
+        grad[c, 2, 0] = -(grad[c, 0, 0] + grad[c, 1, 0])
+        grad[c, 2, 1] = -(grad[c, 0, 1] + grad[c, 1, 1])
         area[c] = 0.5 * abs(det)
         e0 = math.hypot(x1 - x2, y1 - y2)
         e1 = math.hypot(x2 - x0, y2 - y0)
@@ -95,16 +97,20 @@ def stress_forces(stress, cell_nodes, grad, area, force):
 
 
 @inline
-def elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu):
-    """sigma = C : eps for the displacement gradient of cell c, stored in ``stress[c]``; returns (s_xx, s_yy, s_xy)."""
+def elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu):
+    """sigma = C : eps of plane strain from a displacement gradient: (s_xx, s_yy, s_zz, s_xy)."""
     exy2 = uxy + uyx
     tr = exx + eyy
-    sxx = lam * tr + 2.0 * mu * exx
-    syy = lam * tr + 2.0 * mu * eyy
-    sxy = mu * exy2
+    return lam * tr + 2.0 * mu * exx, lam * tr + 2.0 * mu * eyy, lam * tr, mu * exy2
+
+
+@inline
+def elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu):
+    """sigma = C : eps for the displacement gradient of cell c, stored in ``stress[c]``; returns (s_xx, s_yy, s_xy)."""
+    sxx, syy, szz, sxy = elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu)
     stress[c, 0] = sxx
     stress[c, 1] = syy
-    stress[c, 2] = lam * tr
+    stress[c, 2] = szz
     stress[c, 3] = sxy
     return sxx, syy, sxy
 
@@ -125,6 +131,57 @@ def elastic_forces(u, cell_nodes, grad, area, lam, mu, stress, force):
             ok = False
         scatter_stress(force, cell_nodes, grad, c, area[c], sxx, syy, sxy)
     return ok
+
+
+@jit
+def elastic_nodal_forces(u, cell_nodes, grad01, area, lam, mu, force):
+    """:func:`elastic_forces` of P1 triangles without storing the cell stress, bitwise the same force:
+    the time step's kernel. ``grad01[c] = (dN_0/dx, dN_0/dy, dN_1/dx, dN_1/dy)`` and grad N_2 =
+    -(grad N_0 + grad N_1) (as :func:`p1_geometry` defines it), so that it streams per cell only
+    ``cell_nodes``, ``grad01`` and ``area`` (52 B) and per dof ``u`` and ``force``; the stress is
+    recomputed from u by :func:`elastic_stress` when asked for."""
+    force[:] = 0.0
+    ok = True
+    for c in range(cell_nodes.shape[0]):
+        n0, n1, n2 = cell_nodes[c, 0], cell_nodes[c, 1], cell_nodes[c, 2]
+        g0x, g0y, g1x, g1y = grad01[c, 0], grad01[c, 1], grad01[c, 2], grad01[c, 3]
+        g2x = -(g0x + g1x)
+        g2y = -(g0y + g1y)
+        exx = 0.0
+        uxy = 0.0
+        uyx = 0.0
+        eyy = 0.0
+        exx += u[2 * n0] * g0x
+        uxy += u[2 * n0] * g0y
+        uyx += u[2 * n0 + 1] * g0x
+        eyy += u[2 * n0 + 1] * g0y
+        exx += u[2 * n1] * g1x
+        uxy += u[2 * n1] * g1y
+        uyx += u[2 * n1 + 1] * g1x
+        eyy += u[2 * n1 + 1] * g1y
+        exx += u[2 * n2] * g2x
+        uxy += u[2 * n2] * g2y
+        uyx += u[2 * n2 + 1] * g2x
+        eyy += u[2 * n2 + 1] * g2y
+        sxx, syy, szz, sxy = elastic_stress_cell(exx, uxy, uyx, eyy, lam, mu)
+        if not math.isfinite(sxx + syy + sxy):
+            ok = False
+        a = area[c]
+        force[2 * n0] -= a * (sxx * g0x + sxy * g0y)
+        force[2 * n0 + 1] -= a * (sxy * g0x + syy * g0y)
+        force[2 * n1] -= a * (sxx * g1x + sxy * g1y)
+        force[2 * n1 + 1] -= a * (sxy * g1x + syy * g1y)
+        force[2 * n2] -= a * (sxx * g2x + sxy * g2y)
+        force[2 * n2 + 1] -= a * (sxy * g2x + syy * g2y)
+    return ok
+
+
+@jit
+def elastic_stress(u, cell_nodes, grad, lam, mu, stress):
+    """stress[c] = C : eps(u) per cell (the values :func:`elastic_forces` stores)."""
+    for c in range(cell_nodes.shape[0]):
+        exx, uxy, uyx, eyy = cell_gradient(u, cell_nodes, grad, c)
+        elastic_cell(stress, c, exx, uxy, uyx, eyy, lam, mu)
 
 
 @inline
@@ -215,6 +272,75 @@ def kick(v, force, inv_mass, dt):
     """v^{n+1/2} = v^{n-1/2} + dt M^{-1} f^n (lumped mass, per dof)."""
     for i in range(v.shape[0]):
         v[i] += dt * inv_mass[i] * force[i]
+
+
+@jit
+def pairwise_sum(a, lo, n):
+    """sum of a[lo:lo + n] in numpy's pairwise order (8 running sums in blocks of <= 128, halves above)."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+        r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return pairwise_sum(a, lo, n2) + pairwise_sum(a, lo + n2, n - n2)
+
+
+@jit
+def numpy_sum(a):
+    """sum(a) of a contiguous float64 vector bitwise as ``np.sum`` (pairwise within 8192-element buffers)."""
+    res = 0.0
+    lo = 0
+    while lo < a.shape[0]:
+        m = min(8192, a.shape[0] - lo)
+        res += pairwise_sum(a, lo, m)
+        lo += m
+    return res
+
+
+@jit
+def prescribe_velocity(v, force, kick_mass, dofs, n_own, v_old, target, dt):
+    """Held dofs after the kick: reaction r = m (target - v^{n-1/2}) / dt - f^n, v^{n+1/2} = target.
+    Returns (sum r v^{n-1/2}, sum r target) over the first n_own (counted) dofs, each summed as np.sum."""
+    w_old = np.empty(n_own)
+    w_new = np.empty(n_own)
+    for k in range(n_own):
+        d = dofs[k]
+        r = kick_mass[d] * (target - v_old[k]) / dt - force[d]
+        w_old[k] = r * v_old[k]
+        w_new[k] = r * target
+    for k in range(dofs.shape[0]):
+        v[dofs[k]] = target
+    return numpy_sum(w_old), numpy_sum(w_new)
+
+
+@jit
+def kick_nodal(v, force, inv_node_mass, dt):
+    """:func:`kick` with one inverse mass per node (both components): v_i += dt m_n^{-1} f_i, i = 2n, 2n + 1."""
+    for n in range(inv_node_mass.shape[0]):
+        w = dt * inv_node_mass[n]
+        v[2 * n] += w * force[2 * n]
+        v[2 * n + 1] += w * force[2 * n + 1]
 
 
 @jit
