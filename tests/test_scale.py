@@ -99,7 +99,8 @@ def test_history_grows_truncates_and_resets():
 
 def test_coupled_seismogram_is_the_per_step_state_beyond_the_first_buffer():
     """More steps than the history's first buffer: the FE receiver on a node records that node's
-    displacement u^n each step and the MCA receiver its automaton's displacement."""
+    displacement u^n each step and the MCA receiver its automaton's displacement ``aut.u``
+    (discrete/THEORY.md T17)."""
     width, height = 6.0, 6.0
     tm = rectangle(width, height, 1.0, origin=(0.0, -height), names={"top": "interface"}, structured=True)
     solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
@@ -112,7 +113,7 @@ def test_coupled_seismogram_is_the_per_step_state_beyond_the_first_buffer():
     u_node, u_aut = [], []
     for _ in range(300):
         u_node.append(solid.u.x.array.reshape(-1, 2)[node].copy())
-        u_aut.append(model.mca.aut.x[aut] - packing.centres[aut])
+        u_aut.append(model.mca.aut.u[aut].copy())
         model.step()
     seis = model.seismogram()
     assert seis["u"].shape == (2, 300, 2)
