@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import threads
 from .bench import build_problem
 from .simulation import Simulation
 
@@ -146,13 +147,19 @@ def run_lammps(script: Path, executable: str) -> dict:
 
 
 def mca_rate(sim: Simulation, steps: int) -> tuple[float, float]:
-    """(pair updates per second, mean pairs per step) of ``steps`` MCA steps of ``sim``."""
-    count = 0
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        count += len(sim.pairs)
-        sim.step()
-    return count / (time.perf_counter() - t0), count / steps
+    """(pair updates per second, mean pairs per step) of ``steps`` MCA steps of ``sim`` on one
+    thread (the comparison is single-core: LAMMPS runs one rank, one thread)."""
+    before = threads.get_threads()
+    threads.set_threads(1)
+    try:
+        count = 0
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            count += len(sim.pairs)
+            sim.step()
+        return count / (time.perf_counter() - t0), count / steps
+    finally:
+        threads.set_threads(before)
 
 
 def bench(quick: bool = False, repeats: int = 3) -> dict:
