@@ -290,25 +290,3 @@ def candidate_pairs(x: np.ndarray, d: np.ndarray, skin: float, period_x: float =
     pj = np.empty(m, np.int32)
     threads.run([(_scan_fill, (i0, i1) + grid + (offset, pi, pj)) for i0, i1 in shares])
     return pi, pj
-
-
-@njit(nogil=True, cache=True)
-def _max_displacement2(i0, i1, x, x_ref, period_x):
-    best = 0.0
-    for i in range(i0, i1):
-        dx = x[i, 0] - x_ref[i, 0]
-        if period_x > 0.0:
-            dx -= period_x * np.floor(dx / period_x + 0.5)
-        dy = x[i, 1] - x_ref[i, 1]
-        r2 = dx * dx + dy * dy
-        if r2 > best:
-            best = r2
-    return best
-
-
-def max_displacement(x, x_ref, period_x) -> float:
-    """Largest centre displacement since ``x_ref`` (minimum image along a periodic x); threads
-    over contiguous shares of the automata (a maximum: exact in any order)."""
-    shares = threads.split(len(x), min(threads.get_threads(), len(x) // 16384))
-    best = threads.run([(_max_displacement2, (i0, i1, x, x_ref, float(period_x))) for i0, i1 in shares])
-    return float(np.sqrt(max(best))) if best else 0.0
