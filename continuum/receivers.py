@@ -135,6 +135,10 @@ class History:
         """Keep the first ``n`` samples."""
         self._n = min(self._n, max(int(n), 0))
 
+    def clear(self) -> None:
+        """Drop every sample (the buffer is kept for the next ones)."""
+        self._n = 0
+
     def reset(self, samples: np.ndarray) -> None:
         """Replace the content by ``samples`` (n, *shape)."""
         samples = np.asarray(samples, dtype=float).reshape((-1,) + self.shape)
@@ -164,6 +168,10 @@ class ReceiverRecord:
     def truncate(self, n: int) -> None:
         for h in (self.t, self.u, self.v):
             h.truncate(n)
+
+    def clear(self) -> None:
+        for h in (self.t, self.u, self.v):
+            h.clear()
 
     def times(self) -> np.ndarray:
         return self.t.array().copy()

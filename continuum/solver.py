@@ -475,6 +475,19 @@ class ExplicitSolid:
         self.comm.Allreduce(local, total, op=MPI.SUM)
         return {"t": t, "points": rec.points.copy(), "u": total[0], "v": total[1]}
 
+    def clear_histories(self) -> None:
+        """Drop the time series recorded so far (ledger rows, receiver samples, SpringDrive rows),
+        once a caller has written them out (hybrid/streams.py); the state is untouched. A later
+        non-finite rollback keeps what was already dropped."""
+        self.ledger.rows.clear()
+        self._record.clear()
+        for h in self._drive_history:
+            h.clear()
+        if getattr(self, "_good", None) is not None:
+            g = list(self._good)
+            g[4], g[5], g[8] = 0, 0, [0] * len(self._drive_history)
+            self._good = tuple(g)
+
     def save_seismogram(self, path) -> None:
         data = self.seismogram()
         if self.comm.rank == 0:

@@ -23,10 +23,13 @@ class SeriesWriter:
 
     ``write(row)`` takes a sequence in column order or a mapping holding every column;
     ``flush_every`` >= 1 rows between flushes (1: every row is on disk when ``write`` returns);
-    ``npz``: also write ``path.with_suffix(".npz")`` at close (one array per column).
+    ``npz``: also write ``path.with_suffix(".npz")`` at close (one array per column; the rows are
+    then also kept in memory, otherwise only the file holds them); ``append``: continue an existing
+    file written with the same columns (a restart), or start a new one if there is none.
     """
 
-    def __init__(self, path, columns: Sequence[str], *, flush_every: int = 1, npz: bool = True):
+    def __init__(self, path, columns: Sequence[str], *, flush_every: int = 1, npz: bool = True,
+                 append: bool = False):
         cols = tuple(str(c) for c in columns)
         if not cols:
             raise ValueError("SeriesWriter: give at least one column")
@@ -44,10 +47,21 @@ class SeriesWriter:
         self.npz = bool(npz)
         self.rows: list[tuple] = []
         self._pending = 0
-        self._fh = self.path.open("w", newline="")
-        self._csv = csv.writer(self._fh)
-        self._csv.writerow(self.columns)
-        self._fh.flush()
+        if append and self.path.exists() and self.path.stat().st_size:
+            with self.path.open(newline="") as fh:
+                header = tuple(next(csv.reader([fh.readline()])))
+            if header != cols:
+                raise ValueError(f"SeriesWriter: cannot append to {self.path}: its columns {list(header)} are "
+                                 f"not {list(cols)}")
+            if self.npz:
+                self.rows = [tuple(r) for r in zip(*read_series(self.path).values())]
+            self._fh = self.path.open("a", newline="")
+            self._csv = csv.writer(self._fh)
+        else:
+            self._fh = self.path.open("w", newline="")
+            self._csv = csv.writer(self._fh)
+            self._csv.writerow(self.columns)
+            self._fh.flush()
 
     @property
     def closed(self) -> bool:
@@ -72,7 +86,8 @@ class SeriesWriter:
                 raise ValueError(f"SeriesWriter: row of {len(vals)} values, expected {len(self.columns)} "
                                  f"({', '.join(self.columns)})")
         vals = tuple(float(v) for v in vals)
-        self.rows.append(vals)
+        if self.npz:
+            self.rows.append(vals)
         self._csv.writerow([repr(v) for v in vals])
         self._pending += 1
         if self._pending >= self.flush_every:
@@ -83,8 +98,19 @@ class SeriesWriter:
             self._fh.flush()
             self._pending = 0
 
+    def write_rows(self, rows: np.ndarray) -> None:
+        """Append the rows of a 2-D array (n, len(columns)), flushing as :meth:`write` does."""
+        rows = np.asarray(rows, dtype=np.float64)
+        if rows.ndim != 2 or rows.shape[1] != len(self.columns):
+            raise ValueError(f"SeriesWriter: rows of shape {rows.shape}, expected (n, {len(self.columns)})")
+        for r in rows:
+            self.write(r)
+
     def series(self) -> dict:
-        """The rows written so far, one array per column."""
+        """The rows written so far, one array per column (read back from the file unless kept)."""
+        if not self.npz:
+            self.flush()
+            return read_series(self.path)
         arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(self.columns))
         return {k: arr[:, c] for c, k in enumerate(self.columns)}
 

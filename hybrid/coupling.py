@@ -813,6 +813,17 @@ class CoupledModel:
             u[rec["mca_rows"]], v[rec["mca_rows"]] = mca[0][:, :nt], mca[1][:, :nt]
         return {"t": fe["t"], "points": rec["points"].copy(), "u": u, "v": v}
 
+    def clear_histories(self) -> None:
+        """Drop the time series recorded so far (the model and FE ledgers, the receiver samples of
+        both domains, SpringDrive rows) once they are written out (hybrid/streams.py); collective
+        in effect: call it on every rank after the same step."""
+        self.ledger.clear()
+        self.solid.clear_histories()
+        rec = getattr(self, "_receivers", None)
+        if rec is not None:
+            rec["u"].clear()
+            rec["v"].clear()
+
     def run(self, t_end: float, *, energy_every: int = 0, callback=None, callback_every: int = 0) -> None:
         n = int(math.ceil((t_end - self.t) / self.dt - 1e-9))
         for _ in range(n):

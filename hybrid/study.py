@@ -344,12 +344,14 @@ class Output:
     """What is written to the output directory and how often (in coupled steps; 0: off)."""
 
     ledger_every: int = key(10, "steps", "energy ledger row interval -> ledger.csv", sign="nonnegative")
-    seismograms: bool = key(True, help="receivers -> seismograms.npz")
+    seismograms: bool = key(True, help="receivers -> seismograms.csv (streamed) + receivers.csv, seismograms.npz")
     fields_every: int = key(0, "steps", "FE fields -> fields.xdmf", sign="nonnegative")
     automata_every: int = key(0, "steps", "automata -> mca.xdmf + mca.h5 (binary, ParaView)", sign="nonnegative")
-    rigid_every: int = key(0, "steps", "rigid surface forces -> rigid.csv", sign="nonnegative")
-    drives_every: int = key(0, "steps", "MCA drive reactions -> drives.csv", sign="nonnegative")
+    rigid_every: int = key(0, "steps", "rigid surface forces -> rigid_<name>.csv", sign="nonnegative")
+    drives_every: int = key(0, "steps", "MCA drive reactions -> drive_<name>.csv", sign="nonnegative")
     summary: bool = key(True, help="summary.json")
+    flush_every: int = key(100, "steps", "time series (ledger, seismograms, rigid, drives, spring_<group>.csv) "
+                           "written out and dropped from memory every this many steps", sign="positive")
 
 
 @dataclass(kw_only=True)

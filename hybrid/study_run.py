@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -212,7 +213,7 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
     if not mca_names:
         if study.receivers.points:
             solid.add_receivers(np.asarray(study.receivers.points, float))
-        return Built(solid, solid, None, geo, [], info)
+        return Built(solid, solid, None, geo, [], [], info)
     from hybrid.coupling import CoupledModel
     packing, materials = packing_of(study, geo, base_dir, interface_of)
     m = study.mca
@@ -333,11 +334,26 @@ def _rigid(r, sim):
     return surf
 
 
+RIGID_COLUMNS = ("t", "F_x", "F_y", "u_x", "u_y")
+DRIVE_COLUMNS = ("t", "R_x", "R_y", "extension")
+
+
+def _file_stem(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def _stacked(series: dict | None, columns) -> np.ndarray | None:
+    return None if series is None else np.column_stack([series[c] for c in columns]).reshape(-1, len(columns))
+
+
 def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_every: int = 0,
         restart: str | Path | None = None, comm: MPI.Comm = MPI.COMM_WORLD, progress: bool = False) -> dict:
-    """Build and run the study; write its outputs into ``out``. Returns {"built", "steps", "dt",
-    "seismogram" (if receivers), "ledger", "rigid" (rows t, F_x, F_y, u_x, u_y per surface),
-    "drives" (rows t, R_x, R_y, spring extension per [[mca_drives]] entry), "wall"}."""
+    """Build and run the study; write its outputs into ``out``. The time series are streamed
+    (hybrid/streams.py: written and dropped from memory every ``output.flush_every`` steps, into a
+    temporary directory when ``out`` is None) and read back for the result: {"built", "steps", "dt",
+    "seismogram" (receivers and ``output.seismograms``), "ledger", "rigid" (rows t, F_x, F_y, u_x,
+    u_y per surface), "drives" (rows t, R_x, R_y, spring extension per [[mca_drives]] entry),
+    "wall"}, on every rank."""
     if checkpoint_every < 0:
         raise StudyError(f"--checkpoint-every = {checkpoint_every} must be >= 0")
     from hybrid import checkpoint
@@ -352,78 +368,71 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         if checkpoint_every:
             (Path(out) / "checkpoints").mkdir(exist_ok=True)
     comm.Barrier()
-    step0 = 0
+    step0, extra = 0, None
     if restart is not None:
         extra = ck.read_checkpoint(model, Path(restart))
         step0 = int(extra["step"])
     n_total = int(math.ceil(study.time.duration / model.dt - 1e-9))
-    fields = automata = None
+    fields = automata = streams = None
     if out is not None and o.fields_every:
         from continuum.output import FieldWriter
         fields = FieldWriter(solid, Path(out) / "fields.xdmf")
     if out is not None and o.automata_every and sim is not None:
         from discrete.output import XDMFSeries
         automata = XDMFSeries(Path(out), "mca")
-    rigid_rows = [[] for _ in built.rigid]
-    drive_rows = [[] for _ in built.drives]
-    ledger_rows = model.ledger if sim is not None else solid.ledger.rows
     ledger_columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total") if sim is not None \
         else solid.ledger.columns
-    stream = None
-    if out is not None and root and o.ledger_every:
-        from discrete.series import SeriesWriter
-        stream = SeriesWriter(Path(out) / "ledger.csv", ledger_columns, flush_every=1, npz=False)
-        for row in ledger_rows:
-            stream.write(row)
-    streamed = len(ledger_rows)
+    rigid_names = [f"rigid_{_file_stem(r.name)}.csv" for r in built.rigid] if o.rigid_every else []
+    drive_names = [f"drive_{_file_stem(dr.name)}.csv" for dr in built.drives] if o.drives_every else []
+    from hybrid.streams import RunStreams
+    scratch = tempfile.TemporaryDirectory(prefix="hybrid-series-") if out is None and root else None
+    series_dir = Path(out) if out is not None else (Path(scratch.name) if root else Path("."))
+    streams = RunStreams(series_dir, model, ledger_columns=ledger_columns if o.ledger_every else None,
+                         seismograms=o.seismograms and bool(study.receivers.points),
+                         flush_every=o.flush_every, restore=extra, comm=comm)
+    for name in rigid_names:
+        streams.add(name, RIGID_COLUMNS)
+    for name in drive_names:
+        streams.add(name, DRIVE_COLUMNS)
     t_loop = time.perf_counter()
     for n in range(step0, n_total):
         model.step(record_energy=bool(o.ledger_every) and n % o.ledger_every == 0)
         done = n + 1
-        if stream is not None and len(ledger_rows) > streamed:
-            for row in ledger_rows[streamed:]:
-                stream.write(row)
-            streamed = len(ledger_rows)
         if fields is not None and done % o.fields_every == 0:
             fields.write(model.t)
         if automata is not None and done % o.automata_every == 0:
             automata.write(sim)
         if o.rigid_every and done % o.rigid_every == 0:
-            for rows, r in zip(rigid_rows, built.rigid):
-                rows.append((model.t, *r.contact_force, *r.displacement))
+            for k, r in enumerate(built.rigid):
+                row = (model.t, *r.contact_force, *r.displacement)
+                streams.write(rigid_names[k], row)
         if o.drives_every and done % o.drives_every == 0:
-            for rows, dr in zip(drive_rows, built.drives):
-                rows.append((model.t, *drive_reaction(dr), getattr(dr, "extension", 0.0)))
+            for k, dr in enumerate(built.drives):
+                row = (model.t, *drive_reaction(dr), getattr(dr, "extension", 0.0))
+                streams.write(drive_names[k], row)
+        streams.step_done()
         if ck is not None and checkpoint_every and done % checkpoint_every == 0 and out is not None:
             ck.write_checkpoint(model, Path(out) / "checkpoints" / f"step_{done:08d}.h5",
-                                {"step": done, "t": float(model.t)})
+                                {"step": done, "t": float(model.t), **streams.snapshot()})
     loop_time = time.perf_counter() - t_loop
     if fields is not None:
         fields.close()
-    if stream is not None:
-        stream.close()
     res = {"built": built, "steps": n_total - step0, "dt": model.dt, "t": model.t,
-           "rigid": [np.array(r).reshape(-1, 5) for r in rigid_rows],
-           "drives": [np.array(r).reshape(-1, 4) for r in drive_rows]}
-    if study.receivers.points:
-        res["seismogram"] = model.seismogram()
-    ledger = model.energy_array() if sim is not None else solid.ledger.array()
-    columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total") if sim is not None \
-        else solid.ledger.columns
-    res["ledger"], res["ledger_columns"] = ledger, columns
+           "ledger_columns": ledger_columns}
+    streams.close()
+    res["rigid"] = comm.bcast([_stacked(streams.series(name), RIGID_COLUMNS) for name in rigid_names]
+                              if root else None, root=0)
+    res["drives"] = comm.bcast([_stacked(streams.series(name), DRIVE_COLUMNS) for name in drive_names]
+                               if root else None, root=0)
+    if study.receivers.points and o.seismograms:
+        res["seismogram"] = comm.bcast(streams.seismogram(), root=0)
+    res["ledger"] = comm.bcast(_stacked(streams.series("ledger.csv"), ledger_columns) if o.ledger_every and root
+                               else np.zeros((0, len(ledger_columns))), root=0)
+    if scratch is not None:
+        scratch.cleanup()
     res["wall"] = time.perf_counter() - wall0
     if out is not None and root:
         out = Path(out)
-        if o.seismograms and "seismogram" in res:
-            np.savez(out / "seismograms.npz", **res["seismogram"])
-        if o.rigid_every:
-            for r, rows in zip(built.rigid, res["rigid"]):
-                np.savetxt(out / f"rigid_{r.name}.csv", rows, delimiter=",", header="t,F_x,F_y,u_x,u_y", comments="")
-        if o.drives_every:
-            for k, (dr, rows) in enumerate(zip(built.drives, res["drives"])):
-                stem = "".join(c if c.isalnum() or c in "-_" else "_" for c in dr.name)
-                np.savetxt(out / f"drive_{stem}.csv", rows, delimiter=",", header="t,R_x,R_y,extension",
-                           comments="")
         if o.summary:
             summary = {"study": study.study.name, "steps": res["steps"], "dt": model.dt, "t_end": model.t,
                        "loop_seconds": loop_time, "wall_seconds": res["wall"], "ranks": comm.size, **built.info}

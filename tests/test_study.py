@@ -323,7 +323,9 @@ def test_rough_sliding_study_conserves_automata(tmp_path):
     assert np.all(np.isfinite(ledger))
     work = ledger[-1, 4]
     assert work > 0 and abs(ledger[-1, 5] - ledger[0, 5]) < 0.05 * work
-    drive = res["built"].solid.drive_history("top")
+    from discrete.series import read_series
+    drive = read_series(tmp_path / "spring_top.csv")
+    assert len(drive["t"]) == res["steps"]
     sliding = drive["x_d"] > 0.0
     assert np.any(sliding) and np.mean(drive["force"][sliding]) > 0     # friction resists on average (stick-slip)
 
@@ -424,7 +426,7 @@ def test_cli_invalid_study_exit_code(tmp_path):
 def test_lamb_study_restart_equals_uninterrupted(lamb_one_rank, tmp_path):
     """`--checkpoint-every` / `--restart` with hybrid/checkpoint.py: the Lamb study run to its end in
     one go, and restarted from its middle checkpoint, give bitwise-equal seismograms (both domains)
-    and energy ledgers (one rank)."""
+    and energy ledgers, and byte-identical streamed files (one rank)."""
     from hybrid import study_run
     s, res, out = lamb_one_rank
     n = res["steps"]
@@ -438,6 +440,8 @@ def test_lamb_study_restart_equals_uninterrupted(lamb_one_rank, tmp_path):
         assert np.array_equal(first["seismogram"][key], second["seismogram"][key])
         assert np.array_equal(first["seismogram"][key], res["seismogram"][key])
     assert np.array_equal(first["ledger"], second["ledger"])
+    for name in ("ledger.csv", "seismograms.csv", "receivers.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 
 
 # ------------------------------------------------------------------ MCA drives
@@ -532,7 +536,8 @@ def test_random_packing_surface_builds_couples_and_runs(tmp_path):
 def test_mca_drive_restart_equals_uninterrupted(tmp_path):
     """A study with an [[mca_drives]] spring (its point position, work and dissipation are drive
     state in the checkpoint): run to the end in one go and restarted from its middle checkpoint,
-    the drive's reaction history and the automata positions are bitwise equal (one rank)."""
+    the drive's reaction history (the part before the checkpoint restored from it), the streamed
+    files and the automata positions are bitwise equal (one rank)."""
     from hybrid import study_run
     data = _square_study(tmp_path, **{
         "mca_drives": [{"kind": "spring", "name": "pull", "group": "top", "stiffness": 2e8, "damping": 1e3,
@@ -546,7 +551,9 @@ def test_mca_drive_restart_equals_uninterrupted(tmp_path):
     second = study_run.run(s, tmp_path, tmp_path / "b", restart=middle)
     k = n - second["steps"]
     assert 0 < k < n and second["t"] == first["t"]
-    assert np.array_equal(first["drives"][0][k:], second["drives"][0])
+    assert len(first["drives"][0]) == n and np.array_equal(first["drives"][0], second["drives"][0])
+    for name in ("ledger.csv", "drive_pull.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
     assert np.array_equal(first["built"].sim.aut.x, second["built"].sim.aut.x)
     assert first["drives"][0][-1, 2] > 0
 
@@ -606,3 +613,53 @@ def test_random_packing_anchored_on_a_partial_interface(tmp_path):
     for x in range(5):
         assert np.min(np.hypot(c[:, 0] - x, c[:, 1])) < 1e-9
     assert len(built.model.map.node_automata) == 5
+
+
+# ------------------------------------------------------------------ streamed time series
+def test_streams_bound_memory_and_match_in_memory_records(tmp_path):
+    """hybrid/streams.py on the coupled square (an FE and an MCA receiver, ledger every step):
+    with flush_every = 3 the model never holds more than 3 steps of history, the files are readable
+    mid-run with every row of the drained steps, and at the end they equal, bit for bit, the
+    records of the same run kept in memory."""
+    from discrete.series import read_series
+    from hybrid import study_run
+    from hybrid.streams import RunStreams, read_seismograms
+    data = _square_study(tmp_path, **{"bcs": [{"kind": "fixed", "group": "bottom"},
+                                              {"kind": "velocity", "group": "side", "component": 0,
+                                               "value": {"kind": "ramp", "value": 0.1, "ramp": 1e-3}}],
+                                      "receivers.points": [[2.0, -2.0], [2.0, 2.0]]})
+    s = study.validate(data, "sq.toml")
+    columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total")
+    kept, streamed = study_run.build(s, tmp_path).model, study_run.build(s, tmp_path).model
+    out = tmp_path / "series"
+    streams = RunStreams(out, streamed, ledger_columns=columns, seismograms=True, flush_every=3)
+    n = 11
+    for k in range(1, n + 1):
+        for m in (kept, streamed):
+            m.step(record_energy=True)
+        streams.step_done()
+        assert len(streamed.ledger) < 3 and len(streamed.solid.seismogram()["t"]) < 3
+        assert len(read_series(out / "ledger.csv")["t"]) == 3 * (k // 3)
+        assert len(read_seismograms(out)["t"]) == 3 * (k // 3)
+    streams.close()
+    ledger = read_series(out / "ledger.csv")
+    assert np.array_equal(np.column_stack([ledger[c] for c in columns]), kept.energy_array())
+    seis, ref = read_seismograms(out), kept.seismogram()
+    assert seis["u"].shape == (2, n, 2) and np.abs(seis["u"][1]).max() > 0
+    for key in ("t", "points", "u", "v"):
+        assert np.array_equal(seis[key], ref[key]), key
+    npz = np.load(out / "seismograms.npz")
+    assert np.array_equal(npz["u"], ref["u"])
+
+
+def test_series_writer_append_checks_columns(tmp_path):
+    """SeriesWriter(append=True) continues a file with the same columns and refuses other ones."""
+    from discrete.series import SeriesWriter, read_series
+    with SeriesWriter(tmp_path / "a.csv", ("t", "x"), npz=False) as w:
+        w.write((0.0, 0.1))
+    with SeriesWriter(tmp_path / "a.csv", ("t", "x"), npz=False, append=True) as w:
+        w.write((1.0, 1.0 / 3.0))
+    got = read_series(tmp_path / "a.csv")
+    assert list(got["x"]) == [0.1, 1.0 / 3.0]
+    with pytest.raises(ValueError, match=r"cannot append to .*a.csv: its columns \['t', 'x'\] are not \['t', 'y'\]"):
+        SeriesWriter(tmp_path / "a.csv", ("t", "y"), append=True)
