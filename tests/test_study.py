@@ -263,26 +263,38 @@ def test_lamb_study_p_arrival(lamb_one_rank):
 def test_lamb_study_two_ranks_equal_one(lamb_one_rank, tmp_path):
     """The Lamb study on 2 ranks gives the 1-rank seismograms (both domains) up to the round-off of
     the absolute automaton coordinates, as tests/test_hybrid.py's main-demo check: 8 ulp of the
-    model's extent in u (1.1e-13 m here, about 1.6e-9 of the peak; measured 1.1e-14 m), 8 ulp / dt in v."""
+    model's extent in u (1.1e-13 m here, about 1.6e-9 of the peak; measured 1.1e-14 m), 8 ulp / dt in v.
+    The 2-rank run checkpoints at its middle; that checkpoint restarted on 1 rank continues the
+    streamed files (the first half restored from the checkpoint) to the same tolerance."""
     from continuum.verification import mpirun
+    from hybrid import study_run
+    from hybrid.streams import read_seismograms
     s, res, out = lamb_one_rank
+    every = res["steps"] // 2
     code = textwrap.dedent(f"""
         from hybrid import study, study_run
         s, base = study.load({str(STUDIES / 'lamb_hybrid.toml')!r}, {{"study.variables.size": {LAMB_SIZE}}})
-        study_run.run(s, base, __import__("pathlib").Path({str(tmp_path)!r}))
+        study_run.run(s, base, __import__("pathlib").Path({str(tmp_path)!r}), checkpoint_every={every})
     """)
     proc = mpirun(2, code, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    one, two = np.load(out / "seismograms.npz"), np.load(tmp_path / "seismograms.npz")
-    assert one["u"].shape == two["u"].shape
+    middle = tmp_path / "checkpoints" / f"step_{every:08d}.h5"
+    study_run.run(s, STUDIES, tmp_path / "restarted", restart=middle)
+    one = np.load(out / "seismograms.npz")
     v = s.study.variables
     ulp = np.spacing(math.hypot(v["half_width"], (v["rows"] - 1) * 0.8660254037844386 * v["d"]))
     dt = one["t"][1] - one["t"][0]
-    np.testing.assert_array_equal(one["t"], two["t"])
     assert np.abs(one["u"]).max() > 1e6 * ulp
-    assert np.max(np.abs(one["u"] - two["u"])) <= 8 * ulp
-    assert np.max(np.abs(one["v"] - two["v"])) <= 8 * ulp / dt
+    for two in (np.load(tmp_path / "seismograms.npz"), read_seismograms(tmp_path / "restarted")):
+        assert one["u"].shape == two["u"].shape
+        np.testing.assert_array_equal(one["t"], two["t"])
+        assert np.max(np.abs(one["u"] - two["u"])) <= 8 * ulp
+        assert np.max(np.abs(one["v"] - two["v"])) <= 8 * ulp / dt
     assert '"ranks": 2' in (tmp_path / "summary.json").read_text()
+    led1 = np.loadtxt(out / "ledger.csv", delimiter=",", skiprows=1)
+    led2 = np.loadtxt(tmp_path / "restarted" / "ledger.csv", delimiter=",", skiprows=1)
+    assert led1.shape == led2.shape and np.array_equal(led1[:, 0], led2[:, 0])
+    assert np.max(np.abs(led1[:, 1:] - led2[:, 1:])) <= 1e-10 * np.abs(led1[:, 1:]).max()
 
 
 def test_hertz_study_half_width():
