@@ -6,8 +6,8 @@ the source. Writes, in ``--out``: seismograms.npz (FE and MCA receivers at mirro
 offsets), seismograms.png (both sides against the analytic solution), wavefield.png (both
 domains, automata as points, interface marked), wavefield_pyvista.png (the same snapshot rendered
 off-screen by PyVista, hybrid/render.py: FE cells and automata discs of radius d/2), energy.csv
-(one ledger for the whole model), fields.xdmf (FE fields for ParaView), mca.pvd + mca_*.vtu (automata point cloud with
-the same fields) and report.json (symmetry, speeds, misfits).
+(one ledger for the whole model), fields.xdmf (FE fields for ParaView), mca.xdmf + mca.h5 (automata, binary
+HDF5, with their fields) and report.json (symmetry, speeds, misfits).
 
 Run: ``python demos/lamb_hybrid.py [--per-wavelength 30] [--out results/lamb_hybrid]``
 (also under ``mpirun -n 2``; the MCA runs on rank 0).
@@ -25,7 +25,7 @@ from mpi4py import MPI
 
 from continuum.output import FieldWriter
 from continuum.verification import ROCK
-from discrete.output import VTKSeries
+from discrete.output import XDMFSeries
 from hybrid import lamb, render
 
 
@@ -51,7 +51,7 @@ def main() -> None:
     parser.add_argument("--per-wavelength", type=int, default=30, help="automata (= FE elements) per S wavelength")
     parser.add_argument("--offsets", type=float, nargs="+", default=[2.0, 3.0, 4.0],
                         help="receiver offsets in S wavelengths (both sides)")
-    parser.add_argument("--frames", type=int, default=4, help="field output frames (XDMF + VTU)")
+    parser.add_argument("--frames", type=int, default=4, help="field output frames (FE and automata XDMF)")
     parser.add_argument("--out", default="results/lamb_hybrid")
     args = parser.parse_args()
     comm = MPI.COMM_WORLD
@@ -65,7 +65,7 @@ def main() -> None:
     def write_fields(model) -> None:
         if "fe" not in writers:
             writers["fe"] = FieldWriter(model.solid, out / "fields.xdmf")
-            writers["mca"] = VTKSeries(out, "mca") if model.mca is not None else None
+            writers["mca"] = XDMFSeries(out, "mca") if model.mca is not None else None
         writers["fe"].write(model.t)
         if writers["mca"] is not None:
             writers["mca"].write(model.mca)
@@ -86,7 +86,7 @@ def main() -> None:
                 "fe_misfit_max", "mca_misfit_max", "energy_drift")
         print(json.dumps({k: metrics[k] for k in keys}, indent=2))
         print(f"wrote {out}/: seismograms.npz/png, wavefield.png, wavefield_pyvista.png, energy.csv, fields.xdmf, "
-              "mca.pvd, report.json")
+              "mca.xdmf/h5, report.json")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import numpy as np
 
 from discrete import packing as P
 from discrete.materials import Material
-from discrete.output import VTKSeries, snapshot_png
+from discrete.output import XDMFSeries, snapshot_png
 from discrete.simulation import Simulation
 
 parser = argparse.ArgumentParser()
@@ -29,7 +29,7 @@ bottom = sim.select(lambda X, Y: Y < Y.min() + 0.25 * d)
 top = sim.select(lambda X, Y: Y > Y.max() - 0.25 * d)
 sim.prescribe_velocity(bottom, vx=0.0, vy=0.0)
 sim.prescribe_velocity(top, vx=0.0, vy=0.3)
-vtk = VTKSeries(Path(args.out), "notched")
+vtk = XDMFSeries(Path(args.out), "notched")
 while sim.pair_counts()["broken"] < 0.6 * args.n and sim.step_count < 40000:
     sim.run(500)
     vtk.write(sim)

@@ -3,7 +3,7 @@ block, periodic, sliding under pressure (hybrid.rough_sliding's model), end to e
 
 Writes, in ``--out`` (hybrid/friction_study.py lists every file): interface.csv, contact.csv and
 wear.csv streamed while the run goes on (+ .npz at the end), breaks.npz, receivers.npz,
-profiles.npz, fields.xdmf (FE, ParaView), mca.pvd + mca_*.vtu (automata with body and state),
+profiles.npz, fields.xdmf (FE, ParaView), mca.xdmf + mca.h5 (automata, binary, with body and state),
 PNG plots (mu, contact area, wear, acoustic emission, spectrogram, contact spots, profiles,
 wavefield) and summary.json (mu, wear rate, Archard K, AE peak frequency, power-law exponent,
 timings). A progress line on stderr (rank 0, when it is a terminal, or ``--progress``). Ctrl-C

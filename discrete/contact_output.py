@@ -20,7 +20,7 @@ import numpy as np
 
 from .bodies import check_body
 from .rigid import LINE, RigidSurface
-from .series import SeriesWriter, as_writer
+from .series import RecordedSeries, SeriesWriter, as_writer
 from .state import connected_components
 
 SERIES = ("time", "N", "F_t", "mu", "drive_reaction", "A_r", "spots", "contacts", "slip_fraction",
@@ -70,8 +70,8 @@ class InterfaceMonitor:
         self.drive = drive
         self.name = name or (f"body{self.a}-{self.surface.name}" if self.surface is not None
                              else f"body{self.a}-body{self.b}")
-        self.rows: list[tuple] = []
         self.writer = as_writer(writer, SERIES, "InterfaceMonitor")
+        self.rows = RecordedSeries(SERIES, self.writer)
 
     def _drive_reaction(self) -> float:
         d = self.drive
@@ -138,8 +138,6 @@ class InterfaceMonitor:
     def record(self) -> dict:
         row = self.current()
         self.rows.append(tuple(row[k] for k in SERIES))
-        if self.writer is not None:
-            self.writer.write(self.rows[-1])
         return row
 
     def close(self) -> None:
@@ -148,8 +146,7 @@ class InterfaceMonitor:
             self.writer.close()
 
     def series(self) -> dict:
-        arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(SERIES))
-        return {k: arr[:, c] for c, k in enumerate(SERIES)}
+        return self.rows.series()
 
     def save_npz(self, path) -> Path:
         path = Path(path)
@@ -158,10 +155,7 @@ class InterfaceMonitor:
         return path
 
     def save_csv(self, path) -> Path:
-        with SeriesWriter(path, SERIES, flush_every=max(len(self.rows), 1), npz=False) as w:
-            for r in self.rows:
-                w.write(r)
-        return Path(path)
+        return self.rows.save_csv(path)
 
     def snapshot(self) -> dict:
         """Per contact: contact point x (m), normal stress sigma_n (Pa, compression positive),

@@ -23,9 +23,10 @@ class SeriesWriter:
 
     ``write(row)`` takes a sequence in column order or a mapping holding every column;
     ``flush_every`` >= 1 rows between flushes (1: every row is on disk when ``write`` returns);
-    ``npz``: also write ``path.with_suffix(".npz")`` at close (one array per column; the rows are
-    then also kept in memory, otherwise only the file holds them); ``append``: continue an existing
-    file written with the same columns (a restart), or start a new one if there is none.
+    ``npz``: also write ``path.with_suffix(".npz")`` at close (one array per column, read back
+    from the CSV); ``append``: continue an existing file written with the same columns (a restart),
+    or start a new one if there is none. The rows live in the file only (:meth:`series` reads them
+    back), so memory does not grow with the series.
     """
 
     def __init__(self, path, columns: Sequence[str], *, flush_every: int = 1, npz: bool = True,
@@ -45,7 +46,7 @@ class SeriesWriter:
         self.columns = cols
         self.flush_every = int(flush_every)
         self.npz = bool(npz)
-        self.rows: list[tuple] = []
+        self.n_rows = 0
         self._pending = 0
         if append and self.path.exists() and self.path.stat().st_size:
             with self.path.open(newline="") as fh:
@@ -53,8 +54,7 @@ class SeriesWriter:
             if header != cols:
                 raise ValueError(f"SeriesWriter: cannot append to {self.path}: its columns {list(header)} are "
                                  f"not {list(cols)}")
-            if self.npz:
-                self.rows = [tuple(r) for r in zip(*read_series(self.path).values())]
+            self.n_rows = len(read_series(self.path)[cols[0]])
             self._fh = self.path.open("a", newline="")
             self._csv = csv.writer(self._fh)
         else:
@@ -85,10 +85,8 @@ class SeriesWriter:
             if len(vals) != len(self.columns):
                 raise ValueError(f"SeriesWriter: row of {len(vals)} values, expected {len(self.columns)} "
                                  f"({', '.join(self.columns)})")
-        vals = tuple(float(v) for v in vals)
-        if self.npz:
-            self.rows.append(vals)
-        self._csv.writerow([repr(v) for v in vals])
+        self._csv.writerow([repr(float(v)) for v in vals])
+        self.n_rows += 1
         self._pending += 1
         if self._pending >= self.flush_every:
             self.flush()
@@ -107,12 +105,9 @@ class SeriesWriter:
             self.write(r)
 
     def series(self) -> dict:
-        """The rows written so far, one array per column (read back from the file unless kept)."""
-        if not self.npz:
-            self.flush()
-            return read_series(self.path)
-        arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(self.columns))
-        return {k: arr[:, c] for c, k in enumerate(self.columns)}
+        """The rows written so far, one array per column, read back from the file."""
+        self.flush()
+        return read_series(self.path)
 
     def close(self) -> None:
         """Flush, close the CSV and write the ``.npz`` (idempotent)."""
@@ -135,6 +130,37 @@ class SeriesWriter:
             self.close()
         except Exception:
             pass
+
+
+class RecordedSeries:
+    """The rows of a monitor: with a :class:`SeriesWriter` they go to its file only, without one
+    they are kept in memory; :meth:`series` gives them back either way."""
+
+    def __init__(self, columns: Sequence[str], writer: SeriesWriter | None = None):
+        self.columns = tuple(columns)
+        self.writer = writer
+        self._rows: list[tuple] = []
+
+    def __len__(self) -> int:
+        return self.writer.n_rows if self.writer is not None else len(self._rows)
+
+    def append(self, row: tuple) -> None:
+        if self.writer is not None:
+            self.writer.write(row)
+        else:
+            self._rows.append(tuple(float(v) for v in row))
+
+    def series(self) -> dict:
+        if self.writer is not None:
+            return self.writer.series()
+        arr = np.array(self._rows, dtype=np.float64).reshape(-1, len(self.columns))
+        return {k: arr[:, c] for c, k in enumerate(self.columns)}
+
+    def save_csv(self, path) -> Path:
+        ser = self.series()
+        with SeriesWriter(path, self.columns, flush_every=1 << 30, npz=False) as w:
+            w.write_rows(np.column_stack([ser[c] for c in self.columns]).reshape(-1, len(self.columns)))
+        return Path(path)
 
 
 def as_writer(target, columns: Sequence[str], what: str) -> SeriesWriter | None:

@@ -21,7 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .integrate import COUPLED, FIXED, VELOCITY
-from .series import SeriesWriter, as_writer
+from .series import RecordedSeries, SeriesWriter, as_writer
 
 FLAGS = {"fixed": (FIXED,), "velocity": (VELOCITY,), "coupled": (COUPLED,),
          "constrained": (FIXED, VELOCITY, COUPLED)}
@@ -160,9 +160,9 @@ class WearMonitor:
         self.x_origin = float(sim.packing.centres[:, 0].min())
         self.columns = (BASE_SERIES + tuple(f"bulk_mass:{k}" for k in self.anchors)
                         + tuple(f"debris_mass:body{b}" for b in self.bodies))
-        self.rows: list[tuple] = []
         self.snapshots: list[dict] = []
         self.writer = as_writer(writer, self.columns, "WearMonitor")
+        self.rows = RecordedSeries(self.columns, self.writer)
         self.initial_bulk_mass = {k: float(m) for k, m in zip(self.anchors, self._classify()[2])}
 
     # ---------------------------------------------------------------- classification
@@ -316,8 +316,6 @@ class WearMonitor:
             raise ValueError(f"record: sliding distance {sliding_distance!r} must be finite (m)")
         row = self.current(sliding_distance, normal_force)
         self.rows.append(tuple(row[k] for k in self.columns))
-        if self.writer is not None:
-            self.writer.write(self.rows[-1])
         if snapshot:
             snap = {"sliding_distance": float(sliding_distance), "debris": self.debris()}
             for k in self.anchors:
@@ -327,8 +325,7 @@ class WearMonitor:
         return row
 
     def series(self) -> dict:
-        arr = np.array(self.rows, dtype=np.float64).reshape(-1, len(self.columns))
-        return {k: arr[:, c] for c, k in enumerate(self.columns)}
+        return self.rows.series()
 
     def close(self) -> None:
         """Close the streaming writer, if any (flush, ``.npz``)."""
@@ -350,10 +347,7 @@ class WearMonitor:
         return path
 
     def save_csv(self, path) -> Path:
-        with SeriesWriter(path, self.columns, flush_every=max(len(self.rows), 1), npz=False) as w:
-            for r in self.rows:
-                w.write(r)
-        return Path(path)
+        return self.rows.save_csv(path)
 
     def save_snapshots(self, path) -> Path:
         """The kept snapshots in one npz: keys ``s<k>/debris/<field>`` and

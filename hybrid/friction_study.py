@@ -12,7 +12,7 @@ One run (:func:`study`, or step by step :func:`run`, :func:`analyse`, :func:`plo
   masses), each with its ``.npz`` at close;
 - ``breaks.npz`` (bond-break log C14), ``receivers.npz`` (FE velocity at one point inside each
   FE block), ``profiles.npz`` (surface profiles before and after);
-- ``fields.xdmf`` (FE fields, ParaView) and ``mca.pvd`` + ``mca_*.vtu`` (automata, with ``body``
+- ``fields.xdmf`` (FE fields, ParaView) and ``mca.xdmf`` + ``mca.h5`` (automata, binary, with ``body``
   and ``state`` = 0 linked, 1 broken (a bulk automaton with a broken bond), 2 debris);
 - PNG plots: mu(t), A_r(t), worn mass against distance, AE event rate, energy distribution and
   spectrum, spectrogram, contact-spot snapshot, surface PSDs, wavefield of both domains with the
@@ -47,7 +47,7 @@ import numpy as np
 
 from discrete.acoustic import ae_spectrogram, ae_spectrum, ccdf, event_rate, power_law_fit
 from discrete.contact_output import SERIES as INTERFACE_SERIES
-from discrete.output import automaton_fields, write_pvd, write_vtu
+from discrete.output import XDMFSeries, automaton_fields, xdmf_fields
 from discrete.rough_verification import punch_hardness
 from discrete.roughness import describe_profile
 from discrete.series import SeriesWriter
@@ -132,12 +132,11 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
     if out is not None and root:
         writers = {"interface": SeriesWriter(out / "interface.csv", INTERFACE_SERIES, flush_every=flush_every),
                    "contact": SeriesWriter(out / "contact.csv", CONTACT_SERIES, flush_every=flush_every)}
-    field_writer = vtk = None
-    vtk_entries: list = []
+    field_writer = automata_writer = None
     keep: dict = {"profiles_before": None, "frames_at": None, "bar": None, "best_area": 0.0, "spots": None}
 
     def write_frame(state) -> None:
-        nonlocal field_writer
+        nonlocal field_writer, automata_writer
         model = state["model"]
         if field_writer is None:
             from continuum.output import FieldWriter
@@ -145,13 +144,11 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
         field_writer.write(model.t)
         sim = model.mca
         if sim is not None:
-            fields = automaton_fields(sim)
-            fields["body"] = sim.aut.body.astype(np.int32)
-            fields["state"] = automaton_state(sim, state["wear_monitor"])
-            name = f"mca_{len(vtk_entries):05d}.vtu"
-            write_vtu(out / name, sim.aut.x, fields, sim.aut.size)
-            vtk_entries.append((model.t, name))
-            write_pvd(out / "mca.pvd", vtk_entries)
+            if automata_writer is None:
+                wear = state["wear_monitor"]
+                automata_writer = XDMFSeries(out, "mca", fields=lambda s: {**xdmf_fields(s),
+                                                                           "state": automaton_state(s, wear)})
+            automata_writer.write(sim)
 
     def hook(state) -> None:
         model = state["model"]

@@ -213,7 +213,7 @@ def test_main_demo_two_ranks_equals_one_rank(tmp_path):
     extent (measured 2.6 ulp in u, 1.1 ulp / dt in v); the bound is 8 ulp (/ dt)."""
     _run_demo(1, tmp_path / "one")
     _run_demo(2, tmp_path / "two")
-    for name in ("seismograms.npz", "wavefield.png", "energy.csv", "fields.xdmf", "mca.pvd", "report.json"):
+    for name in ("seismograms.npz", "wavefield.png", "energy.csv", "fields.xdmf", "mca.xdmf", "mca.h5", "report.json"):
         assert (tmp_path / "two" / name).exists(), name
     params = json.loads((tmp_path / "one" / "report.json").read_text())["params"]
     ulp = np.spacing(math.hypot(params["half_width"], params["depth"]))

@@ -153,9 +153,12 @@ def test_demo_tiny(tmp_path):
                  "wavefield"):
         assert (out / f"{name}.png").stat().st_size > 10_000, name
     assert (out / "fields.xdmf").exists() and (out / "fields.h5").exists()
-    pvd = (out / "mca.pvd").read_text()
-    assert pvd.count("<DataSet") == 2 and (out / "mca_00001.vtu").exists()
-    assert 'Name="state"' in (out / "mca_00001.vtu").read_text()
+    import h5py
+    assert (out / "mca.xdmf").read_text().count('GridType="Uniform"') == 2
+    with h5py.File(out / "mca.h5", "r") as h5:
+        frames = sorted(g for g in h5 if g.startswith("step_"))
+        assert len(frames) == 2 and set(np.unique(h5[frames[-1]]["state"][()])) <= {0, 1, 2}
+        assert "body" in h5[frames[-1]]
     print(f"tiny demo wall time {wall:.1f} s")
 
 
