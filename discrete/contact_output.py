@@ -149,10 +149,7 @@ class InterfaceMonitor:
         return self.rows.series()
 
     def save_npz(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **self.series())
-        return path
+        return self.rows.save_npz(path)
 
     def save_csv(self, path) -> Path:
         return self.rows.save_csv(path)

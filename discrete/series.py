@@ -156,6 +156,12 @@ class RecordedSeries:
         arr = np.array(self._rows, dtype=np.float64).reshape(-1, len(self.columns))
         return {k: arr[:, c] for c, k in enumerate(self.columns)}
 
+    def save_npz(self, path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **self.series())
+        return path
+
     def save_csv(self, path) -> Path:
         ser = self.series()
         with SeriesWriter(path, self.columns, flush_every=1 << 30, npz=False) as w:

@@ -341,10 +341,7 @@ class WearMonitor:
         return archard_coefficient(s["sliding_distance"], s["worn_volume"], s["normal_force"], h)
 
     def save_npz(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        np.savez(path, **self.series())
-        return path
+        return self.rows.save_npz(path)
 
     def save_csv(self, path) -> Path:
         return self.rows.save_csv(path)
