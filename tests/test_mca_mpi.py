@@ -88,7 +88,8 @@ def _set_velocity(sim, idx, v, omega=None):
             sim.aut.omg[idx] = omega
 
 
-def _result(sim, distributed: bool) -> dict | None:
+def _result(sim, distributed: bool, path: str | None = None) -> dict | None:
+    """The final state, pairs and ledger on rank 0 (None elsewhere), also saved to ``path`` (.npz)."""
     e = sim.energy()
     led = np.array([e["kinetic"], e["elastic"], e["external_work"], e["total"]] + list(e["dissipated"].values()))
     if distributed:
@@ -107,6 +108,8 @@ def _result(sim, distributed: bool) -> dict | None:
                    linked=p.linked, ever=p.ever_linked, ut=p.ut, rebuilds=sim.rebuilds, migrated=0, imbalance=0.0,
                    repartitions=0)
     out.update(ledger=led, dt=sim.dt, x0=sim.packing.centres)
+    if path:
+        np.savez(path, **out)
     return out
 
 
@@ -149,10 +152,7 @@ def run_flight(distributed: bool, steps: int, path: str | None = None) -> dict |
     everyone = np.arange(len(pk))
     _set_velocity(sim, everyone, v, np.full(len(pk), 2e4))
     sim.run(steps)
-    out = _result(sim, distributed)
-    if path and out is not None:
-        np.savez(path, **out)
-    return out
+    return _result(sim, distributed, path)
 
 
 def run_loaded(distributed: bool, steps: int, path: str | None = None) -> dict | None:
@@ -170,10 +170,7 @@ def run_loaded(distributed: bool, steps: int, path: str | None = None) -> dict |
     sim.apply_force(np.flatnonzero(top & (x <= x.mean())), fx=2e5, fy=lambda t: -1e5)
     sim.add_wall((x.min() - 0.5 * D + 1e-6, 0.0), (1.0, 0.0), 5e9, 2e2)
     sim.run(steps)
-    out = _result(sim, distributed)
-    if path and out is not None:
-        np.savez(path, **out)
-    return out
+    return _result(sim, distributed, path)
 
 
 def run_coupled(distributed: bool, steps: int, path: str | None = None) -> dict | None:
@@ -234,10 +231,7 @@ def run_sliding(distributed: bool, steps: int, path: str | None = None) -> dict 
     _set_velocity(sim, upper, np.array([200.0, 0.0]))
     sim.prescribe_velocity(np.flatnonzero(y > y.max() - 0.1 * D), vx=200.0, vy=-2.0)
     sim.run(steps)
-    out = _result(sim, distributed)
-    if path and out is not None:
-        np.savez(path, **out)
-    return out
+    return _result(sim, distributed, path)
 
 
 def run_restart(phase: int, steps: int, checkpoint: str, path: str | None = None):
@@ -257,9 +251,7 @@ def run_restart(phase: int, steps: int, checkpoint: str, path: str | None = None
     with np.load(checkpoint) as d:
         sim.load_state({k: d[k] for k in d.files})
     sim.run(steps)
-    out = _result(sim, True)
-    if path and out is not None:
-        np.savez(path, **out)
+    _result(sim, True, path)
 
 
 def check_domain(path: str):
