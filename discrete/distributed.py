@@ -41,6 +41,7 @@ from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfr
                         verlet_displacement, wall_forces)
 from .packing import Packing
 from .simulation import FABRIC_TOL, NonFiniteStateError
+from .plasticity import return_centres
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
 
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
@@ -820,12 +821,12 @@ class DistributedSimulation:
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip, schedule=self._schedule if q is self.pairs else None)
 
-    def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2):
+    def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2, centre=None):
         a = self.aut
         K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip,
+                      a.mean_stress if centre is None else centre, f, trq, tsum, ledger, q.mus, q.vw, q.slip,
                       schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
@@ -880,18 +881,25 @@ class DistributedSimulation:
         a.force[:] = 0.0
         a.torque[:] = 0.0
         tsum = np.zeros((len(a), 4))
-        mode = 2
+        mode, centre = 2, None
         if self.needs_return:
             self._forces(p, a.force, a.torque, tsum, self.ledger, mode=0)
             self._owned_response(tsum)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
+            centre = np.zeros(len(a))
+            return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
+                           centre)
+            tx, cx = _time.perf_counter(), _time.process_time()
+            D.refresh(self.comm, self.plan, [centre], tag=16)
+            te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
             mode = 1
         scratch[:] = 0.0
         if len(self._noncanon):
-            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode)
-        self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode)
+            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode,
+                         centre=centre)
+        self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode, centre=centre)
         self.ledger -= scratch
         if self.needs_stress and not self.needs_return:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,

@@ -531,7 +531,7 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
                 mi = mret[i]
                 mj = mret[j]
                 if mi < 1.0 or mj < 1.0:
-                    s_k = fn / Sk
+                    s_k = knk * (hk - hp[k]) / Sk
                     t_k = ft / Sk
                     ds = 0.5 * ((1.0 - mi) * (s_k - smean[i]) + (1.0 - mj) * (s_k - smean[j]))
                     dtau = 0.5 * ((1.0 - mi) + (1.0 - mj)) * t_k
@@ -647,7 +647,9 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
-    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
+    mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9) of each linked pair's
+    spring stress towards the automata's return centres, passed as ``smean`` in this mode
+    (discrete/plasticity.py, T9a), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
     Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate (the
     elastic pair energy slot is set, modes 1-3).

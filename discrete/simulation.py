@@ -21,6 +21,7 @@ from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         verlet_displacement, wall_forces)
 from .packing import Packing
+from .plasticity import return_centres
 from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
 
@@ -408,7 +409,10 @@ class Simulation:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
-            K.pair_forces(1, *args, schedule=self._schedule)
+            centre = np.empty(len(a))
+            return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
+                           centre)
+            K.pair_forces(1, *[centre if x is a.mean_stress else x for x in args], schedule=self._schedule)
         else:
             K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
             if self.needs_stress:

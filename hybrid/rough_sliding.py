@@ -42,9 +42,10 @@ short press of 5 transit times (default 20)."""
 
 def wear_material(pair_damping: float = 0.3, break_stress: float = 0.8e9) -> Material:
     """Steel automata, elastic, bonds breaking at a stress intensity of ``break_stress`` (Pa), with
-    pair damping ``pair_damping`` x rho c (normal and shear). Elastic, not elastic-plastic: with the
-    engine's plastic response the concentrated stresses of rough contact eject an automaton within
-    a few thousand steps (an open defect of the MCA plasticity, reported by the case's params)."""
+    pair damping ``pair_damping`` x rho c (normal and shear). Elastic, not elastic-plastic: a
+    plastically compressed bond that breaks becomes a contact storing more energy than the bond
+    held (an open defect of the MCA plasticity, discrete/THEORY.md T16, reported by the case's
+    params)."""
     base = Material(density=7800.0, young=200e9, poisson=0.25)
     return Material(name="breakable steel", density=7800.0, young=200e9, poisson=0.25,
                     break_criterion="intensity", break_threshold=break_stress,
@@ -242,10 +243,10 @@ def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
               "profiles": [p.info for p in res["profiles"]], "coupled_dt": res["model"].dt,
               "checks": "energy balance and conservation of the automata; mu is reported, not gated",
               "not_plastic": "elastic automata: with response='elastic-plastic' (yield 0.6 GPa, hardening 10 GPa) the "
-                             "quick case runs (the ejection came from the plastic return of automata with a degenerate "
-                             "bond fabric, now elastic: discrete/THEORY.md T16) and balances within 0.24%, but its "
-                             "plastic channel is negative (-5.9% of the work): the pair-level radial return is not "
-                             "dissipative on automata with inhomogeneous pair states; open",
+                             "quick case runs and balances within 0.28%; its plastic channel is dissipative "
+                             "(+2.5% of the work, discrete/THEORY.md T9a) but plastically compressed bonds that "
+                             "break become contacts storing more energy than the bond held (broken-bond channel "
+                             "-1.8% of the work, T16); open",
               "steady_window": "last 60% of the slide"}
     ser = res["interface"]
     save_plot(out, "rough_sliding_mu.png", lambda ax: (
