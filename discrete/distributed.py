@@ -1016,3 +1016,58 @@ class DistributedSimulation:
         tot = D.sum_in_rank_order(self.comm, loc).astype(np.int64)
         return {"linked": int(tot[0]), "broken": int(tot[1]), "unlinked_in_contact": int(tot[2]),
                 "listed": int(tot[3])}
+
+
+SERIAL_SIM_KEYS = {"x_build": "_x_build", "dashpot_v": "_dashpot_v", "dashpot_omg": "_dashpot_omg",
+                   "dashpot_pending": "_dashpot_pending", "dashpot_dt": "_dashpot_dt"}
+"""``sim/<key>`` of :meth:`DistributedSimulation.state` and the name of the same array in
+:meth:`discrete.simulation.Simulation.state` (the others, ledger, ke, time, ..., are named alike)."""
+PARTITION_KEYS = ("boxes", "migrated", "repartitions")
+"""``sim/<key>`` of :meth:`DistributedSimulation.state` with no serial counterpart."""
+
+
+def serial_state(state: dict) -> tuple[dict, dict]:
+    """A :meth:`DistributedSimulation.state` in the layout of ``Simulation.state`` (loadable by
+    ``Simulation.load_state`` of an identically built serial engine: ``aut/*``, ``pairs/*`` with
+    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, no interactions, the break log off)
+    and the partition part (``boxes``, ``migrated``, ``repartitions``) that has no serial meaning."""
+    out, part = {}, {}
+    for key, value in state.items():
+        group, name = key.split("/", 1)
+        if group == "sim" and name in PARTITION_KEYS:
+            part[name] = value
+        elif group == "sim":
+            out[f"sim/{SERIAL_SIM_KEYS.get(name, name)}"] = value
+        elif group == "pairs" and name in ("pi", "pj"):
+            out[key] = np.asarray(value).astype(np.int32)
+        else:
+            out[key] = value
+    out["sim/_dashpot_rate"] = np.float64(0.0)
+    out["sim/break_log_enabled"] = np.int8(0)
+    out["sim/interactions"] = np.zeros(0, dtype="S1")
+    return out, part
+
+
+def distributed_state(state: dict, partition: dict | None = None) -> dict:
+    """Inverse of :func:`serial_state`: a ``Simulation.state`` (or a :func:`serial_state`) as
+    :meth:`DistributedSimulation.load_state` takes it; ``partition`` (``boxes``, ``migrated``,
+    ``repartitions``) default: no boxes (a new RCB on loading), counters 0. ValueError if the
+    serial state holds interactions (rigid surfaces, drives: not supported here). The serial
+    engine's build constants (dt_stable, skin, ...) and its break log are not carried."""
+    names = [s.decode() if isinstance(s, bytes) else str(s)
+             for s in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
+    if names:
+        raise ValueError(f"the MCA state holds interactions {names}; DistributedSimulation supports none")
+    back = {v: k for k, v in SERIAL_SIM_KEYS.items()}
+    out = {k: v for k, v in state.items() if k.startswith(("aut/", "pairs/"))}
+    needed = ("ledger", "ke", "energy_vol", "energy_wall", "time", "step_count", "dt", "rebuilds", "walls",
+              *SERIAL_SIM_KEYS.values())
+    missing = [k for k in needed if f"sim/{k}" not in state]
+    if missing:
+        raise ValueError(f"the MCA state lacks sim/{missing}")
+    out.update({f"sim/{back.get(k, k)}": state[f"sim/{k}"] for k in needed})
+    part = partition or {}
+    out["sim/boxes"] = np.asarray(part.get("boxes", np.zeros((0, 4))), np.float64).reshape(-1, 4)
+    out["sim/migrated"] = np.int64(part.get("migrated", 0))
+    out["sim/repartitions"] = np.int64(part.get("repartitions", 0))
+    return out

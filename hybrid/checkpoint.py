@@ -1,4 +1,5 @@
-"""Checkpoint and restart of a :class:`~hybrid.coupling.CoupledModel`, an
+"""Checkpoint and restart of a :class:`~hybrid.coupling.CoupledModel` (also the
+:class:`~hybrid.distributed_coupling.DistributedCoupledModel`, same layout), an
 :class:`~continuum.solver.ExplicitSolid` or a :class:`~discrete.simulation.Simulation` (issue 12).
 
 One HDF5 file per checkpoint (h5py), holding the model's ``state()`` (every layer exports its
@@ -93,7 +94,14 @@ def _solid_signature(solid) -> dict:
 
 
 def _mca_signature(sim) -> dict:
-    return {"automata": len(sim.aut), "mca_dt": float(sim.dt), "mca_bodies": int(len(np.unique(sim.aut.body))),
+    """Counts of the whole MCA: a distributed one (``discrete.distributed.DistributedSimulation``)
+    holds only its rank's automata, so its counts come from the packing."""
+    from discrete.distributed import DistributedSimulation
+    if isinstance(sim, DistributedSimulation):
+        n, bodies = sim.n_total, np.unique(sim.packing.body)
+    else:
+        n, bodies = len(sim.aut), np.unique(sim.aut.body)
+    return {"automata": n, "mca_dt": float(sim.dt), "mca_bodies": int(len(bodies)),
             "mca_interactions": ",".join(type(it).__name__ for it in sim.interactions) or "none",
             "mca_periodic_x": float(sim.packing.period_x)}
 

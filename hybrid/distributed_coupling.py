@@ -30,7 +30,7 @@ import numpy as np
 from mpi4py import MPI
 
 from continuum import compat
-from discrete.distributed import DistributedSimulation
+from discrete.distributed import DistributedSimulation, distributed_state, serial_state
 from discrete.packing import Packing
 from hybrid import kernels
 from hybrid.coupling import CoupledModel
@@ -277,12 +277,105 @@ class DistributedCoupledModel(CoupledModel):
             u[rec["mca_rows"]], v[rec["mca_rows"]] = total[0][:, :nt], total[1][:, :nt]
         return {"t": fe["t"], "points": rec["points"].copy(), "u": u, "v": v}
 
-    # ------------------------------------------------------------------ not supported
-    def state(self):
-        raise NotImplementedError("DistributedCoupledModel: checkpoints (state) are not supported yet")
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, np.ndarray] | None:
+        """Collective: the complete state on rank 0 (None elsewhere), rank-independent, in the layout
+        of :meth:`CoupledModel.state`: ``solid/*``; ``mca/*`` the distributed MCA's state in the serial
+        engine's layout (``discrete.distributed.serial_state``; with the break log, if on);
+        ``coupling/*`` (the slot forces and torques of the last exchange are the node-automata's
+        F_a, T_a, as the rank-0 path's P^T F with weights 1 and 0; the MCA receiver records summed
+        over the ranks, each recorded by one rank only); plus ``mca_partition/*`` (RCB boxes,
+        migration and repartition counters), which :meth:`CoupledModel.load_state` ignores."""
+        solid = self.solid.state()
+        mca = self.mca.state(root=self.root)
+        try:
+            log = self.mca.break_log()
+        except ValueError:
+            log = None
+        rec = getattr(self, "_receivers", None)
+        records = None
+        if rec is not None:
+            local = np.ascontiguousarray(np.stack(self._mca_receiver_fields()))
+            records = np.zeros_like(local) if self.comm.rank == self.root else None
+            self.comm.Reduce(local, records, op=MPI.SUM, root=self.root)
+        if self.comm.rank != self.root:
+            return None
+        serial, partition = serial_state(mca)
+        if log is not None:
+            serial["sim/break_log_enabled"] = np.int8(1)
+            serial.update({f"break_log/{k}": v for k, v in log.items()})
+        node = self.map.node_automata
+        out = {f"solid/{k}": v for k, v in solid.items()}
+        out.update({f"mca/{k}": v for k, v in serial.items()})
+        out.update({f"mca_partition/{k}": v for k, v in partition.items()})
+        out.update({"coupling/t": np.float64(self.t), "coupling/step_count": np.int64(self.step_count),
+                    "coupling/dt": np.float64(self.dt), "coupling/substeps": np.int64(self.substeps),
+                    "coupling/ledger": self.energy_array(),
+                    "coupling/slot_force": np.array(serial["aut/force"][node], dtype=float),
+                    "coupling/slot_torque": np.array(serial["aut/torque"][node], dtype=float)})
+        if rec is not None:
+            out.update({"coupling/receiver_points": rec["points"].copy(), "coupling/receiver_u": records[0],
+                        "coupling/receiver_v": records[1]})
+        return out
 
-    def load_state(self, state) -> None:
-        raise NotImplementedError("DistributedCoupledModel: checkpoints (load_state) are not supported yet")
+    def load_state(self, state: dict[str, np.ndarray] | None) -> None:
+        """Collective: restore a :meth:`state`, or a :meth:`CoupledModel.state` (the same layout; its
+        MCA must hold no interactions), given on rank 0 (ignored elsewhere), into a model built
+        identically, on any rank count. The MCA partition is the checkpoint's if it has as many boxes
+        as ranks, else a new RCB (the node-automata stay with their FE nodes' owners); the break log
+        is not restored. ValueError naming what differs."""
+        root = self.comm.rank == self.root
+        rec = getattr(self, "_receivers", None)
+        problem, mca = None, None
+        if root:
+            try:
+                if state is None:
+                    raise ValueError("rank 0 needs the state dict")
+                if (int(state["coupling/substeps"]) != self.substeps
+                        or abs(float(state["coupling/dt"]) - self.dt) > 1e-12 * self.dt):
+                    raise ValueError(f"the state has dt = {float(state['coupling/dt']):.17g} s with "
+                                     f"{int(state['coupling/substeps'])} MCA sub-steps, this model dt = "
+                                     f"{self.dt:.17g} s with {self.substeps}")
+                if ("coupling/receiver_points" in state) != (rec is not None):
+                    raise ValueError("receivers differ (add the same receivers before load_state)")
+                if rec is not None and len(state["coupling/receiver_u"]) != len(rec["automata"]):
+                    raise ValueError(f"{len(state['coupling/receiver_u'])} MCA receivers in the state, "
+                                     f"{len(rec['automata'])} here")
+                partition = {k[14:]: v for k, v in state.items() if k.startswith("mca_partition/")}
+                mca = distributed_state({k[4:]: v for k, v in state.items() if k.startswith("mca/")}, partition)
+                if len(mca["aut/x"]) != self.mca.n_total:
+                    raise ValueError(f"the state has {len(mca['aut/x'])} automata, this model {self.mca.n_total}")
+            except (ValueError, KeyError) as err:
+                problem = f"{type(err).__name__}: {err}"
+        problem = self.comm.bcast(problem, root=self.root)
+        if problem:
+            raise ValueError(f"DistributedCoupledModel.load_state: {problem}")
+        self.solid.load_state({k[6:]: v for k, v in state.items() if k.startswith("solid/")} if root else None)
+        self.mca.load_state(self.comm.bcast(mca, root=self.root))
+        self._rows_at = -1
+        scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
+                                np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),
+                                np.asarray(state["coupling/slot_torque"])) if root else None, root=self.root)
+        self.t, self.step_count = scal[0], scal[1]
+        self.ledger[:] = [tuple(float(x) for x in row) for row in scal[2]]
+        self._slot_force[:] = scal[3]
+        self._slot_torque[:] = scal[4]
+        if rec is not None:
+            records = np.stack([np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])]) \
+                if root else None
+            records = np.array(self.comm.bcast(records, root=self.root), dtype=float)
+            self._keep_owned_records(records)
+            rec["u"].reset(records[0].transpose(1, 0, 2))
+            rec["v"].reset(records[1].transpose(1, 0, 2))
+            rec.pop("pending", None)
+
+    def _keep_owned_records(self, records: np.ndarray) -> None:
+        """Zero, in place, the MCA receiver records (2, n, nt, 2) of the automata this rank does not
+        own (each record is summed over the ranks in :meth:`seismogram`)."""
+        sim, idx = self.mca, self._receivers["automata"]
+        pos = np.minimum(np.searchsorted(sim.gid, idx), max(len(sim.gid) - 1, 0))
+        mine = (sim.gid[pos] == idx) & sim.owned[pos] if len(sim.gid) else np.zeros(len(idx), bool)
+        records[:, ~mine] = 0.0
 
     def slot_mca_stiffness(self) -> np.ndarray:
         return self._slot_mca_stiffness_all()
