@@ -136,8 +136,11 @@ class History:
         self._n = min(self._n, max(int(n), 0))
 
     def reset(self, samples: np.ndarray) -> None:
-        """Replace the content by ``samples`` (n, *shape)."""
-        samples = np.asarray(samples, dtype=float).reshape((-1,) + self.shape)
+        """Replace the content by ``samples`` (n, *shape); n given by the leading axis (a shape with a
+        zero extent, e.g. no receivers on this rank, cannot infer it)."""
+        samples = np.asarray(samples, dtype=float)
+        lead = samples.shape[0] if samples.ndim == len(self.shape) + 1 else -1
+        samples = samples.reshape((lead,) + self.shape)
         self._n = 0
         if len(samples) > len(self._data):
             self._data = np.zeros((len(samples),) + self.shape)

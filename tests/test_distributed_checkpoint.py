@@ -151,7 +151,7 @@ if __name__ == "__main__":
 
 
 # ---------------------------------------------------------------- tests
-def _mpirun(n: int, *args: str, timeout: float = 600.0) -> subprocess.CompletedProcess:
+def _mpirun(n: int, *args: str, timeout: float = 300.0) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
