@@ -17,12 +17,17 @@ rank-local (no gather of the interface, no broadcast of the forces):
 With one automaton per interface node (mesh step = automaton size, case b) the interpolation
 weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path. Supported: the
 common step (``substeps=1``), case b, rotation (spin and torque exchange), receivers in both domains
-(gathered for output only), the energy ledger (global sums in rank order). NotImplementedError:
-sub-cycling (``substeps`` other than 1), automata between interface nodes (mesh step k > 1
-automaton sizes), an interface slot carried by FE nodes of two ranks (a periodic seam cut by the
-FE partition; a seam within one rank is supported), ``half_interface_pairs``
-without clipped surface cells, checkpoints (``state`` / ``load_state``), and whatever
-``DistributedSimulation`` refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
+(gathered for output only), the energy ledger (global sums in rank order), checkpoints
+(``state`` / ``load_state``, hence ``hybrid.checkpoint``): the state is rank-independent and in the
+layout of :meth:`CoupledModel.state` (the MCA in the serial engine's layout,
+``discrete.distributed.serial_state``, plus the partition under ``mca_partition/``), so a
+checkpoint continues on any rank count and in either model (a CoupledModel checkpoint restarts a
+DistributedCoupledModel and back; tests/test_distributed_checkpoint.py). The break log is written
+but not restored. NotImplementedError: sub-cycling (``substeps`` other than 1), automata between
+interface nodes (mesh step k > 1 automaton sizes), an interface slot carried by FE nodes of two
+ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
+``half_interface_pairs`` without clipped surface cells, and whatever ``DistributedSimulation``
+refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
 """
 from __future__ import annotations
 

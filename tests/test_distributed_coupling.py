@@ -185,7 +185,5 @@ def test_unsupported_options_raise():
     with pytest.raises(ValueError, match="pinned"):
         _column(1, False, mca_options={"pinned": ([0], [0])})
     model = _column(1, False)
-    with pytest.raises(NotImplementedError, match="state"):
-        model.state()
     with pytest.raises(NotImplementedError, match="interactions"):
         model.mca.add_interaction(object())
