@@ -212,6 +212,11 @@ class Coupling:
     band_step_fraction: float = key(0.5, "", "common step / FE stable step with sub-cycling", sign="positive")
     half_interface_pairs: bool = key(True, help="halve pairs along the interface row (full cells only)")
     rotation: bool = key(True, help="couple the automata spins")
+    mca_parallel: str = key("rank0", help="where the MCA runs: on rank 0 (hybrid.coupling.CoupledModel) or "
+                                          "distributed over the ranks, node-automata on their FE nodes' ranks "
+                                          "(hybrid.distributed_coupling.DistributedCoupledModel: substeps = 1, "
+                                          "automata on the interface nodes only, no [[rigid]], [[mca_drives]] "
+                                          "or automata output)", choices=("rank0", "distributed"))
 
 
 @dataclass(kw_only=True)
@@ -559,6 +564,18 @@ def _cross_checks(study: Study, err: _Errors) -> None:
         err.add("coupling.substeps", s, "must be an integer >= 1 or \"auto\"")
     if study.mca.dt is not None:
         err.add("mca.dt", study.mca.dt, "not used by a coupled run: set the common step time.dt")
+    if study.coupling.mca_parallel == "distributed":
+        why = 'not supported with coupling.mca_parallel = "distributed"'
+        if s != 1:
+            err.add("coupling.substeps", s, f"must be 1 ({why}: sub-cycling)")
+        if study.rigid:
+            err.add("rigid[0].name", study.rigid[0].name, f"rigid surfaces are {why}")
+        if study.mca_drives:
+            err.add("mca_drives[0].kind", study.mca_drives[0].kind, f"MCA drives are {why}")
+        if study.output.automata_every:
+            err.add("output.automata_every", study.output.automata_every, f"must be 0 (automata output is {why})")
+        if study.coupling.half_interface_pairs and study.mca.surface_cells == "full":
+            err.add("mca.surface_cells", "full", f'must be "clipped" with half_interface_pairs ({why})')
     for k, bc in enumerate(study.bcs):
         if bc.component not in (None, 0, 1):
             err.add(f"bcs[{k}].component", bc.component, "must be 0 (x), 1 (y) or unset (both)")

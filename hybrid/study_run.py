@@ -214,6 +214,7 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
             solid.add_receivers(np.asarray(study.receivers.points, float))
         return Built(solid, solid, None, geo, [], info)
     from hybrid.coupling import CoupledModel
+    from hybrid.distributed_coupling import DistributedCoupledModel
     packing, materials = packing_of(study, geo, base_dir, interface_of)
     m = study.mca
     mca_options = {"cfl": m.cfl, "mean_stress": m.mean_stress, "mass_damping": m.mass_damping, "skin": m.skin,
@@ -223,16 +224,20 @@ def build(study: Study, base_dir: Path, comm: MPI.Comm = MPI.COMM_WORLD) -> Buil
     if dt is None and study.time.rigid_stiffness_step and study.rigid:
         dt = rigid_time_step(packing, materials, max(r.stiffness_scale for r in study.rigid), m.cfl, mca_options)
     c = study.coupling
-    model = CoupledModel(solid, packing, materials, list(c.interfaces), dt=dt, substeps=c.substeps,
-                         subcycling=c.subcycling, band_layers=c.band_layers,
-                         band_step_fraction=c.band_step_fraction, half_interface_pairs=c.half_interface_pairs,
-                         rotation=c.rotation, mca_options=mca_options)
+    distributed = c.mca_parallel == "distributed"
+    model = (DistributedCoupledModel if distributed else CoupledModel)(
+        solid, packing, materials, list(c.interfaces), dt=dt, substeps=c.substeps, subcycling=c.subcycling,
+        band_layers=c.band_layers, band_step_fraction=c.band_step_fraction,
+        half_interface_pairs=c.half_interface_pairs, rotation=c.rotation, mca_options=mca_options)
     sim = model.mca
     rigid, drives = [], []
     if sim is not None:
         from discrete.bodies import set_contact_law
         for ct in study.contacts:
-            set_contact_law(sim, contact_law(ct.law), tuple(ct.bodies))
+            if distributed:
+                sim.set_contact_law(contact_law(ct.law), tuple(ct.bodies))
+            else:
+                set_contact_law(sim, contact_law(ct.law), tuple(ct.bodies))
         for bc in mca_bcs:
             d = float(np.min(packing.sizes))
             idx = np.flatnonzero(gmsh_file.near_curve(packing.centres, geo.curves[bc.group], 0.5 * d + 1e-9 * d))
