@@ -285,6 +285,62 @@ def test_lamb_study_two_ranks_equal_one(lamb_one_rank, tmp_path):
     assert '"ranks": 2' in (tmp_path / "summary.json").read_text()
 
 
+def test_mca_parallel_is_validated():
+    """coupling.mca_parallel: a misspelt value names the allowed ones; "distributed" refuses what
+    DistributedCoupledModel does not support before anything is built."""
+    data = _data("lamb_hybrid.toml")
+    data["coupling"]["mca_parallel"] = "distribute"
+    msg = _error(data)
+    assert "x.toml: coupling.mca_parallel = 'distribute': not allowed" in msg
+    assert "allowed: 'rank0', 'distributed'" in msg
+    data["coupling"].update(mca_parallel="distributed", substeps=2)
+    data["output"]["automata_every"] = 5
+    msg = _error(data)
+    assert "x.toml: coupling.substeps = 2: must be 1 (not supported with coupling.mca_parallel = \"distributed\"" in msg
+    assert "x.toml: output.automata_every = 5: must be 0 (automata output is not supported" in msg
+    data["coupling"]["substeps"], data["output"]["automata_every"] = 1, 0
+    assert study.validate(data, "x.toml").coupling.mca_parallel == "distributed"
+
+
+@pytest.mark.mpi
+def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
+    """The Lamb study with coupling.mca_parallel = "distributed" on 2 ranks (DistributedCoupledModel):
+    its ledger and seismograms equal the 1-rank rank-0-MCA run within 1e-12 relative (max |a - b| /
+    max |a| per energy column and per field; the total, a balance residual 1e-6 of the energies, over
+    the largest energy column)."""
+    from continuum.verification import mpirun
+    s, res, out = lamb_one_rank
+    code = textwrap.dedent(f"""
+        import numpy as np
+        from mpi4py import MPI
+        from hybrid import study, study_run
+        s, base = study.load({str(STUDIES / 'lamb_hybrid.toml')!r},
+                             {{"study.variables.size": {LAMB_SIZE}, "coupling.mca_parallel": "distributed"}})
+        res = study_run.run(s, base, None)
+        if MPI.COMM_WORLD.rank == 0:
+            np.savez({str(tmp_path / 'two.npz')!r}, ledger=res["ledger"], u=res["seismogram"]["u"],
+                     v=res["seismogram"]["v"], model=type(res["built"].model).__name__)
+    """)
+    proc = mpirun(2, code, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    two = np.load(tmp_path / "two.npz")
+    assert str(two["model"]) == "DistributedCoupledModel"
+    one = res["ledger"]
+    assert one.shape == two["ledger"].shape and len(one) > 10
+    np.testing.assert_array_equal(one[:, 0], two["ledger"][:, 0])
+    energy_scale = np.max(np.abs(one[:, 1:5]))
+    measured = {}
+    for c in range(1, one.shape[1]):
+        scale = np.max(np.abs(one[:, c])) if c < 5 else energy_scale
+        measured[c] = np.max(np.abs(one[:, c] - two["ledger"][:, c])) / scale
+        assert measured[c] <= 1e-12, (c, measured)
+    for key in ("u", "v"):
+        a = res["seismogram"][key]
+        measured[key] = np.max(np.abs(a - two[key])) / np.max(np.abs(a))
+        assert measured[key] <= 1e-12, (key, measured)
+    print("lamb study, distributed on 2 ranks vs rank-0 MCA on 1:", measured)
+
+
 def test_hertz_study_half_width():
     """Rigid cylinder on the MCA layer (size = a / d = 5): the contact half-width (half the span of
     the automata in contact + d/2) within 10% of Hertz's a = sqrt(4 P R / (pi E*)) at the measured
