@@ -261,3 +261,26 @@ def test_two_ranks_with_the_interface_cut(tmp_path):
     assert np.all(np.load(tmp_path / "strip_slots.npy") > 0)
     measured = _check_two_ranks("strip", one, two, tmp_path)
     print("strip", measured)
+
+
+def test_a_state_of_another_model_is_refused(tmp_path):
+    """load_state names what differs (receivers, dt, MCA interactions, automata count) before it
+    changes anything; read_checkpoint refuses a model built at another resolution (signature)."""
+    from hybrid.checkpoint import CheckpointError
+    from hybrid.distributed_coupling import lamb_model
+    model = build("lamb")
+    advance(model, "lamb", 3)
+    state = model.state()
+    fresh = build("lamb")
+    cases = [({k: v for k, v in state.items() if not k.startswith("coupling/receiver")}, "receivers differ"),
+             ({**state, "coupling/dt": 2.0 * state["coupling/dt"]}, "dt = "),
+             ({**state, "mca/sim/interactions": np.array([b"RigidSurface"])}, "interactions \\['RigidSurface'\\]"),
+             ({**state, "mca/aut/x": state["mca/aut/x"][:-1]}, "automata")]
+    for bad, match in cases:
+        with pytest.raises(ValueError, match=match):
+            fresh.load_state(bad)
+    assert fresh.step_count == 0 and fresh.t == 0.0
+    path = write_checkpoint(model, tmp_path / "lamb.h5")
+    other = lamb_model(8, [2.0, 3.0], 1e6, "distributed")[0]
+    with pytest.raises(CheckpointError, match="not built as the one checkpointed"):
+        read_checkpoint(other, path)
