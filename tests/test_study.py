@@ -449,6 +449,26 @@ def test_checkpoint_flags_write_and_restart(tmp_path):
     assert res2["t"] == pytest.approx(res["t"], rel=1e-12)
 
 
+def test_rank0_study_checkpoint_restarts_with_the_distributed_mca(tmp_path):
+    """A checkpoint of the square study (MCA on rank 0, its top pushed down) restarted with coupling.mca_parallel =
+    "distributed" (DistributedCoupledModel, the same state layout) ends with the uninterrupted run's
+    ledger bitwise (one rank: the two models' steps are bitwise alike)."""
+    from hybrid import study_run
+    from hybrid.distributed_coupling import DistributedCoupledModel
+    push = {"time.duration": 3e-3, "output.ledger_every": 1,
+            "bcs": [{"kind": "fixed", "group": "bottom"},
+                    {"kind": "mca_velocity", "group": "top", "component": 1, "value": {"value": -0.1}}]}
+    s = study.validate(_square_study(tmp_path, **push), "sq.toml")
+    res = study_run.run(s, tmp_path, tmp_path / "out", checkpoint_every=4)
+    files = sorted((tmp_path / "out" / "checkpoints").glob("step_*.h5"))
+    dist = study.validate(_square_study(tmp_path, **push, **{"coupling.mca_parallel": "distributed"}), "sq.toml")
+    res2 = study_run.run(dist, tmp_path, tmp_path / "out2", restart=files[0])
+    assert isinstance(res2["built"].model, DistributedCoupledModel)
+    assert res2["steps"] == res["steps"] - 4 and res["steps"] > 8
+    assert np.abs(res["ledger"][:, 1]).max() > 0
+    np.testing.assert_array_equal(res["ledger"], res2["ledger"])
+
+
 def test_builder_fe_only_study(tmp_path):
     """A builder geometry (FE only): a block pressed on its top by a ramped traction over a fixed
     bottom; [time].dt is the FE step and the ledger balances (total within 2% of the work)."""
