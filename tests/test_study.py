@@ -450,9 +450,9 @@ def test_checkpoint_flags_write_and_restart(tmp_path):
 
 
 def test_rank0_study_checkpoint_restarts_with_the_distributed_mca(tmp_path):
-    """A checkpoint of the square study (MCA on rank 0, its top pushed down) restarted with coupling.mca_parallel =
-    "distributed" (DistributedCoupledModel, the same state layout) ends with the uninterrupted run's
-    ledger bitwise (one rank: the two models' steps are bitwise alike)."""
+    """A checkpoint of the square study (MCA on rank 0, its top pushed down) restarted with
+    coupling.mca_parallel = "distributed" (DistributedCoupledModel, the same state layout) ends with
+    the uninterrupted run's ledger bitwise (one rank: the two models' steps are bitwise alike)."""
     from hybrid import study_run
     from hybrid.distributed_coupling import DistributedCoupledModel
     push = {"time.duration": 3e-3, "output.ledger_every": 1,
