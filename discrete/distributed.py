@@ -593,6 +593,22 @@ class DistributedSimulation:
                    step_links=tot[:, 2].astype(np.int64))
         return out
 
+    def load_break_log(self, log: dict | None) -> None:
+        """Restore a :meth:`break_log` (every rank passes the same dict; None: the log off): rank 0
+        holds every event and the per-step sums, the other ranks the same steps with zero counts,
+        so that :meth:`break_log` gathers the same log and the run appends to it."""
+        if log is None:
+            self._break_log = None
+            return
+        log = {k: np.asarray(v) for k, v in log.items()}
+        first = self.rank == 0
+        n = len(log["time"]) if first else 0
+        events = [tuple(np.array(log[k][:n]) for k in ("time", "step", "i", "j", "x", "energy", "dh", "ut"))]
+        steps = [(float(t), int(k), float(e) * first, int(b) * first, int(c) * first) for t, k, e, b, c in
+                 zip(log["step_time"], log["step_index"], log["step_many_body"], log["step_breaks"],
+                     log["step_links"])]
+        self._break_log = {"events": events if n else [], "steps": steps}
+
     def set_period_x(self, period):
         raise NotImplementedError("DistributedSimulation: changing the period (set_period_x) is not supported yet")
 

@@ -22,8 +22,8 @@ common step (``substeps=1``), case b, rotation (spin and torque exchange), recei
 layout of :meth:`CoupledModel.state` (the MCA in the serial engine's layout,
 ``discrete.distributed.serial_state``, plus the partition under ``mca_partition/``), so a
 checkpoint continues on any rank count and in either model (a CoupledModel checkpoint restarts a
-DistributedCoupledModel and back; tests/test_distributed_checkpoint.py). The break log is written
-but not restored. NotImplementedError: sub-cycling (``substeps`` other than 1), automata between
+DistributedCoupledModel and back; tests/test_distributed_checkpoint.py), the break log
+included. NotImplementedError: sub-cycling (``substeps`` other than 1), automata between
 interface nodes (mesh step k > 1 automaton sizes), an interface slot carried by FE nodes of two
 ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
 ``half_interface_pairs`` without clipped surface cells, and whatever ``DistributedSimulation``
@@ -328,7 +328,7 @@ class DistributedCoupledModel(CoupledModel):
         MCA must hold no interactions), given on rank 0 (ignored elsewhere), into a model built
         identically, on any rank count. The MCA partition is the checkpoint's if it has as many boxes
         as ranks, else a new RCB (the node-automata stay with their FE nodes' owners); the break log
-        is not restored. ValueError naming what differs."""
+        as in the state (on or off, as ``Simulation.load_state``). ValueError naming what differs."""
         root = self.comm.rank == self.root
         rec = getattr(self, "_receivers", None)
         problem, mca = None, None
@@ -357,6 +357,10 @@ class DistributedCoupledModel(CoupledModel):
             raise ValueError(f"DistributedCoupledModel.load_state: {problem}")
         self.solid.load_state({k[6:]: v for k, v in state.items() if k.startswith("solid/")} if root else None)
         self.mca.load_state(self.comm.bcast(mca, root=self.root))
+        log = None
+        if root and int(state.get("mca/sim/break_log_enabled", 0)):
+            log = {k[14:]: v for k, v in state.items() if k.startswith("mca/break_log/")}
+        self.mca.load_break_log(self.comm.bcast(log, root=self.root))
         self._rows_at = -1
         scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
                                 np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),

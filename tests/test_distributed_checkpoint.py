@@ -28,12 +28,14 @@ pytest.importorskip("dolfinx")
 
 from hybrid.checkpoint import checkpoint_info, read_checkpoint, write_checkpoint  # noqa: E402
 
-N_STEPS = {"lamb": 120, "strip": 100}
+N_STEPS = {"lamb": 120, "strip": 100, "breaking": 100}
 """N: checkpoint after N steps, comparison after 2N. Lamb: the wave reaches the MCA receivers at
 about step 100 (4e-6 m at step 120, 7e-5 m at 240). Strip: the 1 cm pulse is in the MCA by step 60."""
-REBUILD_AT = {"lamb": None, "strip": 50}
+REBUILD_AT = {"lamb": None, "strip": 50, "breaking": None}
 """Step at which the MCA contact list is rebuilt by hand (the strip's pulse moves no automaton by a
-skin): the checkpoint is then taken after a rebuild (migration, repartition on 2 ranks)."""
+skin): the checkpoint is then taken after a rebuild (migration, repartition on 2 ranks). The
+breaking strip (bonds break at 0.1 % pair strain, the break log on) loses 148 of 757 bonds by step
+100 and 100 more by step 200, and rebuilds its contact list at about step 150."""
 BUILD_KEYS = ("solid/node_xy",)
 """State keys describing the build (node coordinates: last bits depend on the partition)."""
 PARTITION = "mca_partition/"
@@ -50,7 +52,35 @@ def build(name: str, distributed: bool = True):
     if name == "strip":
         import test_distributed_coupling as tdc
         return tdc.strip_model(DistributedCoupledModel if distributed else CoupledModel)
+    if name == "breaking":
+        return breaking_strip(DistributedCoupledModel if distributed else CoupledModel)
     raise ValueError(f"unknown model {name!r}")
+
+
+def breaking_strip(cls):
+    """tests/test_distributed_coupling.py's strip (1 cm pulse into the MCA layer) with bonds breaking
+    at 0.1 % pair strain (``distance`` criterion) and the break log on."""
+    import dataclasses
+    from continuum.loads import Fixed
+    from continuum.solver import ExplicitSolid
+    from continuum.verification import ROCK
+    from discrete.packing import Packing, lattice_points
+    from hybrid import verification as hv
+    from meshes.builders import rectangle
+    import test_distributed_coupling as tdc
+    w, h = tdc.STRIP["width"], tdc.STRIP["fe_height"]
+    tm = rectangle(w, h, 1.0, origin=(0.0, -h), names={"top": "interface"}, structured=True)
+    solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
+    packing = Packing(lattice_points("hex", 1.0, 0.0, w, 0.0, tdc.STRIP["mca_height"]), 1.0, 0, "hex")
+    material = dataclasses.replace(hv.mca_material(ROCK), break_criterion="distance", break_threshold=1e-3)
+    model = cls(solid, packing, [material], "interface")
+    xy = solid.node_xy
+    bump = 1e-2 * np.exp(-((xy[:, 0] - 15.0) / 3.0) ** 2) * (xy[:, 1] + h) / h
+    solid.set_initial_displacement(np.stack([0.5 * bump, bump], axis=1))
+    model.add_receivers(tdc.STRIP_RECEIVERS)
+    if model.mca is not None:
+        model.mca.enable_break_log()
+    return model
 
 
 def advance(model, name: str, n: int) -> None:
@@ -121,7 +151,8 @@ def load(path: Path) -> dict:
 def driver(name: str, out: str, ck1_dir: str) -> None:
     """Under mpirun: the 2N run (``ref``), N steps + checkpoint ``<name>_n.h5`` (``at_n``), restarts
     from it (``restart``), from the one-rank distributed checkpoint (``from1``) and from the one-rank
-    CoupledModel checkpoint (``from_rank0``), each continued N steps. Rank 0 saves the states."""
+    CoupledModel checkpoint (``from_rank0``), each continued N steps (their states right after the
+    restart: ``<key>_at_n``). Rank 0 saves the states."""
     from mpi4py import MPI
     n, o, ck1 = N_STEPS[name], Path(out), Path(ck1_dir)
     saved = {}
@@ -137,6 +168,7 @@ def driver(name: str, out: str, ck1_dir: str) -> None:
                       ("from_rank0", ck1 / f"{name}_rank0.h5")):
         model = build(name)
         read_checkpoint(model, path)
+        saved[f"{key}_at_n"] = model.state()
         advance(model, name, n)
         saved[key] = final(model)
     if MPI.COMM_WORLD.rank == 0:
@@ -170,6 +202,7 @@ def _one_rank(name: str, tmp: Path) -> dict:
         first = build(name, distributed)
         advance(first, name, n)
         out[f"ck_{tag}"] = write_checkpoint(first, tmp / f"{name}_{tag}.h5")
+        out[f"at_n_{tag}"] = first.state()
     second = build(name)
     read_checkpoint(second, out["ck_dist"])
     advance(second, name, n)
@@ -217,7 +250,21 @@ def test_rank0_checkpoint_restarts_the_distributed_model_and_back(lamb_one):
 def _two_ranks(name: str, tmp: Path, ck1: Path) -> dict:
     proc = _mpirun(2, name, str(tmp), str(ck1))
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return {k: load(tmp / f"{name}_{k}.npz") for k in ("ref", "at_n", "restart", "from1", "from_rank0")}
+    keys = ("ref", "at_n", "restart", "from1", "from_rank0", "restart_at_n", "from1_at_n", "from_rank0_at_n")
+    return {k: load(tmp / f"{name}_{k}.npz") for k in keys}
+
+
+def _check_storage(name: str, one: dict, two: dict, tmp: Path):
+    """Rank-independent storage, state for state and bitwise (the partition keys aside): the 2-rank
+    checkpoint read back on 2 ranks and on 1 rank, the 1-rank checkpoints (distributed and rank-0
+    MCA, common keys) read on 2 ranks. Returns the 1-rank model restored from the 2-rank checkpoint."""
+    assert differences(two["at_n"], two["restart_at_n"], 0.0) == {}
+    assert differences(one["at_n_dist"], two["from1_at_n"], 0.0) == {}
+    assert differences(one["at_n_rank0"], two["from_rank0_at_n"], 0.0, common=True) == {}
+    model = build(name)
+    read_checkpoint(model, tmp / f"{name}_n.h5")
+    assert differences(two["at_n"], model.state(), 0.0) == {}
+    return model
 
 
 def _check_two_ranks(name: str, one: dict, two: dict, tmp: Path) -> dict[str, float]:
@@ -225,12 +272,10 @@ def _check_two_ranks(name: str, one: dict, two: dict, tmp: Path) -> dict[str, fl
     rank-0 MCA) continued on 2 ranks and the 2-rank checkpoint continued on 1 rank end within 1e-12
     of the uninterrupted 1-rank run. Returns the measured differences."""
     expected = one["ref_dist"]
+    model = _check_storage(name, one, two, tmp)
     assert differences(two["ref"], two["restart"], 1e-12) == {}
     for key in ("from1", "from_rank0"):
         assert differences(expected, two[key], 1e-12) == {}, key
-    model = build(name)
-    read_checkpoint(model, tmp / f"{name}_n.h5")
-    assert differences(two["at_n"], model.state(), 0.0) == {}   # rank-independent storage
     advance(model, name, N_STEPS[name])
     back = final(model)
     assert differences(expected, back, 1e-12) == {}
@@ -284,3 +329,26 @@ def test_a_state_of_another_model_is_refused(tmp_path):
     other = lamb_model(8, [2.0, 3.0], 1e6, "distributed")[0]
     with pytest.raises(CheckpointError, match="not built as the one checkpointed"):
         read_checkpoint(other, path)
+
+
+def test_bond_breaks_and_the_break_log_across_a_restart(tmp_path):
+    """The breaking strip: bonds break before and after the checkpoint at step 100 and the contact
+    list is rebuilt after it; (a) 2N == N + restart + N bitwise on one rank, break log included, and
+    the rank-0 model's checkpoint continued by the distributed one and back; on 2 ranks the storage
+    checks of :func:`_check_storage` (break log included). Continued runs are not compared across
+    partitions: the FE partition's round-off changes the step of a bond break by step 30 (the
+    uninterrupted 2-rank run departs from the 1-rank one by 5e-5 of the energies at step 30 and
+    O(1) at step 200, the rank-0-MCA CoupledModel alike), whatever the restart."""
+    ck1 = tmp_path / "ck1"
+    one = _one_rank("breaking", ck1)
+    ref = one["ref_dist"]
+    broken = (ref["mca/pairs/linked"] == 0) & (ref["mca/pairs/ever_linked"] == 1)
+    before = int(np.sum(ref["mca/break_log/step"] < N_STEPS["breaking"]))
+    assert before >= 50 and broken.sum() >= before + 50 and len(ref["mca/break_log/time"]) == broken.sum()
+    assert int(ref["mca/sim/rebuilds"]) >= 1 and int(ref["mca/sim/break_log_enabled"]) == 1
+    assert differences(ref, one["restart_dist"], 0.0) == {}
+    assert differences(one["ref_rank0"], one["rank0_to_dist"], 0.0, common=True) == {}
+    assert differences(ref, one["dist_to_rank0"], 0.0, common=True) == {}
+    two = _two_ranks("breaking", tmp_path, ck1)
+    _check_storage("breaking", one, two, tmp_path)
+    assert int(two["at_n"]["mca/sim/break_log_enabled"]) == 1 and len(two["at_n"]["mca/break_log/time"]) >= 50
