@@ -617,7 +617,8 @@ class DistributedSimulation:
         ``aut/<field>`` in global order, the canonical pairs ``pairs/<field>`` (``pi``, ``pj`` global
         ids, key order), ``sim/<name>`` (Verlet reference positions, the pending dashpot half-step,
         the global ledger and energies, time, step, dt, counters, partition boxes, walls). Boundary
-        sets, interface laws and the break log are not in it: rebuild them as for the run."""
+        sets, interface laws and the break log are not in it: rebuild them as for the run (the break
+        log: :meth:`break_log` / :meth:`load_break_log`; the serial layout: :func:`serial_state`)."""
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
