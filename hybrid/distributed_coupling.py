@@ -250,9 +250,7 @@ class DistributedCoupledModel(CoupledModel):
         if rec is None or not len(rec["automata"]):
             return
         sim, idx = self.mca, rec["automata"]
-        pos = np.minimum(np.searchsorted(sim.gid, idx), max(len(sim.gid) - 1, 0))
-        mine = (sim.gid[pos] == idx) & sim.owned[pos] if len(sim.gid) else np.zeros(len(idx), bool)
-        rows = pos[mine]
+        rows, mine = self._owned_receivers()
         if before:
             u = np.zeros((len(idx), 2))
             du = sim.aut.u[rows].copy()
@@ -378,13 +376,17 @@ class DistributedCoupledModel(CoupledModel):
             rec["v"].reset(records[1].transpose(1, 0, 2))
             rec.pop("pending", None)
 
-    def _keep_owned_records(self, records: np.ndarray) -> None:
-        """Zero, in place, the MCA receiver records (2, n, nt, 2) of the automata this rank does not
-        own (each record is summed over the ranks in :meth:`seismogram`)."""
+    def _owned_receivers(self) -> tuple[np.ndarray, np.ndarray]:
+        """Local rows of the MCA receiver automata this rank owns and the mask of those receivers."""
         sim, idx = self.mca, self._receivers["automata"]
         pos = np.minimum(np.searchsorted(sim.gid, idx), max(len(sim.gid) - 1, 0))
         mine = (sim.gid[pos] == idx) & sim.owned[pos] if len(sim.gid) else np.zeros(len(idx), bool)
-        records[:, ~mine] = 0.0
+        return pos[mine], mine
+
+    def _keep_owned_records(self, records: np.ndarray) -> None:
+        """Zero, in place, the MCA receiver records (2, n, nt, 2) of the automata this rank does not
+        own (each record is summed over the ranks in :meth:`seismogram`)."""
+        records[:, ~self._owned_receivers()[1]] = 0.0
 
     def slot_mca_stiffness(self) -> np.ndarray:
         return self._slot_mca_stiffness_all()
