@@ -594,6 +594,22 @@ class DistributedSimulation:
                    step_links=tot[:, 2].astype(np.int64))
         return out
 
+    def load_break_log(self, log: dict | None) -> None:
+        """Restore a :meth:`break_log` (every rank passes the same dict; None: the log off): rank 0
+        holds every event and the per-step sums, the other ranks the same steps with zero counts,
+        so that :meth:`break_log` gathers the same log and the run appends to it."""
+        if log is None:
+            self._break_log = None
+            return
+        log = {k: np.asarray(v) for k, v in log.items()}
+        first = self.rank == 0
+        n = len(log["time"]) if first else 0
+        events = [tuple(np.array(log[k][:n]) for k in ("time", "step", "i", "j", "x", "energy", "dh", "ut"))]
+        steps = [(float(t), int(k), float(e) * first, int(b) * first, int(c) * first) for t, k, e, b, c in
+                 zip(log["step_time"], log["step_index"], log["step_many_body"], log["step_breaks"],
+                     log["step_links"])]
+        self._break_log = {"events": events if n else [], "steps": steps}
+
     def set_period_x(self, period):
         raise NotImplementedError("DistributedSimulation: changing the period (set_period_x) is not supported yet")
 
@@ -602,7 +618,8 @@ class DistributedSimulation:
         ``aut/<field>`` in global order, the canonical pairs ``pairs/<field>`` (``pi``, ``pj`` global
         ids, key order), ``sim/<name>`` (Verlet reference positions, the pending dashpot half-step,
         the global ledger and energies, time, step, dt, counters, partition boxes, walls). Boundary
-        sets, interface laws and the break log are not in it: rebuild them as for the run."""
+        sets, interface laws and the break log are not in it: rebuild them as for the run (the break
+        log: :meth:`break_log` / :meth:`load_break_log`; the serial layout: :func:`serial_state`)."""
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
@@ -1024,3 +1041,58 @@ class DistributedSimulation:
         tot = D.sum_in_rank_order(self.comm, loc).astype(np.int64)
         return {"linked": int(tot[0]), "broken": int(tot[1]), "unlinked_in_contact": int(tot[2]),
                 "listed": int(tot[3])}
+
+
+SERIAL_SIM_KEYS = {"x_build": "_x_build", "dashpot_v": "_dashpot_v", "dashpot_omg": "_dashpot_omg",
+                   "dashpot_pending": "_dashpot_pending", "dashpot_dt": "_dashpot_dt"}
+"""``sim/<key>`` of :meth:`DistributedSimulation.state` and the name of the same array in
+:meth:`discrete.simulation.Simulation.state` (the others, ledger, ke, time, ..., are named alike)."""
+PARTITION_KEYS = ("boxes", "migrated", "repartitions")
+"""``sim/<key>`` of :meth:`DistributedSimulation.state` with no serial counterpart."""
+
+
+def serial_state(state: dict) -> tuple[dict, dict]:
+    """A :meth:`DistributedSimulation.state` in the layout of ``Simulation.state`` (loadable by
+    ``Simulation.load_state`` of an identically built serial engine: ``aut/*``, ``pairs/*`` with
+    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, no interactions, the break log off)
+    and the partition part (``boxes``, ``migrated``, ``repartitions``) that has no serial meaning."""
+    out, part = {}, {}
+    for key, value in state.items():
+        group, name = key.split("/", 1)
+        if group == "sim" and name in PARTITION_KEYS:
+            part[name] = value
+        elif group == "sim":
+            out[f"sim/{SERIAL_SIM_KEYS.get(name, name)}"] = value
+        elif group == "pairs" and name in ("pi", "pj"):
+            out[key] = np.asarray(value).astype(np.int32)
+        else:
+            out[key] = value
+    out["sim/_dashpot_rate"] = np.float64(0.0)
+    out["sim/break_log_enabled"] = np.int8(0)
+    out["sim/interactions"] = np.zeros(0, dtype="S1")
+    return out, part
+
+
+def distributed_state(state: dict, partition: dict | None = None) -> dict:
+    """Inverse of :func:`serial_state`: a ``Simulation.state`` (or a :func:`serial_state`) as
+    :meth:`DistributedSimulation.load_state` takes it; ``partition`` (``boxes``, ``migrated``,
+    ``repartitions``) default: no boxes (a new RCB on loading), counters 0. ValueError if the
+    serial state holds interactions (rigid surfaces, drives: not supported here). The serial
+    engine's build constants (dt_stable, skin, ...) and its break log are not carried."""
+    names = [s.decode() if isinstance(s, bytes) else str(s)
+             for s in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
+    if names:
+        raise ValueError(f"the MCA state holds interactions {names}; DistributedSimulation supports none")
+    back = {v: k for k, v in SERIAL_SIM_KEYS.items()}
+    out = {k: v for k, v in state.items() if k.startswith(("aut/", "pairs/"))}
+    needed = ("ledger", "ke", "energy_vol", "energy_wall", "time", "step_count", "dt", "rebuilds", "walls",
+              *SERIAL_SIM_KEYS.values())
+    missing = [k for k in needed if f"sim/{k}" not in state]
+    if missing:
+        raise ValueError(f"the MCA state lacks sim/{missing}")
+    out.update({f"sim/{back.get(k, k)}": state[f"sim/{k}"] for k in needed})
+    part = partition or {}
+    out["sim/boxes"] = np.asarray(part.get("boxes", np.zeros((0, 4))), np.float64).reshape(-1, 4)
+    out["sim/migrated"] = np.int64(part.get("migrated", 0))
+    out["sim/repartitions"] = np.int64(part.get("repartitions", 0))
+    return out
