@@ -435,6 +435,10 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
                                else np.zeros((0, len(ledger_columns))), root=0)
     if scratch is not None:
         scratch.cleanup()
+    mca_mass = None
+    if sim is not None:
+        masses = sim.gather(("mass",)) if hasattr(sim, "gather") else {"mass": sim.aut.mass}
+        mca_mass = float(np.sum(masses["mass"])) if masses is not None else None
     res["wall"] = time.perf_counter() - wall0
     if out is not None and root:
         out = Path(out)
@@ -442,6 +446,6 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
             summary = {"study": study.study.name, "steps": res["steps"], "dt": model.dt, "t_end": model.t,
                        "loop_seconds": loop_time, "wall_seconds": res["wall"], "ranks": comm.size, **built.info}
             if sim is not None:
-                summary["mca_mass"] = float(sim.aut.mass.sum())
+                summary["mca_mass"] = mca_mass
             (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     return res
