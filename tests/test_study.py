@@ -319,7 +319,7 @@ def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
     """The Lamb study with coupling.mca_parallel = "distributed" on 2 ranks (DistributedCoupledModel):
     its ledger and seismograms equal the 1-rank rank-0-MCA run within 1e-12 relative (max |a - b| /
     max |a| per energy column and per field; the total, a balance residual 1e-6 of the energies, over
-    the largest energy column)."""
+    the largest energy column); summary.json's MCA mass is the whole MCA's."""
     from continuum.verification import mpirun
     s, res, out = lamb_one_rank
     code = textwrap.dedent(f"""
@@ -328,7 +328,7 @@ def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
         from hybrid import study, study_run
         s, base = study.load({str(STUDIES / 'lamb_hybrid.toml')!r},
                              {{"study.variables.size": {LAMB_SIZE}, "coupling.mca_parallel": "distributed"}})
-        res = study_run.run(s, base, None)
+        res = study_run.run(s, base, __import__("pathlib").Path({str(tmp_path / 'two')!r}))
         if MPI.COMM_WORLD.rank == 0:
             np.savez({str(tmp_path / 'two.npz')!r}, ledger=res["ledger"], u=res["seismogram"]["u"],
                      v=res["seismogram"]["v"], model=type(res["built"].model).__name__)
@@ -351,6 +351,9 @@ def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
         measured[key] = np.max(np.abs(a - two[key])) / np.max(np.abs(a))
         assert measured[key] <= 1e-12, (key, measured)
     print("lamb study, distributed on 2 ranks vs rank-0 MCA on 1:", measured)
+    import json
+    mass = [json.loads((d / "summary.json").read_text())["mca_mass"] for d in (out, tmp_path / "two")]
+    assert mass[0] == mass[1] > 0
 
 
 def test_hertz_study_half_width():
