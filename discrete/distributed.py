@@ -907,7 +907,7 @@ class DistributedSimulation:
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
             centre = np.zeros(len(a))
             return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
-                           centre)
+                           a.theta, a.lam_eff, a.vol, p.ci, p.cj, centre)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [centre], tag=16)
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx

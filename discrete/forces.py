@@ -531,7 +531,7 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
                 mi = mret[i]
                 mj = mret[j]
                 if mi < 1.0 or mj < 1.0:
-                    s_k = knk * (hk - hp[k]) / Sk
+                    s_k = fn / Sk
                     t_k = ft / Sk
                     ds = 0.5 * ((1.0 - mi) * (s_k - smean[i]) + (1.0 - mj) * (s_k - smean[j]))
                     dtau = 0.5 * ((1.0 - mi) + (1.0 - mj)) * t_k

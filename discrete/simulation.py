@@ -411,7 +411,7 @@ class Simulation:
                                  a.return_factor, True, self.ledger)
             centre = np.empty(len(a))
             return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
-                           centre)
+                           a.theta, a.lam_eff, a.vol, p.ci, p.cj, centre)
             K.pair_forces(1, *[centre if x is a.mean_stress else x for x in args], schedule=self._schedule)
         else:
             K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)

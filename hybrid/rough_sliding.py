@@ -244,9 +244,9 @@ def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
               "checks": "energy balance and conservation of the automata; mu is reported, not gated",
               "not_plastic": "elastic automata: with response='elastic-plastic' (yield 0.6 GPa, hardening 10 GPa) the "
                              "quick case runs and balances within 0.28%; its plastic channel is dissipative "
-                             "(+2.5% of the work, discrete/THEORY.md T9a) but plastically compressed bonds that "
+                             "(+2.0% of the work, discrete/THEORY.md T9a) but plastically compressed bonds that "
                              "break become contacts storing more energy than the bond held (broken-bond channel "
-                             "-1.8% of the work, T16); open",
+                             "-2.0% of the work, T16); open",
               "steady_window": "last 60% of the slide"}
     ser = res["interface"]
     save_plot(out, "rough_sliding_mu.png", lambda ax: (
