@@ -138,7 +138,7 @@ def thread_scaling(sim: Simulation, steps: int = 20, repeats: int = 3, threads=(
     return out
 
 
-def merge_pairs_union1d(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
+def merge_pairs_union1d(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut, x_ref=None) -> Pairs:
     """``state.merge_pairs`` before issue 11 (a global sort of the union of the keys, constants of
     every pair recomputed, a masked copy of every array): the reference of ``rebuild`` and of
     tests/test_rebuild.py (same result bit for bit)."""
@@ -151,7 +151,7 @@ def merge_pairs_union1d(old: Pairs, pi, pj, x, d, mat, table, width_factor, peri
     found = (len(key_old) > 0) & (key_old[pos_c] == keys) if len(key_old) else np.zeros(len(keys), bool)
     npi = (keys // n_aut).astype(np.int32)
     npj = (keys % n_aut).astype(np.int32)
-    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x)
+    const = pair_constants(npi, npj, x, d, mat, table, width_factor, period_x, x_ref=x_ref)
     out = new_pairs(npi, npj, const, np.zeros(len(keys), np.int8))
     src = pos_c[found]
     for name in PAIR_CONSTANTS + PAIR_STATE:

@@ -199,7 +199,6 @@ class DistributedSimulation:
         self._velocity_sets: list = []
         self._force_sets: list = []
         self._dashpot_pending = 0
-        self._dashpot_rate = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
         self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0,
@@ -340,8 +339,10 @@ class DistributedSimulation:
         self._f_o = np.zeros_like(aut.force)
         self._trq_o = np.zeros_like(aut.torque)
         self._tsum_o = np.zeros((len(aut), 4))
-        self._dashpot_v = np.zeros_like(aut.v)
-        self._dashpot_omg = np.zeros_like(aut.omg)
+        self._fd_o = np.zeros_like(aut.force)
+        self._td_o = np.zeros_like(aut.torque)
+        self._dashpot_force = np.zeros_like(aut.v)
+        self._dashpot_torque = np.zeros_like(aut.omg)
         self._has_dashpots = has_dashpots(p)
         self._x_build = aut.x.copy()
         self._flag_step = np.where(self.owned, aut.flag, COUPLED).astype(aut.flag.dtype)
@@ -605,7 +606,8 @@ class DistributedSimulation:
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
-        mine.update(x_build=self._x_build[o], dashpot_v=self._dashpot_v[o], dashpot_omg=self._dashpot_omg[o])
+        mine.update(x_build=self._x_build[o], dashpot_force=self._dashpot_force[o],
+                    dashpot_torque=self._dashpot_torque[o])
         c = self.canonical
         pmine = {k: getattr(self.pairs, k)[c] for k in PAIR_FIELDS}
         pmine["pi"], pmine["pj"] = self.gid[self.pairs.pi[c]], self.gid[self.pairs.pj[c]]
@@ -621,7 +623,7 @@ class DistributedSimulation:
         if not np.array_equal(gid[order], np.arange(self.n_total)):
             raise RuntimeError("state: the owned sets do not cover every automaton exactly once")
         out = {f"aut/{k}": cat(k, 0)[order] for k in AUT_FIELDS}
-        for k in ("x_build", "dashpot_v", "dashpot_omg"):
+        for k in ("x_build", "dashpot_force", "dashpot_torque"):
             out[f"sim/{k}"] = cat(k, 0)[order]
         pi, pj = cat("pi", 1), cat("pj", 1)
         porder = np.lexsort((pj, pi))
@@ -661,8 +663,8 @@ class DistributedSimulation:
                       **{k: np.array(np.asarray(state[f"pairs/{k}"])[mine]) for k in PAIR_FIELDS if k not in ("pi", "pj")})
         self._install(aut, pairs, local, owner[local] == self.rank, owner[local], remap=np.arange(len(local)))
         self._x_build = np.array(np.asarray(state["sim/x_build"])[local])
-        self._dashpot_v = np.array(np.asarray(state["sim/dashpot_v"])[local])
-        self._dashpot_omg = np.array(np.asarray(state["sim/dashpot_omg"])[local])
+        self._dashpot_force = np.array(np.asarray(state["sim/dashpot_force"])[local])
+        self._dashpot_torque = np.array(np.asarray(state["sim/dashpot_torque"])[local])
         self._dashpot_pending = int(state["sim/dashpot_pending"]) * int(self._has_dashpots)
         self._dashpot_dt = float(state["sim/dashpot_dt"])
         first = self.rank == 0
@@ -785,7 +787,7 @@ class DistributedSimulation:
         sel = owned[ci] | owned[cj]
         self.aut = aut
         self.pairs = merge_pairs(old, ci[sel], cj[sel], aut.x, aut.size, aut.material, self.table,
-                                 self.width_factor, self.period_x, n)
+                                 self.width_factor, self.period_x, n, x_ref=aut.x_ref)
         assign_interface_laws(self)
         p = self.pairs
         used = owned.copy()
@@ -797,35 +799,28 @@ class DistributedSimulation:
 
     # ---------------------------------------------------------------- stepping
     def _book_dashpot_half(self):
-        """Second half of the last step's dashpot work (THEORY.md T15): all local pairs minus the
-        non-canonical ones."""
+        """Second half of the last step's dashpot work (THEORY.md T15) from the dashpot forces on the
+        owned automata (each automaton's are complete on its owner; the period is constant)."""
         if not self._dashpot_pending:
             return
         self._dashpot_pending = 0
         a = self.aut
-        power = 0.0
-        parts = [(self.pairs, 1.0)]
-        if len(self._noncanon):
-            parts.append((_take_pairs(self.pairs, self._noncanon), -1.0))
-        for c, sign in parts:
-            power += sign * dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, 0.0, 0.0, c.pi, c.pj,
-                                          c.linked, c.h, c.slip, c.S, c.eta1, c.eta2, c.zeta1, c.zeta2, c.nx, c.ny,
-                                          c.qi, c.qj, c.wrap)
+        power = dashpot_power(self._dashpot_force, self._dashpot_torque, a.v, a.omg, 0.0, 0.0, rows=self.own_rows)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
         a = self.aut
-        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
+        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.r_ref, q.wi, q.ci, q.cj,
                                  q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip, schedule=self._schedule if q is self.pairs else None)
 
-    def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2):
+    def _forces(self, q: Pairs, f, trq, fdash, tdash, tsum, ledger, mode: int = 2):
         a = self.aut
         K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress, f, trq, tsum, ledger, q.mus, q.vw, q.slip,
+                      a.mean_stress, f, trq, fdash, tdash, tsum, ledger, q.mus, q.vw, q.slip,
                       schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
@@ -879,10 +874,13 @@ class DistributedSimulation:
         te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
         a.force[:] = 0.0
         a.torque[:] = 0.0
+        if self._has_dashpots:
+            self._dashpot_force[:] = 0.0
+            self._dashpot_torque[:] = 0.0
         tsum = np.zeros((len(a), 4))
         mode = 2
         if self.needs_return:
-            self._forces(p, a.force, a.torque, tsum, self.ledger, mode=0)
+            self._forces(p, a.force, a.torque, self._dashpot_force, self._dashpot_torque, tsum, self.ledger, mode=0)
             self._owned_response(tsum)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
@@ -890,8 +888,9 @@ class DistributedSimulation:
             mode = 1
         scratch[:] = 0.0
         if len(self._noncanon):
-            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode)
-        self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode)
+            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._fd_o, self._td_o, self._tsum_o,
+                         scratch, mode=mode)
+        self._forces(p, a.force, a.torque, self._dashpot_force, self._dashpot_torque, tsum, self.ledger, mode=mode)
         self.ledger -= scratch
         if self.needs_stress and not self.needs_return:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
@@ -899,10 +898,7 @@ class DistributedSimulation:
         o = self.own_rows
         self.energy_vol = K.mean_stress_energy(a.lam_eff[o], a.vol[o], a.damage[o], a.theta[o])
         self._dashpot_pending = int(self._has_dashpots)
-        if self._dashpot_pending:
-            np.copyto(self._dashpot_v, a.v)
-            np.copyto(self._dashpot_omg, a.omg)
-            self._dashpot_dt = self.dt
+        self._dashpot_dt = self.dt
         if len(self.walls):
             f = a.force[o]
             self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)

@@ -36,12 +36,17 @@ import numpy as np
 from numba import njit
 
 from .friction import stick_slip
+from .periodic import image
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
 from . import threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
 N_LEDGER = 9
+R_DASH_WRAP = N_LEDGER
+"""Slot of the per-region rows of ``pair_forces`` (after the ledger slots) holding
+``sum_k wrap_k (f_dn n_x - f_dt n_y)``, the dashpot forces' share of the periodic image velocity (T15)."""
+N_ROW = N_LEDGER + 1
 
 FABRIC_MIN = 0.1
 """Least eigenvalue of the contact fabric (1 for a complete automaton) below which an automaton
@@ -186,12 +191,29 @@ def _far_pairs(pi, pj, ub, bounds):
 
 
 @njit(nogil=True, cache=True)
+def small_angle(y: float, x: float) -> float:
+    """``atan2(y, x)``; for x > 0 and |y| <= 1e-2 x (the pair rotation of one step) the series
+    ``z - z^3/3 + z^5/5 - z^7/7``, z = y / x (truncation below 1.2e-17 relative, THEORY.md T17)."""
+    if x > 0.0 and abs(y) <= 1e-2 * x:
+        z = y / x
+        z2 = z * z
+        return z * (1.0 - z2 * (1.0 / 3.0 - z2 * (0.2 - z2 * (1.0 / 7.0))))
+    return math.atan2(y, x)
+
+
+@njit(nogil=True, cache=True)
 def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
-                          r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
+                          r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
                           adh, sint, smean, theta, events, ledger, slip):
     """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
-    switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row."""
+    centre difference ``d = D + s`` (D = x_ref_j - x_ref_i - wrap (P, 0), s = u_j - u_i),
+    ``n = d / |d|``, linked stretch ``h = (r_ref - r0) + (2 D.s + s.s) / (|d| + r_ref)`` (T17),
+    unlinked overlap ``h = |d| - r0``, shear increment ``r0 (dphi - (w_i omega_i + w_j omega_j) dt)``
+    (T3a); switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row.
+    ``r_ref`` is the pairs' constant |D| except across a periodic boundary (wrap != 0, where D
+    follows the period, which may change in time) and after a change of image: recomputed there."""
     nev = 0
+    periodic = period_x > 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
             continue
@@ -202,26 +224,29 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
         sx = u[j, 0] - u[i, 0]
         sy = u[j, 1] - u[i, 1]
         wk = 0.0
-        if period_x > 0.0:
-            wk = math.floor((rx + sx) / period_x + 0.5)
+        if periodic:
+            wk = image(rx + sx, period_x)
             rx -= period_x * wk
-        wrap[k] = wk
+            if wk != 0.0 or wrap[k] != 0.0:
+                r_ref[k] = math.sqrt(rx * rx + ry * ry)
+                wrap[k] = wk
         dx = rx + sx
         dy = ry + sy
-        r = math.sqrt(dx * dx + dy * dy)
-        ex = dx / r
-        ey = dy / r
-        if linked[k] == 1:
-            r_ref = math.sqrt(rx * rx + ry * ry)
-            hk = (r_ref - r0[k]) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + r_ref)
+        r2 = dx * dx + dy * dy
+        r = math.sqrt(r2)
+        inv_r = 1.0 / r
+        ex = dx * inv_r
+        ey = dy * inv_r
+        lk = linked[k]
+        if lk == 1:
+            rr = r_ref[k]
+            hk = (rr - r0[k]) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + rr)
         else:
             hk = r - r0[k]
-        vt = (-(v[j, 0] - v[i, 0] - wk * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
-              - (omg[i] * qi[k] + omg[j] * qj[k]))
         nx[k] = ex
         ny[k] = ey
         h[k] = hk
-        if linked[k] == 1:
+        if lk == 1:
             theta[i] += ci[k] * hk
             theta[j] += cj[k] * hk
             c = crit[k]
@@ -254,7 +279,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
                 # is a function of the configuration and kt ut^2/2 the potential of the forces
                 dvx = v[j, 0] - v[i, 0] - wk * period_rate
                 dvy = v[j, 1] - v[i, 1]
-                dphi = math.atan2(dt * (dvy * dx - dvx * dy), dx * dx + dy * dy - dt * (dvx * dx + dvy * dy))
+                dphi = small_angle(dt * (dvy * dx - dvx * dy), r2 - dt * (dvx * dx + dvy * dy))
                 ut[k] += r0[k] * (dphi - (wi[k] * omg[i] + (1.0 - wi[k]) * omg[j]) * dt)
         else:
             if hk < 0.0:
@@ -272,7 +297,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
 
 @njit(nogil=True, cache=True)
 def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x_ref, u, v, omg,
-                            period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig,
+                            period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig,
                             qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip):
     """``pair_kinematics_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending, events to ``far_events``); region r's event count to ``counts[r]``, its ledger
@@ -283,7 +308,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
         if r < nreg:
             k0 = bounds[r]
             counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x_ref, u, v, omg, period_x,
-                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
+                                              period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut,
                                               sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
                                               theta, events, rows[r], slip)
         else:
@@ -291,7 +316,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
                 nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x_ref, u, v, omg, period_x, period_rate, dt,
-                                              pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
+                                              pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
                                               ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
                                               rows[nreg], slip)
             counts[nreg] = nfar
@@ -315,7 +340,7 @@ def gather_events(events, bounds, counts, far_events):
     return nev
 
 
-def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
+def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc,
                     hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
                     events, ledger, slip, schedule: PairSchedule | None = None) -> int:
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
@@ -327,7 +352,8 @@ def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
     ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
     Positions are ``x_ref + u`` (THEORY.md T17): the centre difference is the reference difference
     D plus the displacement difference s, and a linked pair's stretch is
-    ``h = (|D| - r0) + (2 D.s + s.s) / (r + |D|)``, whose round-off scales with s.
+    ``h = (|D| - r0) + (2 D.s + s.s) / (r + |D|)``, whose round-off scales with s; ``|D|`` is the
+    pair constant ``r_ref`` (``state.pair_constants``), one square root per pair and step.
     An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
     friction) and its slip state.
 
@@ -344,7 +370,7 @@ def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
     theta[:] = 0.0
     _run_colours(schedule, pair_kinematics_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, counts, rows, far_events,
-                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, wi, ci, cj, kn, kt,
+                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt,
                   kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip))
     total = rows.sum(axis=0)
     ledger[L_BROKEN] += total[L_BROKEN]
@@ -502,7 +528,7 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 @njit(nogil=True, cache=True)
 def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
                       kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip):
     """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
     ``ledger`` is this region's row (its elastic pair energy is added to the row's slot)."""
     e_pair = 0.0
@@ -613,14 +639,25 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
         f[j, 1] -= fy
         trq[i] += ai * ft + qi[k] * fdt
         trq[j] += aj * ft + qj[k] * fdt
+        if fdn != 0.0 or fdt != 0.0:
+            dfx = fdn * ex - fdt * ey
+            dfy = fdn * ey + fdt * ex
+            fdash[i, 0] += dfx
+            fdash[i, 1] += dfy
+            fdash[j, 0] -= dfx
+            fdash[j, 1] -= dfy
+            tdash[i] += qi[k] * fdt
+            tdash[j] += qj[k] * fdt
+            if wrap[k] != 0.0:
+                ledger[R_DASH_WRAP] += wrap[k] * dfx
     ledger[L_ELASTIC_PAIR] += e_pair
 
 
 @njit(nogil=True, cache=True)
 def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, v, omg, d, dt, pi, pj, linked, r0,
                         S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, mus, vw,
-                        slip):
+                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum,
+                        mus, vw, slip):
     """``pair_forces_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending); region r's ledger sums to ``rows[r]``."""
     nreg = bounds.shape[0] - 1
@@ -630,27 +667,29 @@ def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode,
             pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, v, omg, d, dt, pi, pj,
                               linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                               tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
-                              smean, f, trq, tsum, rows[r], mus, vw, slip)
+                              smean, f, trq, fdash, tdash, tsum, rows[r], mus, vw, slip)
         else:
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
                 pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
                                   kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum,
-                                  rows[nreg], mus, vw, slip)
+                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash,
+                                  tdash, tsum, rows[nreg], mus, vw, slip)
 
 
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip,
-                schedule: PairSchedule | None = None) -> None:
+                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip,
+                schedule: PairSchedule | None = None) -> float:
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
-    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate (the
-    elastic pair energy slot is set, modes 1-3).
+    Forces/torques are added to ``f``/``trq``, their dashpot parts (modes 1-3) also to
+    ``fdash``/``tdash`` (for the second half of the dashpot work, ``dashpots.dashpot_power``, T15);
+    returns ``sum_k wrap_k (f_dn n_x - f_dt n_y)`` (the dashpots against the periodic image
+    velocity), ledger slots accumulate (the elastic pair energy slot is set, modes 1-3).
     Threads (THEORY.md T-threads): with ``schedule`` its regions (per pair: ``pair_forces_range``),
     colour A on the threads, then colour B (the regions of one colour add to disjoint automata),
     then the far pairs in order; ledger sums per region, added in region order. Without, one
@@ -661,18 +700,19 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
                          f"3 (forces)")
     if schedule is None:
         schedule = serial_schedule(len(pi))
-    rows = np.zeros((schedule.nreg + 1, N_LEDGER))
+    rows = np.zeros((schedule.nreg + 1, N_ROW))
     _run_colours(schedule, pair_forces_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode), v, omg, d,
                   float(dt), pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                   tau, qi, qj, nx, ny, h, wrap, float(period_rate), theta, lam_eff, vol, gmod, dmg, mret, smean, f,
-                  trq, tsum, mus, vw, slip))
+                  trq, fdash, tdash, tsum, mus, vw, slip))
     total = rows.sum(axis=0)
     ledger[L_DAMP] += total[L_DAMP]
     ledger[L_FRICTION] += total[L_FRICTION]
     ledger[L_PLASTIC] += total[L_PLASTIC]
     if mode != 0:
         ledger[L_ELASTIC_PAIR] = total[L_ELASTIC_PAIR]
+    return float(total[R_DASH_WRAP])
 
 
 @njit(nogil=True, cache=True)

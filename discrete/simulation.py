@@ -106,9 +106,9 @@ class Simulation:
         self._events = np.zeros(16, np.int64)
         self._dashpot_pending = 0
         self._dashpot_pairs, self._pairs_have_dashpots = None, False
-        self._dashpot_v = np.zeros_like(self.aut.v)
-        self._dashpot_omg = np.zeros_like(self.aut.omg)
-        self._dashpot_rate = 0.0
+        self._dashpot_force = np.zeros_like(self.aut.v)
+        self._dashpot_torque = np.zeros_like(self.aut.omg)
+        self._dashpot_wrap = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
         self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
@@ -346,7 +346,7 @@ class Simulation:
             a = self.aut
             pi, pj = candidate_pairs(a.x, a.size, self.skin_abs, self.period_x)
             self.pairs = merge_pairs(self.pairs, pi, pj, a.x, a.size, a.material, self.table,
-                                     self.width_factor, self.period_x, len(a))
+                                     self.width_factor, self.period_x, len(a), x_ref=a.x_ref)
             assign_interface_laws(self)
             self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(a))
             if len(self._events) < len(self.pairs):
@@ -377,7 +377,7 @@ class Simulation:
         if log is not None:
             hp0, ut0 = p.hp.copy(), p.ut.copy()
         nev = K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
-                                p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
+                                p.linked, p.r0, p.r_ref, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
                                 a.mean_stress, a.theta, self._events, self.ledger, p.slip,
                                 schedule=self._schedule)
@@ -397,32 +397,32 @@ class Simulation:
                 self._log_breaks(ev, hp0, ut0, e_old - e_new)
         a.force[:] = 0.0
         a.torque[:] = 0.0
+        if self._dashpot_pairs is not p:
+            self._dashpot_pairs, self._pairs_have_dashpots = p, has_dashpots(p)
+        if self._pairs_have_dashpots:
+            self._dashpot_force[:] = 0.0
+            self._dashpot_torque[:] = 0.0
         tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger, p.mus, p.vw,
-                p.slip)
+                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, self._dashpot_force,
+                self._dashpot_torque, tsum, self.ledger, p.mus, p.vw, p.slip)
         if self.needs_return:
             K.pair_forces(0, *args, schedule=self._schedule)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
-            K.pair_forces(1, *args, schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(1, *args, schedule=self._schedule)
         else:
-            K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                      a.return_factor, False, self.ledger)
         self.energy_vol = K.mean_stress_energy(a.lam_eff, a.vol, a.damage, a.theta)
-        if self._dashpot_pairs is not p:
-            self._dashpot_pairs, self._pairs_have_dashpots = p, has_dashpots(p)
         self._dashpot_pending = int(self._pairs_have_dashpots)
-        if self._dashpot_pending:
-            np.copyto(self._dashpot_v, a.v)
-            np.copyto(self._dashpot_omg, a.omg)
-            self._dashpot_rate, self._dashpot_dt = self.period_rate, self.dt
+        self._dashpot_dt = self.dt
         if len(self.walls):
             self.energy_wall = wall_forces(self.walls, a.x, a.v, a.size, a.force, self.dt, self.ledger)
         for item in self.interactions:
@@ -437,10 +437,9 @@ class Simulation:
         if not self._dashpot_pending:
             return
         self._dashpot_pending = 0
-        p, a = self.pairs, self.aut
-        power = dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, self._dashpot_rate, self.period_rate,
-                              p.pi, p.pj, p.linked, p.h, p.slip, p.S, p.eta1, p.eta2, p.zeta1, p.zeta2, p.nx, p.ny,
-                              p.qi, p.qj, p.wrap)
+        a = self.aut
+        power = dashpot_power(self._dashpot_force, self._dashpot_torque, a.v, a.omg, self.period_rate,
+                              self._dashpot_wrap)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def enable_break_log(self, enabled: bool = True):
@@ -626,7 +625,7 @@ class Simulation:
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
                       a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
+                      scratch_f, scratch_t, tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress

@@ -10,6 +10,7 @@ from numba import njit
 from . import materials as M
 from .contacts import candidate_pairs
 from .packing import Packing
+from .periodic import images, minimum_image
 
 
 @dataclass
@@ -66,7 +67,7 @@ class Automata:
         return len(self.x)
 
 
-PAIR_CONSTANTS = ("r0", "S", "wi", "kn", "kt", "kc", "mu", "eta1", "eta2", "zeta1", "zeta2",
+PAIR_CONSTANTS = ("r0", "r_ref", "S", "wi", "kn", "kt", "kc", "mu", "eta1", "eta2", "zeta1", "zeta2",
                   "crit", "thr", "scomp", "adh", "mus", "vw")
 PAIR_STATE = ("linked", "ever_linked", "hp", "ut", "sig", "tau", "qi", "qj", "ci", "cj", "nx", "ny", "h",
               "wrap", "slip")
@@ -75,7 +76,8 @@ PAIR_STATE = ("linked", "ever_linked", "hp", "ut", "sig", "tau", "qi", "qj", "ci
 @dataclass
 class Pairs:
     """Per-pair arrays: ends i, j; state linked (1) / unlinked (0); constants (reference
-    distance r0, contact width S, compliance weight of i, normal / shear / contact stiffness,
+    distance r0, reference length ``r_ref = |D|`` of the pair's reference difference D (THEORY.md
+    T17), contact width S, compliance weight of i, normal / shear / contact stiffness,
     kinetic friction ``mu``, static friction ``mus``, weakening velocity ``vw`` (THEORY.md C2),
     damping, break criterion); state (plastic normal displacement hp, elastic
     tangential displacement ut, stresses sigma and tau, contact-point distances q_ij, q_ji,
@@ -117,8 +119,11 @@ class Pairs:
     mus: np.ndarray = None
     vw: np.ndarray = None
     slip: np.ndarray = None
+    r_ref: np.ndarray = None
 
     def __post_init__(self):
+        if self.r_ref is None:
+            raise ValueError("Pairs: r_ref (reference lengths |D|, state.pair_constants) is required")
         if self.wrap is None:
             self.wrap = np.zeros(len(self.pi))
         if self.mus is None:
@@ -137,10 +142,25 @@ class Pairs:
         return self.h / self.r0
 
 
-def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None, S=None) -> dict:
+def reference_lengths(pi, pj, x_ref, wrap, period_x) -> np.ndarray:
+    """``|D|`` of every pair, ``D = x_ref_j - x_ref_i - wrap (P, 0)`` its reference difference (the
+    expression of the kernel, THEORY.md T17)."""
+    rx = x_ref[pj, 0] - x_ref[pi, 0]
+    if period_x > 0:
+        rx = rx - period_x * np.asarray(wrap, dtype=np.float64)
+    ry = x_ref[pj, 1] - x_ref[pi, 1]
+    return np.sqrt(rx * rx + ry * ry)
+
+
+def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None, S=None, x_ref=None) -> dict:
     """Constants of pairs (i, j): r0 (given, else (d_i + d_j)/2), S (given per pair, else
     width_factor min(d_i, d_j)), weights and stiffnesses of the equal-stress series split
-    (THEORY.md T1)."""
+    (THEORY.md T1); the image ``wrap`` of j along a periodic x from the positions ``x`` (the
+    pair's initial state) and the reference length ``r_ref = |D|`` of the wrapped reference
+    difference from ``x_ref`` (default ``x``: at the build x is the reference, T17)."""
+    x_ref = x if x_ref is None else x_ref
+    wrap = images(x[pj, 0] - x[pi, 0], period_x)
+    r_ref = reference_lengths(pi, pj, x_ref, wrap, period_x)
     di, dj = d[pi], d[pj]
     if r0 is None:
         r0 = 0.5 * (di + dj)
@@ -161,7 +181,7 @@ def pair_constants(pi, pj, x, d, mat, table, width_factor, period_x, r0=None, S=
     scomp = np.where(weaker, table[mi, M.SC], table[mj, M.SC])
     avg = lambda col: 0.5 * (table[mi, col] + table[mj, col])
     mu = avg(M.MU)
-    return dict(r0=r0, S=S, wi=wi, kn=kn, kt=kn.copy(), kc=kc, mu=mu, eta1=avg(M.ETA1),
+    return dict(r0=r0, r_ref=r_ref, wrap=wrap, S=S, wi=wi, kn=kn, kt=kn.copy(), kc=kc, mu=mu, eta1=avg(M.ETA1),
                 eta2=avg(M.ETA2), zeta1=avg(M.ZETA1), zeta2=avg(M.ZETA2), crit=crit, thr=thr,
                 scomp=scomp, adh=avg(M.ADH), mus=mu.copy(), vw=np.zeros(len(mu)))
 
@@ -238,10 +258,11 @@ def _merge_column(out, old, fresh, src):
             q += 1
 
 
-def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut) -> Pairs:
+def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_aut, x_ref=None) -> Pairs:
     """Pair list (pi, pj) ∪ the linked pairs of ``old``, sorted by key ``pi n_aut + pj``, keeping
     the constants and state of pairs in ``old`` (linked or not); constants of the new pairs from
-    :func:`pair_constants`, their state as :func:`new_pairs` sets it. A linear merge when both key
+    :func:`pair_constants` (reference lengths from ``x_ref``, default ``x``), their state as
+    :func:`new_pairs` sets it (the image ``wrap`` from ``x``). A linear merge when both key
     lists are sorted (as ``candidate_pairs`` and ``merge_pairs`` make them), else sorted first.
     The arrays of one dtype are the rows of one block (one allocation: a few large pages instead
     of the page faults of some 30 fresh arrays, which dominated the copies)."""
@@ -259,7 +280,7 @@ def merge_pairs(old: Pairs, pi, pj, x, d, mat, table, width_factor, period_x, n_
     if order is not None:
         src = np.where(src >= 0, order[np.maximum(src, 0)], -1)
     fresh = np.flatnonzero(src < 0)
-    const = pair_constants(npi[fresh], npj[fresh], x, d, mat, table, width_factor, period_x)
+    const = pair_constants(npi[fresh], npj[fresh], x, d, mat, table, width_factor, period_x, x_ref=x_ref)
     m, nf = len(src), len(fresh)
     init = dict(qi=const["r0"] * const["wi"], qj=const["r0"] * (1.0 - const["wi"]))
     fresh_values = {}
@@ -354,8 +375,7 @@ def build(packing: Packing, materials, bond_tolerance=0.02, overlap_tolerance=0.
         keys = np.union1d(pi.astype(np.int64) * n + pj, packing.links[:, 0] * n + packing.links[:, 1])
         pi, pj = (keys // n).astype(np.int32), (keys % n).astype(np.int32)
     dx = x[pj] - x[pi]
-    if period > 0:
-        dx[:, 0] -= period * np.floor(dx[:, 0] / period + 0.5)
+    dx[:, 0] = minimum_image(dx[:, 0], period)
     r = np.hypot(dx[:, 0], dx[:, 1])
     contact = 0.5 * (d[pi] + d[pj])
     body = packing.body.astype(np.int32)
@@ -474,8 +494,7 @@ def clipped_cell_fractions(x, pi, pj, linked, period_x=0.0, floor_area=1.0 / 6.0
     n = len(x)
     lk = np.flatnonzero(linked == 1)
     dx = x[pj[lk]] - x[pi[lk]]
-    if period_x > 0:
-        dx[:, 0] -= period_x * np.floor(dx[:, 0] / period_x + 0.5)
+    dx[:, 0] = minimum_image(dx[:, 0], period_x)
     ang = np.arctan2(dx[:, 1], dx[:, 0])
     ends = np.concatenate([pi[lk], pj[lk]]).astype(np.int64)
     others = np.concatenate([pj[lk], pi[lk]]).astype(np.int64)

@@ -277,12 +277,13 @@ def test_scheduled_pair_forces_equal_the_serial_kernel_to_round_off():
 
     def call(schedule):
         f, trq, tsum, ledger = np.zeros_like(a.force), np.zeros_like(a.torque), np.zeros((len(a), 4)), np.zeros(K.N_LEDGER)
+        fd, td = np.zeros_like(a.force), np.zeros_like(a.torque)
         K.pair_forces(2, a.v, a.omg, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn, p.kt,
                       p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(), p.sig.copy(),
                       p.tau.copy(), p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, sim.period_rate, a.theta, a.lam_eff, a.vol,
-                      a.gmod, a.damage, a.return_factor, a.mean_stress, f, trq, tsum, ledger, p.mus, p.vw,
+                      a.gmod, a.damage, a.return_factor, a.mean_stress, f, trq, fd, td, tsum, ledger, p.mus, p.vw,
                       p.slip.copy(), schedule=schedule)
-        return f, trq, tsum, ledger
+        return f, trq, fd, td, tsum, ledger
 
     before = threads.get_threads()
     try:
