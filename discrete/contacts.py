@@ -14,6 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from .periodic import image
 from . import threads
 
 ESCAPE_SPREADS = 1e4
@@ -234,8 +235,7 @@ def _scan_one(i, x, d, skin, period_x, cell_of, start, order, nbr, pi, pj, m, co
             if j <= i:
                 continue
             dx = x[j, 0] - x[i, 0]
-            if period_x > 0.0:
-                dx -= period_x * np.floor(dx / period_x + 0.5)
+            dx -= period_x * image(dx, period_x)
             dy = x[j, 1] - x[i, 1]
             cut = 0.5 * (d[i] + d[j]) + skin
             if dx * dx + dy * dy < cut * cut:

@@ -35,11 +35,12 @@ from . import domain as D
 from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
-from .dashpots import dashpot_power, has_dashpots
+from .dashpots import dashpot_power
 from .friction import ContactLaw, assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
                         verlet_displacement, wall_forces)
 from .packing import Packing
+from .periodic import minimum_image
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
 
@@ -341,9 +342,9 @@ class DistributedSimulation:
         self._tsum_o = np.zeros((len(aut), 4))
         self._fd_o = np.zeros_like(aut.force)
         self._td_o = np.zeros_like(aut.torque)
-        self._dashpot_force = np.zeros_like(aut.v)
-        self._dashpot_torque = np.zeros_like(aut.omg)
-        self._has_dashpots = has_dashpots(p)
+        self._dashpot = np.zeros((len(aut), 3))
+        self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
+        self._has_dashpots = self._damping > 0
         self._x_build = aut.x.copy()
         self._flag_step = np.where(self.owned, aut.flag, COUPLED).astype(aut.flag.dtype)
         self._schedule = self._global_schedule()
@@ -383,8 +384,7 @@ class DistributedSimulation:
     def _geometry(self):
         p, a = self.pairs, self.aut
         dx = a.x[p.pj] - a.x[p.pi]
-        if self.period_x > 0:
-            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
+        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
         r = np.hypot(dx[:, 0], dx[:, 1])
         p.nx[:] = dx[:, 0] / r
         p.ny[:] = dx[:, 1] / r
@@ -606,8 +606,7 @@ class DistributedSimulation:
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
-        mine.update(x_build=self._x_build[o], dashpot_force=self._dashpot_force[o],
-                    dashpot_torque=self._dashpot_torque[o])
+        mine.update(x_build=self._x_build[o], dashpot=self._dashpot[o])
         c = self.canonical
         pmine = {k: getattr(self.pairs, k)[c] for k in PAIR_FIELDS}
         pmine["pi"], pmine["pj"] = self.gid[self.pairs.pi[c]], self.gid[self.pairs.pj[c]]
@@ -623,7 +622,7 @@ class DistributedSimulation:
         if not np.array_equal(gid[order], np.arange(self.n_total)):
             raise RuntimeError("state: the owned sets do not cover every automaton exactly once")
         out = {f"aut/{k}": cat(k, 0)[order] for k in AUT_FIELDS}
-        for k in ("x_build", "dashpot_force", "dashpot_torque"):
+        for k in ("x_build", "dashpot"):
             out[f"sim/{k}"] = cat(k, 0)[order]
         pi, pj = cat("pi", 1), cat("pj", 1)
         porder = np.lexsort((pj, pi))
@@ -663,8 +662,7 @@ class DistributedSimulation:
                       **{k: np.array(np.asarray(state[f"pairs/{k}"])[mine]) for k in PAIR_FIELDS if k not in ("pi", "pj")})
         self._install(aut, pairs, local, owner[local] == self.rank, owner[local], remap=np.arange(len(local)))
         self._x_build = np.array(np.asarray(state["sim/x_build"])[local])
-        self._dashpot_force = np.array(np.asarray(state["sim/dashpot_force"])[local])
-        self._dashpot_torque = np.array(np.asarray(state["sim/dashpot_torque"])[local])
+        self._dashpot = np.array(np.asarray(state["sim/dashpot"])[local])
         self._dashpot_pending = int(state["sim/dashpot_pending"]) * int(self._has_dashpots)
         self._dashpot_dt = float(state["sim/dashpot_dt"])
         first = self.rank == 0
@@ -805,7 +803,7 @@ class DistributedSimulation:
             return
         self._dashpot_pending = 0
         a = self.aut
-        power = dashpot_power(self._dashpot_force, self._dashpot_torque, a.v, a.omg, 0.0, 0.0, rows=self.own_rows)
+        power = dashpot_power(self._dashpot[:, :2], self._dashpot[:, 2], a.v, a.omg, 0.0, 0.0, rows=self.own_rows)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
@@ -820,7 +818,8 @@ class DistributedSimulation:
         K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress, f, trq, fdash, tdash, tsum, ledger, q.mus, q.vw, q.slip,
+                      a.mean_stress, f, trq, fdash, tdash, tsum, ledger, q.mus, q.vw, q.slip, damping=self._damping,
+                      moving_images=False,
                       schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
@@ -875,12 +874,11 @@ class DistributedSimulation:
         a.force[:] = 0.0
         a.torque[:] = 0.0
         if self._has_dashpots:
-            self._dashpot_force[:] = 0.0
-            self._dashpot_torque[:] = 0.0
+            self._dashpot[:] = 0.0
         tsum = np.zeros((len(a), 4))
         mode = 2
         if self.needs_return:
-            self._forces(p, a.force, a.torque, self._dashpot_force, self._dashpot_torque, tsum, self.ledger, mode=0)
+            self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=0)
             self._owned_response(tsum)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
@@ -890,7 +888,7 @@ class DistributedSimulation:
         if len(self._noncanon):
             self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._fd_o, self._td_o, self._tsum_o,
                          scratch, mode=mode)
-        self._forces(p, a.force, a.torque, self._dashpot_force, self._dashpot_torque, tsum, self.ledger, mode=mode)
+        self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=mode)
         self.ledger -= scratch
         if self.needs_stress and not self.needs_return:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,

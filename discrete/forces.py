@@ -217,8 +217,8 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
             continue
-        i = pi[k]
-        j = pj[k]
+        i = np.uint64(pi[k])
+        j = np.uint64(pj[k])
         rx = x_ref[j, 0] - x_ref[i, 0]
         ry = x_ref[j, 1] - x_ref[i, 1]
         sx = u[j, 0] - u[i, 0]
@@ -526,17 +526,20 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
+def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
                       kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
                       theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip):
     """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
-    ``ledger`` is this region's row (its elastic pair energy is added to the row's slot)."""
+    ``ledger`` is this region's row (its elastic pair energy is added to the row's slot).
+    ``damping`` 0: no dashpots (eta, zeta not read), 1: linear ones only (eta2, zeta2 not read),
+    2: linear and quadratic; ``images`` 0: ``wrap`` not read (no image velocity)."""
     e_pair = 0.0
+    e_damp = 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
             continue
-        i = pi[k]
-        j = pj[k]
+        i = np.uint64(pi[k])
+        j = np.uint64(pj[k])
         ex = nx[k]
         ey = ny[k]
         hk = h[k]
@@ -587,8 +590,10 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
                 q = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
                 qi[k] = q
                 qj[k] = r0[k] + hk - q
-                vs = (-(v[j, 0] - v[i, 0] - wrap[k] * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
-                      - (omg[i] * qi[k] + omg[j] * qj[k]))
+                dvx = v[j, 0] - v[i, 0]
+                if images:
+                    dvx -= wrap[k] * period_rate
+                vs = -dvx * ey + (v[j, 1] - v[i, 1]) * ex - (omg[i] * qi[k] + omg[j] * qj[k])
                 u1, s1, e_fric = stick_slip(ut[k], ut[k] + vs * dt, kt[k], -fn, mus[k], mu[k], vw[k], vs,
                                             slip[k])
                 ut[k] = u1
@@ -622,13 +627,24 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
             continue
         sig[k] = fn / Sk
         tau[k] = ft / Sk
-        dvx = v[j, 0] - v[i, 0] - wrap[k] * period_rate
-        dvy = v[j, 1] - v[i, 1]
-        vn = dvx * ex + dvy * ey
-        vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
-        fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
-        fdt = 0.0 if coulomb else Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
-        ledger[L_DAMP] += 0.5 * (fdn * vn + fdt * vt) * dt
+        fdn = 0.0
+        fdt = 0.0
+        if damping:
+            dvx = v[j, 0] - v[i, 0]
+            if images:
+                dvx -= wrap[k] * period_rate
+            dvy = v[j, 1] - v[i, 1]
+            vn = dvx * ex + dvy * ey
+            vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
+            if damping == 2:
+                fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
+                if not coulomb:
+                    fdt = Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
+            else:
+                fdn = Sk * (eta1[k] * vn)
+                if not coulomb:
+                    fdt = Sk * (zeta1[k] * vt)
+            e_damp += 0.5 * (fdn * vn + fdt * vt) * dt
         fn += fdn
         fts = gr * ft + fdt
         fx = fn * ex - fts * ey
@@ -648,13 +664,14 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
             fdash[j, 1] -= dfy
             tdash[i] += qi[k] * fdt
             tdash[j] += qj[k] * fdt
-            if wrap[k] != 0.0:
+            if images and wrap[k] != 0.0:
                 ledger[R_DASH_WRAP] += wrap[k] * dfx
     ledger[L_ELASTIC_PAIR] += e_pair
+    ledger[L_DAMP] += e_damp
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, v, omg, d, dt, pi, pj, linked, r0,
+def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0,
                         S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
                         wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum,
                         mus, vw, slip):
@@ -664,23 +681,31 @@ def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode,
     for s in range(regions.shape[0]):
         r = regions[s]
         if r < nreg:
-            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, v, omg, d, dt, pi, pj,
+            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, damping, images, v, omg, d, dt, pi, pj,
                               linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                               tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
                               smean, f, trq, fdash, tdash, tsum, rows[r], mus, vw, slip)
         else:
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
-                pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
+                pair_forces_range(k, k + 1, False, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
                                   kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
                                   wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash,
                                   tdash, tsum, rows[nreg], mus, vw, slip)
 
 
+def damping_kind(eta1, eta2, zeta1, zeta2) -> int:
+    """0 when no pair has a dashpot, 1 when all are linear (``eta2 = zeta2 = 0``), else 2."""
+    if eta2.any() or zeta2.any():
+        return 2
+    return 1 if eta1.any() or zeta1.any() else 0
+
+
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
                 theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip,
-                schedule: PairSchedule | None = None) -> float:
+                schedule: PairSchedule | None = None, damping: int | None = None,
+                moving_images: bool = True) -> float:
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
@@ -694,15 +719,23 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
     colour A on the threads, then colour B (the regions of one colour add to disjoint automata),
     then the far pairs in order; ledger sums per region, added in region order. Without, one
     region (ascending pairs, calling thread).
+    ``damping``: ``damping_kind(eta2, zeta2, eta1, zeta1)`` of the pairs (callers cache it per pair
+    list; ``None``: computed here); ``moving_images`` False: the period does not change in time, the
+    image velocity ``wrap dP/dt`` is zero and ``wrap`` is not read.
     """
     if mode not in (0, 1, 2, 3):
         raise ValueError(f"pair_forces: mode {mode!r} is not one of 0 (trial), 1 (return), 2 (forces + tsum), "
                          f"3 (forces)")
     if schedule is None:
         schedule = serial_schedule(len(pi))
+    if damping is None:
+        damping = damping_kind(eta1, eta2, zeta1, zeta2)
+    if damping not in (0, 1, 2):
+        raise ValueError(f"pair_forces: damping {damping!r} is not one of 0 (none), 1 (linear), 2 (quadratic)")
     rows = np.zeros((schedule.nreg + 1, N_ROW))
     _run_colours(schedule, pair_forces_regions,
-                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode), v, omg, d,
+                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode),
+                  int(damping), int(bool(moving_images)), v, omg, d,
                   float(dt), pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                   tau, qi, qj, nx, ny, h, wrap, float(period_rate), theta, lam_eff, vol, gmod, dmg, mret, smean, f,
                   trq, fdash, tdash, tsum, mus, vw, slip))

@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from .forces import BLOCK, L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING, N_LEDGER
+from .periodic import image
 from . import threads
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
@@ -251,8 +252,7 @@ def _take_over_range(i0, i1, x, x_ref, u, x_build, period_x):
                 u[i, c] = x[i, c] - x_ref[i, c]
                 moved += 1
         dx = x[i, 0] - x_build[i, 0]
-        if period_x > 0.0:
-            dx -= period_x * np.floor(dx / period_x + 0.5)
+        dx -= period_x * image(dx, period_x)
         dy = x[i, 1] - x_build[i, 1]
         r2 = dx * dx + dy * dy
         if r2 > best:

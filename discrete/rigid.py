@@ -28,6 +28,7 @@ from numba import njit
 from .forces import L_DAMP, L_FRICTION
 from .friction import ContactLaw, rate_state_slip, stick_slip
 from .materials import G, KMOD
+from .periodic import image
 from .state import attribute_state, load_attribute_state
 
 LINE, CIRCLE, POLYLINE = 0, 1, 2
@@ -44,8 +45,7 @@ def surface_distance(kind, geom, ox, oy, px, py, period_x):
         ny = geom[3]
         return (px - geom[0] - ox) * nx + (py - geom[1] - oy) * ny, nx, ny
     rx = px - geom[0] - ox
-    if period_x > 0.0:
-        rx -= period_x * math.floor(rx / period_x + 0.5)
+    rx -= period_x * image(rx, period_x)
     ry = py - geom[1] - oy
     if kind == 1:
         r = math.sqrt(rx * rx + ry * ry)

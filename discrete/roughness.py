@@ -21,6 +21,7 @@ import numpy as np
 
 from . import packing as P
 from .contacts import candidate_pairs
+from .periodic import minimum_image
 
 ROW_HEX = 0.5 * math.sqrt(3.0)
 MIN_CUTOFF_SIZES = 4.0
@@ -457,9 +458,7 @@ def top_surface(x, d, period_x: float = 0.0) -> np.ndarray:
     x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
     d = np.broadcast_to(np.asarray(d, dtype=np.float64), (len(x),)).copy()
     pi, pj = candidate_pairs(x, d, 0.3 * float(d.min()), float(period_x))
-    dx = x[pj, 0] - x[pi, 0]
-    if period_x > 0.0:
-        dx -= period_x * np.floor(dx / period_x + 0.5)
+    dx = minimum_image(x[pj, 0] - x[pi, 0], period_x)
     dy = x[pj, 1] - x[pi, 1]
     near = np.abs(dx) <= 0.6 * np.minimum(d[pi], d[pj])
     shaded = np.zeros(len(x), bool)
@@ -588,9 +587,7 @@ def rough_layer(profile: RoughProfile, d: float, depth: float, *, kind: str = "h
         ym = y + s * y / y_row_top
         centres = np.column_stack([x, ym])
         pi, pj = candidate_pairs(lattice.centres, lattice.sizes, 0.1 * d, period)
-        dxl = x[pj] - x[pi]
-        if period > 0:
-            dxl -= period * np.floor(dxl / period + 0.5)
+        dxl = minimum_image(x[pj] - x[pi], period)
         strain = np.hypot(dxl, ym[pj] - ym[pi]) / np.hypot(dxl, y[pj] - y[pi]) - 1.0
         lo, hi = float(strain.min()), float(strain.max())
         if max(hi, -lo) > max_strain:

@@ -16,11 +16,12 @@ import numpy as np
 from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
-from .dashpots import dashpot_power, has_dashpots
+from .dashpots import dashpot_power
 from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         verlet_displacement, wall_forces)
 from .packing import Packing
+from .periodic import minimum_image
 from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
 
@@ -105,9 +106,8 @@ class Simulation:
         self._force_sets: list = []
         self._events = np.zeros(16, np.int64)
         self._dashpot_pending = 0
-        self._dashpot_pairs, self._pairs_have_dashpots = None, False
-        self._dashpot_force = np.zeros_like(self.aut.v)
-        self._dashpot_torque = np.zeros_like(self.aut.omg)
+        self._dashpot_pairs, self._pairs_have_dashpots, self._damping = None, False, 0
+        self._dashpot = np.zeros((len(self.aut), 3))
         self._dashpot_wrap = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
@@ -165,8 +165,7 @@ class Simulation:
     def _geometry(self):
         p, a = self.pairs, self.aut
         dx = a.x[p.pj] - a.x[p.pi]
-        if self.period_x > 0:
-            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
+        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
         r = np.hypot(dx[:, 0], dx[:, 1])
         p.nx[:] = dx[:, 0] / r
         p.ny[:] = dx[:, 1] / r
@@ -398,24 +397,25 @@ class Simulation:
         a.force[:] = 0.0
         a.torque[:] = 0.0
         if self._dashpot_pairs is not p:
-            self._dashpot_pairs, self._pairs_have_dashpots = p, has_dashpots(p)
+            self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
+            self._dashpot_pairs, self._pairs_have_dashpots = p, self._damping > 0
         if self._pairs_have_dashpots:
-            self._dashpot_force[:] = 0.0
-            self._dashpot_torque[:] = 0.0
+            self._dashpot[:] = 0.0
         tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, self._dashpot_force,
-                self._dashpot_torque, tsum, self.ledger, p.mus, p.vw, p.slip)
+                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, self._dashpot[:, :2],
+                self._dashpot[:, 2], tsum, self.ledger, p.mus, p.vw, p.slip)
+        kw = dict(schedule=self._schedule, damping=self._damping, moving_images=self._period_fn is not None)
         if self.needs_return:
-            K.pair_forces(0, *args, schedule=self._schedule)
+            K.pair_forces(0, *args, **kw)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
-            self._dashpot_wrap = K.pair_forces(1, *args, schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(1, *args, **kw)
         else:
-            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, *args, **kw)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -438,7 +438,7 @@ class Simulation:
             return
         self._dashpot_pending = 0
         a = self.aut
-        power = dashpot_power(self._dashpot_force, self._dashpot_torque, a.v, a.omg, self.period_rate,
+        power = dashpot_power(self._dashpot[:, :2], self._dashpot[:, 2], a.v, a.omg, self.period_rate,
                               self._dashpot_wrap)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
@@ -648,6 +648,5 @@ class Simulation:
         if np.any(moved):
             a.u[idx] = np.where(moved, x - x_ref, a.u[idx])
         u = a.u[idx].copy()
-        if self.period_x > 0:
-            u[:, 0] -= self.period_x * np.floor(u[:, 0] / self.period_x + 0.5)
+        u[:, 0] = minimum_image(u[:, 0], self.period_x)
         return u

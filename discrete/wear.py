@@ -21,6 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .integrate import COUPLED, FIXED, VELOCITY
+from .periodic import minimum_image
 from .series import SeriesWriter, as_writer
 
 FLAGS = {"fixed": (FIXED,), "velocity": (VELOCITY,), "coupled": (COUPLED,),
@@ -201,8 +202,7 @@ class WearMonitor:
         count = np.bincount(pid, minlength=m)
         ref = a.x[idx[np.unique(pid, return_index=True)[1]]] if m else np.zeros((0, 2))
         dx = a.x[idx] - ref[pid]
-        if sim.period_x > 0.0:
-            dx[:, 0] -= sim.period_x * np.floor(dx[:, 0] / sim.period_x + 0.5)
+        dx[:, 0] = minimum_image(dx[:, 0], sim.period_x)
         centre = np.zeros((m, 2))
         vel = np.zeros((m, 2))
         inv = 1.0 / np.maximum(mass, 1e-300)

@@ -32,6 +32,7 @@ from mpi4py import MPI
 from continuum import compat
 from discrete.distributed import DistributedSimulation
 from discrete.packing import Packing
+from discrete.periodic import minimum_image
 from hybrid import kernels
 from hybrid.coupling import CoupledModel
 
@@ -251,8 +252,7 @@ class DistributedCoupledModel(CoupledModel):
         if before:
             u = np.zeros((len(idx), 2))
             du = sim.aut.u[rows].copy()
-            if sim.period_x > 0:
-                du[:, 0] -= sim.period_x * np.floor(du[:, 0] / sim.period_x + 0.5)
+            du[:, 0] = minimum_image(du[:, 0], sim.period_x)
             u[mine] = du
             vh = np.zeros((len(idx), 2))
             vh[mine] = 0.5 * sim.aut.v[rows]

@@ -165,3 +165,35 @@ def test_run_with_the_former_merge_ends_in_the_same_state(monkeypatch):
     for name in ("x", "v", "rot", "omg", "theta", "force", "torque", "stress"):
         assert getattr(ref.aut, name).tobytes() == getattr(new.aut, name).tobytes(), name
     assert np.array_equal(ref.ledger, new.ledger)
+
+
+def test_pairs_created_at_rebuilds_get_the_wrapped_reference_length():
+    """The sheared periodic two-body run with the upper body then displaced by 0.37 periods along x
+    (new contacts between the bodies, many across the periodic boundary): right after the rebuild
+    every pair's image ``wrap`` is the minimum image of its current centre difference and its
+    reference length ``r_ref`` is ``|D|`` of the wrapped reference difference
+    ``D = x_ref_j - x_ref_i - wrap (P, 0)`` (THEORY.md T17; with wrap = 0 a pair across the boundary
+    would get about the period); the next step's ``h`` of every pair equals ``|x_j - x_i - wrap P| - r0``."""
+    sim = _sheared_bodies()
+    n = len(sim.aut)
+    start = sim.pairs.pi.astype(np.int64) * n + sim.pairs.pj
+    sim.run(50)
+    up = np.flatnonzero(sim.aut.body == 1)
+    sim.set_displacement(up, sim.aut.u[up] + np.array([0.37 * sim.period_x, 0.0]))
+    sim.rebuild_contacts()
+    p, a, period = sim.pairs, sim.aut, sim.period_x
+    dx = a.x[p.pj] - a.x[p.pi]
+    wrap = np.floor(dx[:, 0] / period + 0.5)
+    ref = a.x_ref[p.pj] - a.x_ref[p.pi]
+    ref[:, 0] -= wrap * period
+    new = ~np.isin(p.pi.astype(np.int64) * n + p.pj, start)
+    assert np.sum(new & (wrap != 0)) > 0 and np.sum(new & (wrap == 0)) > 0
+    assert np.array_equal(p.wrap, wrap)
+    assert np.max(np.abs(p.r_ref / np.hypot(ref[:, 0], ref[:, 1]) - 1.0)) <= 4e-16
+    x = a.x.copy()
+    sim.step()
+    assert sim.pairs is p
+    dx = x[p.pj] - x[p.pi]
+    dx[:, 0] -= p.wrap * period
+    assert np.sum((p.linked == 1) & (p.wrap != 0)) > 0
+    assert np.max(np.abs(p.h - (np.hypot(dx[:, 0], dx[:, 1]) - p.r0))) < 1e-12 * D
