@@ -284,3 +284,49 @@ def test_positions_written_between_steps_are_taken_over():
         forces.append(f.copy())
     assert np.max(np.abs(forces[0])) > 0.0
     assert np.allclose(forces[0], forces[1], rtol=1e-6, atol=1e-6 * np.max(np.abs(forces[1])))
+
+
+def test_dashpot_power_from_the_automaton_sums_equals_the_pair_sum():
+    """The second half of the dashpot work (THEORY.md T15) from the dashpot forces and torques that
+    ``pair_forces`` sums on the automata equals the pair sum ``sum_k (f_dn w_n + f_dt w_t)`` computed
+    here pair by pair (linear and quadratic dashpots, a periodic x with a changing period: pairs across
+    the boundary see the image velocity ``-wrap dP/dt``), old and new velocities random."""
+    from discrete import forces as K
+    from discrete.dashpots import dashpot_power
+    rho, young = 7800.0, 200e9
+    base = Material(density=rho, young=young, poisson=0.25)
+    mat = Material(density=rho, young=young, poisson=0.25, damping_normal=(0.05 * rho * base.c_p, 3e3),
+                   damping_shear=(0.05 * rho * base.c_s, 2e3))
+    sim = Simulation(P.box(0.012, 0.006, D, periodic_x=True), [mat])
+    rng = np.random.default_rng(5)
+    sim.aut.v[:] = 1e-2 * rng.standard_normal(sim.aut.v.shape)
+    sim.run(3)
+    p, a = sim.pairs, sim.aut
+    n = len(a)
+    v0, w0 = rng.standard_normal((n, 2)), rng.standard_normal(n) * 1e3
+    v1, w1 = rng.standard_normal((n, 2)), rng.standard_normal(n) * 1e3
+    rate = 7.0
+    qi, qj, slip = p.qi.copy(), p.qj.copy(), p.slip.copy()
+    fd, td = np.zeros((n, 2)), np.zeros(n)
+    wrap_term = K.pair_forces(3, v0, w0, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
+                              p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(),
+                              p.sig.copy(), p.tau.copy(), qi, qj, p.nx, p.ny, p.h, p.wrap, rate, a.theta, a.lam_eff,
+                              a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, np.zeros((n, 2)), np.zeros(n),
+                              fd, td, np.zeros((0, 4)), np.zeros(K.N_LEDGER), p.mus, p.vw, slip)
+    k = np.flatnonzero((p.linked == 1) | (p.h < 0.0))
+    i, j = p.pi[k], p.pj[k]
+    ex, ey = p.nx[k], p.ny[k]
+
+    def pair_velocities(v, w):
+        dvx = v[j, 0] - v[i, 0] - p.wrap[k] * rate
+        dvy = v[j, 1] - v[i, 1]
+        return dvx * ex + dvy * ey, -dvx * ey + dvy * ex - (w[i] * qi[k] + w[j] * qj[k])
+
+    vn, vt = pair_velocities(v0, w0)
+    fdn = p.S[k] * (p.eta1[k] * vn + p.eta2[k] * vn * np.abs(vn))
+    fdt = np.where((p.linked[k] == 0) & (slip[k] == 1), 0.0, p.S[k] * (p.zeta1[k] * vt + p.zeta2[k] * vt * np.abs(vt)))
+    wn, wt = pair_velocities(v1, w1)
+    terms = fdn * wn + fdt * wt
+    got = dashpot_power(fd, td, v1, w1, rate, wrap_term)
+    assert np.sum(p.wrap[k] != 0) > 0 and abs(rate * wrap_term) > 1e-3 * np.abs(terms).sum()
+    assert abs(got - terms.sum()) < 1e-12 * np.abs(terms).sum()
