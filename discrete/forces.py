@@ -169,6 +169,8 @@ def _run_colours(schedule: PairSchedule, kernel, args: tuple) -> None:
 
 @njit(cache=True)
 def _far_pairs(pi, pj, ub, bounds):
+    """Far flags of ``pair_blocks``: pair k of region r is far when ``pj[k] >= ub[r + 2]``; returns
+    (flags, far count per region, far pairs ascending)."""
     nreg = bounds.shape[0] - 1
     far = np.zeros(pi.shape[0], np.int8)
     region_far = np.zeros(nreg, np.int64)
@@ -529,8 +531,13 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
                       kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
                       theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip):
-    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
-    ``ledger`` is this region's row (its elastic pair energy is added to the row's slot).
+    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``): the force on i
+    ``(fn + f_dn) n + (gr ft + f_dt) t`` (on j the opposite), torques ``a_i ft + q_ij f_dt`` and
+    ``a_j ft + q_ji f_dt``; linked (T1-T4, T3a): ``fn = f_d kn (h - hp) + p_i V_i c_i + p_j V_j c_j``
+    (``p = lam (1 - D) theta``, ``f_d = 1 - (D_i + D_j)/2``), ``ft = f_d kt ut``, ``gr = r0 / (r0 + h)``,
+    ``a = q0 = w r0``; unlinked in contact: ``fn = kc h``, ``ft`` the stick-slip spring (C2-C3), ``gr = 1``,
+    ``a = q``; dashpots ``f_dn = S (eta1 v_n + eta2 v_n |v_n|)``, ``f_dt = S (zeta1 v_t + zeta2 v_t |v_t|)``
+    (0 while slipping). ``ledger`` is this region's row (its elastic pair energy is added to the row's slot).
     ``damping`` 0: no dashpots (eta, zeta not read), 1: linear ones only (eta2, zeta2 not read),
     2: linear and quadratic; ``images`` 0: ``wrap`` not read (no image velocity)."""
     e_pair = 0.0
