@@ -51,8 +51,3 @@ def dashpot_power(fdash, tdash, v, omg, rate, wrap_term, rows=None) -> float:
     threads.run([(dashpot_power_blocks, (b0, b1, part, fdash, tdash, v, omg, use_rows, rows))
                  for b0, b1 in threads.split(nblock, threads.get_threads())])
     return -float(part.sum()) - float(rate) * float(wrap_term)
-
-
-def has_dashpots(pairs) -> bool:
-    """True when any pair carries a normal or shear dashpot."""
-    return bool(pairs.eta1.any() or pairs.eta2.any() or pairs.zeta1.any() or pairs.zeta2.any())
