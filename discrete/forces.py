@@ -240,11 +240,12 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
         ex = dx * inv_r
         ey = dy * inv_r
         lk = linked[k]
+        r0k = r0[k]
         if lk == 1:
             rr = r_ref[k]
-            hk = (rr - r0[k]) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + rr)
+            hk = (rr - r0k) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + rr)
         else:
-            hk = r - r0[k]
+            hk = r - r0k
         nx[k] = ex
         ny[k] = ey
         h[k] = hk
@@ -254,7 +255,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
             c = crit[k]
             broken = False
             if c == CRIT_DISTANCE:
-                broken = hk / r0[k] > thr[k]
+                broken = hk / r0k > thr[k]
             elif c == CRIT_NORMAL:
                 broken = sig[k] > thr[k]
             elif c == CRIT_INTENSITY:
@@ -282,7 +283,8 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
                 dvx = v[j, 0] - v[i, 0] - wk * period_rate
                 dvy = v[j, 1] - v[i, 1]
                 dphi = small_angle(dt * (dvy * dx - dvx * dy), r2 - dt * (dvx * dx + dvy * dy))
-                ut[k] += r0[k] * (dphi - (wi[k] * omg[i] + (1.0 - wi[k]) * omg[j]) * dt)
+                wik = wi[k]
+                ut[k] += r0k * (dphi - (wik * omg[i] + (1.0 - wik) * omg[j]) * dt)
         else:
             if hk < 0.0:
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
@@ -556,13 +558,18 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
         ft = 0.0
         coulomb = False
         if lk == 1:
-            fd = 1.0 - 0.5 * (dmg[i] + dmg[j])
-            pm_i = lam_eff[i] * (1.0 - dmg[i]) * theta[i]
-            pm_j = lam_eff[j] * (1.0 - dmg[j]) * theta[j]
+            r0k = r0[k]
+            d_i = dmg[i]
+            d_j = dmg[j]
+            fd = 1.0 - 0.5 * (d_i + d_j)
+            pm_i = lam_eff[i] * (1.0 - d_i) * theta[i]
+            pm_j = lam_eff[j] * (1.0 - d_j) * theta[j]
             knk = fd * kn[k]
             ktk = fd * kt[k]
-            fn = knk * (hk - hp[k]) + pm_i * vol[i] * ci[k] + pm_j * vol[j] * cj[k]
-            ft = ktk * ut[k]
+            hpk = hp[k]
+            utk = ut[k]
+            fn = knk * (hk - hpk) + pm_i * vol[i] * ci[k] + pm_j * vol[j] * cj[k]
+            ft = ktk * utk
             if mode == 1:
                 mi = mret[i]
                 mj = mret[j]
@@ -571,36 +578,46 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                     t_k = ft / Sk
                     ds = 0.5 * ((1.0 - mi) * (s_k - smean[i]) + (1.0 - mj) * (s_k - smean[j]))
                     dtau = 0.5 * ((1.0 - mi) + (1.0 - mj)) * t_k
-                    dh0 = hk - hp[k]
-                    u0 = ut[k]
-                    hp[k] += ds * Sk / knk
-                    ut[k] -= dtau * Sk / ktk
-                    dh1 = hk - hp[k]
+                    dh0 = hk - hpk
+                    u0 = utk
+                    hpk += ds * Sk / knk
+                    utk -= dtau * Sk / ktk
+                    hp[k] = hpk
+                    ut[k] = utk
+                    dh1 = hk - hpk
                     ledger[L_PLASTIC] += 0.5 * knk * (dh0 * dh0 - dh1 * dh1) \
-                        + 0.5 * ktk * (u0 * u0 - ut[k] * ut[k])
+                        + 0.5 * ktk * (u0 * u0 - utk * utk)
                     fn -= ds * Sk
                     ft -= dtau * Sk
+            ai = r0k * wi[k]
             if mode != 0:
-                dh = hk - hp[k]
-                e_pair += 0.5 * knk * dh * dh + 0.5 * ktk * ut[k] * ut[k]
+                dh = hk - hpk
+                e_pair += 0.5 * knk * dh * dh + 0.5 * ktk * utk * utk
                 eps_i = (fn / Sk - pm_i) / (2.0 * gmod[i] * fd)
-                q = r0[k] * wi[k] * (1.0 + eps_i)
-                qi[k] = q
-                qj[k] = r0[k] + hk - q
+                qa = ai * (1.0 + eps_i)
+                qb = r0k + hk - qa
+                qi[k] = qa
+                qj[k] = qb
+            else:
+                qa = qi[k]
+                qb = qj[k]
             # gradient of kt ut^2/2 (T3a): force kt ut r0/r along t, torques kt ut q0
-            gr = r0[k] / (r0[k] + hk)
-            ai = r0[k] * wi[k]
-            aj = r0[k] - ai
+            gr = r0k / (r0k + hk)
+            aj = r0k - ai
         elif hk < 0.0:
             fn = kc[k] * hk
             if mode != 0:
-                q = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
-                qi[k] = q
-                qj[k] = r0[k] + hk - q
+                qa = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
+                qb = r0[k] + hk - qa
+                qi[k] = qa
+                qj[k] = qb
                 dvx = v[j, 0] - v[i, 0]
                 if images:
                     dvx -= wrap[k] * period_rate
-                vs = -dvx * ey + (v[j, 1] - v[i, 1]) * ex - (omg[i] * qi[k] + omg[j] * qj[k])
+                vs = -dvx * ey + (v[j, 1] - v[i, 1]) * ex - (omg[i] * qa + omg[j] * qb)
+            else:
+                qa = qi[k]
+                qb = qj[k]
                 u1, s1, e_fric = stick_slip(ut[k], ut[k] + vs * dt, kt[k], -fn, mus[k], mu[k], vw[k], vs,
                                             slip[k])
                 ut[k] = u1
@@ -610,8 +627,8 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                 e_pair += 0.5 * kc[k] * hk * hk + 0.5 * kt[k] * u1 * u1
             ft = kt[k] * ut[k]
             gr = 1.0
-            ai = qi[k]
-            aj = qj[k]
+            ai = qa
+            aj = qb
         else:
             if mode != 0:
                 sig[k] = 0.0
@@ -620,8 +637,8 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
         if mode == 0 or mode == 2:
-            a = qi[k]
-            b = qj[k]
+            a = qa
+            b = qb
             tsum[i, 0] += a * ex * fx
             tsum[i, 1] += a * ex * fy
             tsum[i, 2] += a * ey * fx
@@ -642,7 +659,7 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                 dvx -= wrap[k] * period_rate
             dvy = v[j, 1] - v[i, 1]
             vn = dvx * ex + dvy * ey
-            vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
+            vt = -dvx * ey + dvy * ex - (omg[i] * qa + omg[j] * qb)
             if damping == 2:
                 fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
                 if not coulomb:
@@ -660,8 +677,8 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
         f[i, 1] += fy
         f[j, 0] -= fx
         f[j, 1] -= fy
-        trq[i] += ai * ft + qi[k] * fdt
-        trq[j] += aj * ft + qj[k] * fdt
+        trq[i] += ai * ft + qa * fdt
+        trq[j] += aj * ft + qb * fdt
         if fdn != 0.0 or fdt != 0.0:
             dfx = fdn * ex - fdt * ey
             dfy = fdn * ey + fdt * ex
@@ -669,8 +686,8 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
             fdash[i, 1] += dfy
             fdash[j, 0] -= dfx
             fdash[j, 1] -= dfy
-            tdash[i] += qi[k] * fdt
-            tdash[j] += qj[k] * fdt
+            tdash[i] += qa * fdt
+            tdash[j] += qb * fdt
             if images and wrap[k] != 0.0:
                 ledger[R_DASH_WRAP] += wrap[k] * dfx
     ledger[L_ELASTIC_PAIR] += e_pair
