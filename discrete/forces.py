@@ -615,9 +615,6 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                 if images:
                     dvx -= wrap[k] * period_rate
                 vs = -dvx * ey + (v[j, 1] - v[i, 1]) * ex - (omg[i] * qa + omg[j] * qb)
-            else:
-                qa = qi[k]
-                qb = qj[k]
                 u1, s1, e_fric = stick_slip(ut[k], ut[k] + vs * dt, kt[k], -fn, mus[k], mu[k], vw[k], vs,
                                             slip[k])
                 ut[k] = u1
@@ -625,6 +622,9 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                 coulomb = s1 == 1
                 ledger[L_FRICTION] += e_fric
                 e_pair += 0.5 * kc[k] * hk * hk + 0.5 * kt[k] * u1 * u1
+            else:
+                qa = qi[k]
+                qb = qj[k]
             ft = kt[k] * ut[k]
             gr = 1.0
             ai = qa
