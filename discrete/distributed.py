@@ -340,8 +340,7 @@ class DistributedSimulation:
         self._f_o = np.zeros_like(aut.force)
         self._trq_o = np.zeros_like(aut.torque)
         self._tsum_o = np.zeros((len(aut), 4))
-        self._fd_o = np.zeros_like(aut.force)
-        self._td_o = np.zeros_like(aut.torque)
+        self._dash_o = np.zeros((len(aut), 3))
         self._dashpot = np.zeros((len(aut), 3))
         self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
         self._has_dashpots = self._damping > 0
@@ -886,7 +885,8 @@ class DistributedSimulation:
             mode = 1
         scratch[:] = 0.0
         if len(self._noncanon):
-            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._fd_o, self._td_o, self._tsum_o,
+            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._dash_o[:, :2], self._dash_o[:, 2],
+                         self._tsum_o,
                          scratch, mode=mode)
         self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=mode)
         self.ledger -= scratch

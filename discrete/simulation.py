@@ -617,6 +617,7 @@ class Simulation:
         tsum = np.zeros((len(a), 4))
         scratch_f = np.zeros_like(a.force)
         scratch_t = np.zeros_like(a.torque)
+        scratch_d = np.zeros((len(a), 3))
         ledger = np.zeros(K.N_LEDGER)
         sig, tau = p.sig.copy(), p.tau.copy()
         if self._blocks_for is not p:
@@ -625,7 +626,7 @@ class Simulation:
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
                       a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      scratch_f, scratch_t, tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
+                      scratch_d[:, :2], scratch_d[:, 2], tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress

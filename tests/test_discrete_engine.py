@@ -307,7 +307,8 @@ def test_dashpot_power_from_the_automaton_sums_equals_the_pair_sum():
     v1, w1 = rng.standard_normal((n, 2)), rng.standard_normal(n) * 1e3
     rate = 7.0
     qi, qj, slip = p.qi.copy(), p.qj.copy(), p.slip.copy()
-    fd, td = np.zeros((n, 2)), np.zeros(n)
+    dash = np.zeros((n, 3))
+    fd, td = dash[:, :2], dash[:, 2]
     wrap_term = K.pair_forces(3, v0, w0, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                               p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(),
                               p.sig.copy(), p.tau.copy(), qi, qj, p.nx, p.ny, p.h, p.wrap, rate, a.theta, a.lam_eff,

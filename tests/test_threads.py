@@ -277,7 +277,8 @@ def test_scheduled_pair_forces_equal_the_serial_kernel_to_round_off():
 
     def call(schedule):
         f, trq, tsum, ledger = np.zeros_like(a.force), np.zeros_like(a.torque), np.zeros((len(a), 4)), np.zeros(K.N_LEDGER)
-        fd, td = np.zeros_like(a.force), np.zeros_like(a.torque)
+        dash = np.zeros((len(a), 3))
+        fd, td = dash[:, :2], dash[:, 2]
         K.pair_forces(2, a.v, a.omg, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn, p.kt,
                       p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(), p.sig.copy(),
                       p.tau.copy(), p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, sim.period_rate, a.theta, a.lam_eff, a.vol,
