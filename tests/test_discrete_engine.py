@@ -331,3 +331,17 @@ def test_dashpot_power_from_the_automaton_sums_equals_the_pair_sum():
     got = dashpot_power(fd, td, v1, w1, rate, wrap_term)
     assert np.sum(p.wrap[k] != 0) > 0 and abs(rate * wrap_term) > 1e-3 * np.abs(terms).sum()
     assert abs(got - terms.sum()) < 1e-12 * np.abs(terms).sum()
+
+
+def test_small_angle_series_equals_atan2():
+    """The shear increment's angle (THEORY.md T17): within |y| <= 1e-2 x the series is atan2 to
+    2 ulp (truncation below 1.2e-17 relative); outside it (large angles, x <= 0) it is atan2."""
+    from discrete.forces import small_angle
+    rng = np.random.default_rng(2)
+    x = 10.0 ** rng.uniform(-12, 3, 2000)
+    z = np.concatenate([rng.uniform(-1e-2, 1e-2, 1000), 10.0 ** rng.uniform(-18, -2, 1000)])
+    for xi, zi in zip(x, z):
+        ref = math.atan2(zi * xi, xi)
+        assert abs(small_angle(zi * xi, xi) - ref) <= 2.0 * np.spacing(abs(ref))
+    for y, xi in ((0.3, 1.0), (-2.0, 0.5), (1e-3, -1.0), (-1e-3, 0.0)):
+        assert small_angle(y, xi) == math.atan2(y, xi)
