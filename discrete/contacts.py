@@ -79,6 +79,8 @@ def _slot(key, shift, direct):
 
 @njit(cache=True)
 def _find(slot_key, slot_id, key, shift, direct):
+    """Compact id of cell ``key`` in the open-addressing table (linear probing from ``_slot``), -1
+    when the cell is not occupied."""
     mask = np.uint64(slot_key.shape[0] - 1)
     s = _slot(key, shift, direct)
     while slot_key[s] != -1:

@@ -244,6 +244,8 @@ def stiffness_bound(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, v
 
 @njit(nogil=True, cache=True)
 def _take_over_range(i0, i1, x, x_ref, u, x_build, period_x):
+    """``verlet_displacement`` of the automata i0 <= i < i1: ``u = x - x_ref`` where ``x != x_ref + u``
+    (returns their count) and the largest ``|x - x_build|^2`` (minimum image along a periodic x)."""
     moved = 0
     best = 0.0
     for i in range(i0, i1):
