@@ -35,11 +35,12 @@ from . import domain as D
 from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
-from .dashpots import dashpot_power, has_dashpots
+from .dashpots import dashpot_power
 from .friction import ContactLaw, assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
                         verlet_displacement, wall_forces)
 from .packing import Packing
+from .periodic import minimum_image
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .plasticity import return_centres
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
@@ -200,7 +201,6 @@ class DistributedSimulation:
         self._velocity_sets: list = []
         self._force_sets: list = []
         self._dashpot_pending = 0
-        self._dashpot_rate = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
         self.timing = {"forces": 0.0, "contact_search": 0.0, "integration": 0.0, "exchange": 0.0,
@@ -341,9 +341,10 @@ class DistributedSimulation:
         self._f_o = np.zeros_like(aut.force)
         self._trq_o = np.zeros_like(aut.torque)
         self._tsum_o = np.zeros((len(aut), 4))
-        self._dashpot_v = np.zeros_like(aut.v)
-        self._dashpot_omg = np.zeros_like(aut.omg)
-        self._has_dashpots = has_dashpots(p)
+        self._dash_o = np.zeros((len(aut), 3))
+        self._dashpot = np.zeros((len(aut), 3))
+        self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
+        self._has_dashpots = self._damping > 0
         self._x_build = aut.x.copy()
         self._flag_step = np.where(self.owned, aut.flag, COUPLED).astype(aut.flag.dtype)
         self._schedule = self._global_schedule()
@@ -383,8 +384,7 @@ class DistributedSimulation:
     def _geometry(self):
         p, a = self.pairs, self.aut
         dx = a.x[p.pj] - a.x[p.pi]
-        if self.period_x > 0:
-            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
+        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
         r = np.hypot(dx[:, 0], dx[:, 1])
         p.nx[:] = dx[:, 0] / r
         p.ny[:] = dx[:, 1] / r
@@ -623,7 +623,7 @@ class DistributedSimulation:
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
-        mine.update(x_build=self._x_build[o], dashpot_v=self._dashpot_v[o], dashpot_omg=self._dashpot_omg[o])
+        mine.update(x_build=self._x_build[o], dashpot=self._dashpot[o])
         c = self.canonical
         pmine = {k: getattr(self.pairs, k)[c] for k in PAIR_FIELDS}
         pmine["pi"], pmine["pj"] = self.gid[self.pairs.pi[c]], self.gid[self.pairs.pj[c]]
@@ -639,7 +639,7 @@ class DistributedSimulation:
         if not np.array_equal(gid[order], np.arange(self.n_total)):
             raise RuntimeError("state: the owned sets do not cover every automaton exactly once")
         out = {f"aut/{k}": cat(k, 0)[order] for k in AUT_FIELDS}
-        for k in ("x_build", "dashpot_v", "dashpot_omg"):
+        for k in ("x_build", "dashpot"):
             out[f"sim/{k}"] = cat(k, 0)[order]
         pi, pj = cat("pi", 1), cat("pj", 1)
         porder = np.lexsort((pj, pi))
@@ -679,8 +679,7 @@ class DistributedSimulation:
                       **{k: np.array(np.asarray(state[f"pairs/{k}"])[mine]) for k in PAIR_FIELDS if k not in ("pi", "pj")})
         self._install(aut, pairs, local, owner[local] == self.rank, owner[local], remap=np.arange(len(local)))
         self._x_build = np.array(np.asarray(state["sim/x_build"])[local])
-        self._dashpot_v = np.array(np.asarray(state["sim/dashpot_v"])[local])
-        self._dashpot_omg = np.array(np.asarray(state["sim/dashpot_omg"])[local])
+        self._dashpot = np.array(np.asarray(state["sim/dashpot"])[local])
         self._dashpot_pending = int(state["sim/dashpot_pending"]) * int(self._has_dashpots)
         self._dashpot_dt = float(state["sim/dashpot_dt"])
         first = self.rank == 0
@@ -803,7 +802,7 @@ class DistributedSimulation:
         sel = owned[ci] | owned[cj]
         self.aut = aut
         self.pairs = merge_pairs(old, ci[sel], cj[sel], aut.x, aut.size, aut.material, self.table,
-                                 self.width_factor, self.period_x, n)
+                                 self.width_factor, self.period_x, n, x_ref=aut.x_ref)
         assign_interface_laws(self)
         p = self.pairs
         used = owned.copy()
@@ -815,35 +814,29 @@ class DistributedSimulation:
 
     # ---------------------------------------------------------------- stepping
     def _book_dashpot_half(self):
-        """Second half of the last step's dashpot work (THEORY.md T15): all local pairs minus the
-        non-canonical ones."""
+        """Second half of the last step's dashpot work (THEORY.md T15) from the dashpot forces on the
+        owned automata (each automaton's are complete on its owner; the period is constant)."""
         if not self._dashpot_pending:
             return
         self._dashpot_pending = 0
         a = self.aut
-        power = 0.0
-        parts = [(self.pairs, 1.0)]
-        if len(self._noncanon):
-            parts.append((_take_pairs(self.pairs, self._noncanon), -1.0))
-        for c, sign in parts:
-            power += sign * dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, 0.0, 0.0, c.pi, c.pj,
-                                          c.linked, c.h, c.slip, c.S, c.eta1, c.eta2, c.zeta1, c.zeta2, c.nx, c.ny,
-                                          c.qi, c.qj, c.wrap)
+        power = dashpot_power(self._dashpot[:, :2], self._dashpot[:, 2], a.v, a.omg, 0.0, 0.0, rows=self.own_rows)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
         a = self.aut
-        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.wi, q.ci, q.cj,
+        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.r_ref, q.wi, q.ci, q.cj,
                                  q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
                                  q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
                                  q.slip, schedule=self._schedule if q is self.pairs else None)
 
-    def _forces(self, q: Pairs, f, trq, tsum, ledger, mode: int = 2, centre=None):
+    def _forces(self, q: Pairs, f, trq, fdash, tdash, tsum, ledger, mode: int = 2, centre=None):
         a = self.aut
         K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
                       q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
                       q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress if centre is None else centre, f, trq, tsum, ledger, q.mus, q.vw, q.slip,
+                      a.mean_stress if centre is None else centre, f, trq, fdash, tdash, tsum, ledger, q.mus, q.vw,
+                      q.slip, damping=self._damping, moving_images=False,
                       schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
@@ -897,10 +890,12 @@ class DistributedSimulation:
         te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
         a.force[:] = 0.0
         a.torque[:] = 0.0
+        if self._has_dashpots:
+            self._dashpot[:] = 0.0
         tsum = np.zeros((len(a), 4))
         mode, centre = 2, None
         if self.needs_return:
-            self._forces(p, a.force, a.torque, tsum, self.ledger, mode=0)
+            self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=0)
             self._owned_response(tsum)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
@@ -914,9 +909,10 @@ class DistributedSimulation:
             mode = 1
         scratch[:] = 0.0
         if len(self._noncanon):
-            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._tsum_o, scratch, mode=mode,
-                         centre=centre)
-        self._forces(p, a.force, a.torque, tsum, self.ledger, mode=mode, centre=centre)
+            self._forces(_take_pairs(p, self._noncanon), self._f_o, self._trq_o, self._dash_o[:, :2], self._dash_o[:, 2],
+                         self._tsum_o, scratch, mode=mode, centre=centre)
+        self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=mode,
+                     centre=centre)
         self.ledger -= scratch
         if self.needs_stress and not self.needs_return:
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
@@ -924,10 +920,7 @@ class DistributedSimulation:
         o = self.own_rows
         self.energy_vol = K.mean_stress_energy(a.lam_eff[o], a.vol[o], a.damage[o], a.theta[o])
         self._dashpot_pending = int(self._has_dashpots)
-        if self._dashpot_pending:
-            np.copyto(self._dashpot_v, a.v)
-            np.copyto(self._dashpot_omg, a.omg)
-            self._dashpot_dt = self.dt
+        self._dashpot_dt = self.dt
         if len(self.walls):
             f = a.force[o]
             self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)

@@ -36,12 +36,17 @@ import numpy as np
 from numba import njit
 
 from .friction import stick_slip
+from .periodic import image
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
 from . import threads
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
 N_LEDGER = 9
+R_DASH_WRAP = N_LEDGER
+"""Slot of the per-region rows of ``pair_forces`` (after the ledger slots) holding
+``sum_k wrap_k (f_dn n_x - f_dt n_y)``, the dashpot forces' share of the periodic image velocity (T15)."""
+N_ROW = N_LEDGER + 1
 
 FABRIC_MIN = 0.1
 """Least eigenvalue of the contact fabric (1 for a complete automaton) below which an automaton
@@ -164,6 +169,8 @@ def _run_colours(schedule: PairSchedule, kernel, args: tuple) -> None:
 
 @njit(cache=True)
 def _far_pairs(pi, pj, ub, bounds):
+    """Far flags of ``pair_blocks``: pair k of region r is far when ``pj[k] >= ub[r + 2]``; returns
+    (flags, far count per region, far pairs ascending)."""
     nreg = bounds.shape[0] - 1
     far = np.zeros(pi.shape[0], np.int8)
     region_far = np.zeros(nreg, np.int64)
@@ -186,48 +193,69 @@ def _far_pairs(pi, pj, ub, bounds):
 
 
 @njit(nogil=True, cache=True)
+def small_angle(y: float, x: float) -> float:
+    """``atan2(y, x)``; for x > 0 and |y| <= 1e-2 x (the pair rotation of one step) the series
+    ``z - z^3/3 + z^5/5 - z^7/7``, z = y / x (truncation below 1.2e-17 relative, THEORY.md T17)."""
+    if x > 0.0 and abs(y) <= 1e-2 * x:
+        z = y / x
+        z2 = z * z
+        return z * (1.0 - z2 * (1.0 / 3.0 - z2 * (0.2 - z2 * (1.0 / 7.0))))
+    return math.atan2(y, x)
+
+
+@njit(nogil=True, cache=True)
 def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
-                          r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
+                          r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
                           adh, sint, smean, theta, events, ledger, slip):
     """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
-    switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row."""
+    centre difference ``d = D + s`` (D = x_ref_j - x_ref_i - wrap (P, 0), s = u_j - u_i),
+    ``n = d / |d|``, linked stretch ``h = (r_ref - r0) + (2 D.s + s.s) / (|d| + r_ref)`` (T17),
+    unlinked overlap ``h = |d| - r0``, shear increment ``r0 (dphi - (w_i omega_i + w_j omega_j) dt)``
+    (T3a); switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row.
+    ``r_ref`` is the pairs' constant |D| except across a periodic boundary (wrap != 0, where D
+    follows the period, which may change in time) and after a change of image: recomputed there."""
     nev = 0
+    periodic = period_x > 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
             continue
-        i = pi[k]
-        j = pj[k]
+        i = np.uint64(pi[k])
+        j = np.uint64(pj[k])
         rx = x_ref[j, 0] - x_ref[i, 0]
         ry = x_ref[j, 1] - x_ref[i, 1]
         sx = u[j, 0] - u[i, 0]
         sy = u[j, 1] - u[i, 1]
         wk = 0.0
-        if period_x > 0.0:
-            wk = math.floor((rx + sx) / period_x + 0.5)
+        if periodic:
+            wk = image(rx + sx, period_x)
             rx -= period_x * wk
-        wrap[k] = wk
+            if wk != 0.0 or wrap[k] != 0.0:
+                r_ref[k] = math.sqrt(rx * rx + ry * ry)
+                wrap[k] = wk
         dx = rx + sx
         dy = ry + sy
-        r = math.sqrt(dx * dx + dy * dy)
-        ex = dx / r
-        ey = dy / r
-        if linked[k] == 1:
-            r_ref = math.sqrt(rx * rx + ry * ry)
-            hk = (r_ref - r0[k]) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + r_ref)
+        r2 = dx * dx + dy * dy
+        r = math.sqrt(r2)
+        inv_r = 1.0 / r
+        ex = dx * inv_r
+        ey = dy * inv_r
+        lk = linked[k]
+        r0k = r0[k]
+        if lk == 1:
+            rr = r_ref[k]
+            hk = (rr - r0k) + (2.0 * (rx * sx + ry * sy) + sx * sx + sy * sy) / (r + rr)
         else:
-            hk = r - r0[k]
-        vt = (-(v[j, 0] - v[i, 0] - wk * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
-              - (omg[i] * qi[k] + omg[j] * qj[k]))
+            hk = r - r0k
         nx[k] = ex
         ny[k] = ey
         h[k] = hk
-        if linked[k] == 1:
+        if lk == 1:
             theta[i] += ci[k] * hk
             theta[j] += cj[k] * hk
             c = crit[k]
             broken = False
             if c == CRIT_DISTANCE:
-                broken = hk / r0[k] > thr[k]
+                broken = hk / r0k > thr[k]
             elif c == CRIT_NORMAL:
                 broken = sig[k] > thr[k]
             elif c == CRIT_INTENSITY:
@@ -254,8 +282,9 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
                 # is a function of the configuration and kt ut^2/2 the potential of the forces
                 dvx = v[j, 0] - v[i, 0] - wk * period_rate
                 dvy = v[j, 1] - v[i, 1]
-                dphi = math.atan2(dt * (dvy * dx - dvx * dy), dx * dx + dy * dy - dt * (dvx * dx + dvy * dy))
-                ut[k] += r0[k] * (dphi - (wi[k] * omg[i] + (1.0 - wi[k]) * omg[j]) * dt)
+                dphi = small_angle(dt * (dvy * dx - dvx * dy), r2 - dt * (dvx * dx + dvy * dy))
+                wik = wi[k]
+                ut[k] += r0k * (dphi - (wik * omg[i] + (1.0 - wik) * omg[j]) * dt)
         else:
             if hk < 0.0:
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
@@ -272,7 +301,7 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
 
 @njit(nogil=True, cache=True)
 def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x_ref, u, v, omg,
-                            period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig,
+                            period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig,
                             qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip):
     """``pair_kinematics_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending, events to ``far_events``); region r's event count to ``counts[r]``, its ledger
@@ -283,7 +312,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
         if r < nreg:
             k0 = bounds[r]
             counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x_ref, u, v, omg, period_x,
-                                              period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut,
+                                              period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut,
                                               sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
                                               theta, events, rows[r], slip)
         else:
@@ -291,7 +320,7 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
                 nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x_ref, u, v, omg, period_x, period_rate, dt,
-                                              pi, pj, linked, r0, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
+                                              pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
                                               ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
                                               rows[nreg], slip)
             counts[nreg] = nfar
@@ -315,7 +344,7 @@ def gather_events(events, bounds, counts, far_events):
     return nev
 
 
-def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, wi, ci, cj, kn, kt, kc,
+def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc,
                     hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
                     events, ledger, slip, schedule: PairSchedule | None = None) -> int:
     """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
@@ -327,7 +356,8 @@ def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
     ``v_j - wrap dP/dt`` (``period_rate``, a period growing or shrinking in time).
     Positions are ``x_ref + u`` (THEORY.md T17): the centre difference is the reference difference
     D plus the displacement difference s, and a linked pair's stretch is
-    ``h = (|D| - r0) + (2 D.s + s.s) / (r + |D|)``, whose round-off scales with s.
+    ``h = (|D| - r0) + (2 D.s + s.s) / (r + |D|)``, whose round-off scales with s; ``|D|`` is the
+    pair constant ``r_ref`` (``state.pair_constants``), one square root per pair and step.
     An unlinked contact that opens loses its stick-spring energy ``kt ut^2 / 2`` (booked as
     friction) and its slip state.
 
@@ -344,7 +374,7 @@ def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
     theta[:] = 0.0
     _run_colours(schedule, pair_kinematics_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, counts, rows, far_events,
-                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, wi, ci, cj, kn, kt,
+                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt,
                   kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip))
     total = rows.sum(axis=0)
     ledger[L_BROKEN] += total[L_BROKEN]
@@ -500,17 +530,25 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
+def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
                       kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip):
-    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``);
-    ``ledger`` is this region's row (its elastic pair energy is added to the row's slot)."""
+                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip):
+    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``): the force on i
+    ``(fn + f_dn) n + (gr ft + f_dt) t`` (on j the opposite), torques ``a_i ft + q_ij f_dt`` and
+    ``a_j ft + q_ji f_dt``; linked (T1-T4, T3a): ``fn = f_d kn (h - hp) + p_i V_i c_i + p_j V_j c_j``
+    (``p = lam (1 - D) theta``, ``f_d = 1 - (D_i + D_j)/2``), ``ft = f_d kt ut``, ``gr = r0 / (r0 + h)``,
+    ``a = q0 = w r0``; unlinked in contact: ``fn = kc h``, ``ft`` the stick-slip spring (C2-C3), ``gr = 1``,
+    ``a = q``; dashpots ``f_dn = S (eta1 v_n + eta2 v_n |v_n|)``, ``f_dt = S (zeta1 v_t + zeta2 v_t |v_t|)``
+    (0 while slipping). ``ledger`` is this region's row (its elastic pair energy is added to the row's slot).
+    ``damping`` 0: no dashpots (eta, zeta not read), 1: linear ones only (eta2, zeta2 not read),
+    2: linear and quadratic; ``images`` 0: ``wrap`` not read (no image velocity)."""
     e_pair = 0.0
+    e_damp = 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
         if skip_far and far[k] != 0:
             continue
-        i = pi[k]
-        j = pj[k]
+        i = np.uint64(pi[k])
+        j = np.uint64(pj[k])
         ex = nx[k]
         ey = ny[k]
         hk = h[k]
@@ -520,13 +558,18 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
         ft = 0.0
         coulomb = False
         if lk == 1:
-            fd = 1.0 - 0.5 * (dmg[i] + dmg[j])
-            pm_i = lam_eff[i] * (1.0 - dmg[i]) * theta[i]
-            pm_j = lam_eff[j] * (1.0 - dmg[j]) * theta[j]
+            r0k = r0[k]
+            d_i = dmg[i]
+            d_j = dmg[j]
+            fd = 1.0 - 0.5 * (d_i + d_j)
+            pm_i = lam_eff[i] * (1.0 - d_i) * theta[i]
+            pm_j = lam_eff[j] * (1.0 - d_j) * theta[j]
             knk = fd * kn[k]
             ktk = fd * kt[k]
-            fn = knk * (hk - hp[k]) + pm_i * vol[i] * ci[k] + pm_j * vol[j] * cj[k]
-            ft = ktk * ut[k]
+            hpk = hp[k]
+            utk = ut[k]
+            fn = knk * (hk - hpk) + pm_i * vol[i] * ci[k] + pm_j * vol[j] * cj[k]
+            ft = ktk * utk
             if mode == 1:
                 mi = mret[i]
                 mj = mret[j]
@@ -535,34 +578,43 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
                     t_k = ft / Sk
                     ds = 0.5 * ((1.0 - mi) * (s_k - smean[i]) + (1.0 - mj) * (s_k - smean[j]))
                     dtau = 0.5 * ((1.0 - mi) + (1.0 - mj)) * t_k
-                    dh0 = hk - hp[k]
-                    u0 = ut[k]
-                    hp[k] += ds * Sk / knk
-                    ut[k] -= dtau * Sk / ktk
-                    dh1 = hk - hp[k]
+                    dh0 = hk - hpk
+                    u0 = utk
+                    hpk += ds * Sk / knk
+                    utk -= dtau * Sk / ktk
+                    hp[k] = hpk
+                    ut[k] = utk
+                    dh1 = hk - hpk
                     ledger[L_PLASTIC] += 0.5 * knk * (dh0 * dh0 - dh1 * dh1) \
-                        + 0.5 * ktk * (u0 * u0 - ut[k] * ut[k])
+                        + 0.5 * ktk * (u0 * u0 - utk * utk)
                     fn -= ds * Sk
                     ft -= dtau * Sk
+            ai = r0k * wi[k]
             if mode != 0:
-                dh = hk - hp[k]
-                e_pair += 0.5 * knk * dh * dh + 0.5 * ktk * ut[k] * ut[k]
+                dh = hk - hpk
+                e_pair += 0.5 * knk * dh * dh + 0.5 * ktk * utk * utk
                 eps_i = (fn / Sk - pm_i) / (2.0 * gmod[i] * fd)
-                q = r0[k] * wi[k] * (1.0 + eps_i)
-                qi[k] = q
-                qj[k] = r0[k] + hk - q
+                qa = ai * (1.0 + eps_i)
+                qb = r0k + hk - qa
+                qi[k] = qa
+                qj[k] = qb
+            else:
+                qa = qi[k]
+                qb = qj[k]
             # gradient of kt ut^2/2 (T3a): force kt ut r0/r along t, torques kt ut q0
-            gr = r0[k] / (r0[k] + hk)
-            ai = r0[k] * wi[k]
-            aj = r0[k] - ai
+            gr = r0k / (r0k + hk)
+            aj = r0k - ai
         elif hk < 0.0:
             fn = kc[k] * hk
             if mode != 0:
-                q = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
-                qi[k] = q
-                qj[k] = r0[k] + hk - q
-                vs = (-(v[j, 0] - v[i, 0] - wrap[k] * period_rate) * ey + (v[j, 1] - v[i, 1]) * ex
-                      - (omg[i] * qi[k] + omg[j] * qj[k]))
+                qa = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
+                qb = r0[k] + hk - qa
+                qi[k] = qa
+                qj[k] = qb
+                dvx = v[j, 0] - v[i, 0]
+                if images:
+                    dvx -= wrap[k] * period_rate
+                vs = -dvx * ey + (v[j, 1] - v[i, 1]) * ex - (omg[i] * qa + omg[j] * qb)
                 u1, s1, e_fric = stick_slip(ut[k], ut[k] + vs * dt, kt[k], -fn, mus[k], mu[k], vw[k], vs,
                                             slip[k])
                 ut[k] = u1
@@ -570,10 +622,13 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
                 coulomb = s1 == 1
                 ledger[L_FRICTION] += e_fric
                 e_pair += 0.5 * kc[k] * hk * hk + 0.5 * kt[k] * u1 * u1
+            else:
+                qa = qi[k]
+                qb = qj[k]
             ft = kt[k] * ut[k]
             gr = 1.0
-            ai = qi[k]
-            aj = qj[k]
+            ai = qa
+            aj = qb
         else:
             if mode != 0:
                 sig[k] = 0.0
@@ -582,8 +637,8 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
         fx = fn * ex - gr * ft * ey
         fy = fn * ey + gr * ft * ex
         if mode == 0 or mode == 2:
-            a = qi[k]
-            b = qj[k]
+            a = qa
+            b = qb
             tsum[i, 0] += a * ex * fx
             tsum[i, 1] += a * ex * fy
             tsum[i, 2] += a * ey * fx
@@ -596,13 +651,24 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
             continue
         sig[k] = fn / Sk
         tau[k] = ft / Sk
-        dvx = v[j, 0] - v[i, 0] - wrap[k] * period_rate
-        dvy = v[j, 1] - v[i, 1]
-        vn = dvx * ex + dvy * ey
-        vt = -dvx * ey + dvy * ex - (omg[i] * qi[k] + omg[j] * qj[k])
-        fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
-        fdt = 0.0 if coulomb else Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
-        ledger[L_DAMP] += 0.5 * (fdn * vn + fdt * vt) * dt
+        fdn = 0.0
+        fdt = 0.0
+        if damping:
+            dvx = v[j, 0] - v[i, 0]
+            if images:
+                dvx -= wrap[k] * period_rate
+            dvy = v[j, 1] - v[i, 1]
+            vn = dvx * ex + dvy * ey
+            vt = -dvx * ey + dvy * ex - (omg[i] * qa + omg[j] * qb)
+            if damping == 2:
+                fdn = Sk * (eta1[k] * vn + eta2[k] * vn * abs(vn))
+                if not coulomb:
+                    fdt = Sk * (zeta1[k] * vt + zeta2[k] * vt * abs(vt))
+            else:
+                fdn = Sk * (eta1[k] * vn)
+                if not coulomb:
+                    fdt = Sk * (zeta1[k] * vt)
+            e_damp += 0.5 * (fdn * vn + fdt * vt) * dt
         fn += fdn
         fts = gr * ft + fdt
         fx = fn * ex - fts * ey
@@ -611,39 +677,59 @@ def pair_forces_range(k0, k1, skip_far, far, mode, v, omg, d, dt, pi, pj, linked
         f[i, 1] += fy
         f[j, 0] -= fx
         f[j, 1] -= fy
-        trq[i] += ai * ft + qi[k] * fdt
-        trq[j] += aj * ft + qj[k] * fdt
+        trq[i] += ai * ft + qa * fdt
+        trq[j] += aj * ft + qb * fdt
+        if fdn != 0.0 or fdt != 0.0:
+            dfx = fdn * ex - fdt * ey
+            dfy = fdn * ey + fdt * ex
+            fdash[i, 0] += dfx
+            fdash[i, 1] += dfy
+            fdash[j, 0] -= dfx
+            fdash[j, 1] -= dfy
+            tdash[i] += qa * fdt
+            tdash[j] += qb * fdt
+            if images and wrap[k] != 0.0:
+                ledger[R_DASH_WRAP] += wrap[k] * dfx
     ledger[L_ELASTIC_PAIR] += e_pair
+    ledger[L_DAMP] += e_damp
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, v, omg, d, dt, pi, pj, linked, r0,
+def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0,
                         S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, mus, vw,
-                        slip):
+                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum,
+                        mus, vw, slip):
     """``pair_forces_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending); region r's ledger sums to ``rows[r]``."""
     nreg = bounds.shape[0] - 1
     for s in range(regions.shape[0]):
         r = regions[s]
         if r < nreg:
-            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, v, omg, d, dt, pi, pj,
+            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, damping, images, v, omg, d, dt, pi, pj,
                               linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                               tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
-                              smean, f, trq, tsum, rows[r], mus, vw, slip)
+                              smean, f, trq, fdash, tdash, tsum, rows[r], mus, vw, slip)
         else:
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
-                pair_forces_range(k, k + 1, False, far, mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
+                pair_forces_range(k, k + 1, False, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
                                   kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum,
-                                  rows[nreg], mus, vw, slip)
+                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash,
+                                  tdash, tsum, rows[nreg], mus, vw, slip)
+
+
+def damping_kind(eta1, eta2, zeta1, zeta2) -> int:
+    """0 when no pair has a dashpot, 1 when all are linear (``eta2 = zeta2 = 0``), else 2."""
+    if eta2.any() or zeta2.any():
+        return 2
+    return 1 if eta1.any() or zeta1.any() else 0
 
 
 def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
                 eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, tsum, ledger, mus, vw, slip,
-                schedule: PairSchedule | None = None) -> None:
+                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip,
+                schedule: PairSchedule | None = None, damping: int | None = None,
+                moving_images: bool = True) -> float:
     """Pair stresses and forces.
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
@@ -651,30 +737,41 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
     spring stress towards the automata's return centres, passed as ``smean`` in this mode
     (discrete/plasticity.py, T9a), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
-    Forces/torques are added to ``f``/``trq``; returns nothing, ledger slots accumulate (the
-    elastic pair energy slot is set, modes 1-3).
+    Forces/torques are added to ``f``/``trq``, their dashpot parts (modes 1-3) also to
+    ``fdash``/``tdash`` (for the second half of the dashpot work, ``dashpots.dashpot_power``, T15);
+    returns ``sum_k wrap_k (f_dn n_x - f_dt n_y)`` (the dashpots against the periodic image
+    velocity), ledger slots accumulate (the elastic pair energy slot is set, modes 1-3).
     Threads (THEORY.md T-threads): with ``schedule`` its regions (per pair: ``pair_forces_range``),
     colour A on the threads, then colour B (the regions of one colour add to disjoint automata),
     then the far pairs in order; ledger sums per region, added in region order. Without, one
     region (ascending pairs, calling thread).
+    ``damping``: ``damping_kind(eta2, zeta2, eta1, zeta1)`` of the pairs (callers cache it per pair
+    list; ``None``: computed here); ``moving_images`` False: the period does not change in time, the
+    image velocity ``wrap dP/dt`` is zero and ``wrap`` is not read.
     """
     if mode not in (0, 1, 2, 3):
         raise ValueError(f"pair_forces: mode {mode!r} is not one of 0 (trial), 1 (return), 2 (forces + tsum), "
                          f"3 (forces)")
     if schedule is None:
         schedule = serial_schedule(len(pi))
-    rows = np.zeros((schedule.nreg + 1, N_LEDGER))
+    if damping is None:
+        damping = damping_kind(eta1, eta2, zeta1, zeta2)
+    if damping not in (0, 1, 2):
+        raise ValueError(f"pair_forces: damping {damping!r} is not one of 0 (none), 1 (linear), 2 (quadratic)")
+    rows = np.zeros((schedule.nreg + 1, N_ROW))
     _run_colours(schedule, pair_forces_regions,
-                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode), v, omg, d,
+                 (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode),
+                  int(damping), int(bool(moving_images)), v, omg, d,
                   float(dt), pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
                   tau, qi, qj, nx, ny, h, wrap, float(period_rate), theta, lam_eff, vol, gmod, dmg, mret, smean, f,
-                  trq, tsum, mus, vw, slip))
+                  trq, fdash, tdash, tsum, mus, vw, slip))
     total = rows.sum(axis=0)
     ledger[L_DAMP] += total[L_DAMP]
     ledger[L_FRICTION] += total[L_FRICTION]
     ledger[L_PLASTIC] += total[L_PLASTIC]
     if mode != 0:
         ledger[L_ELASTIC_PAIR] = total[L_ELASTIC_PAIR]
+    return float(total[R_DASH_WRAP])
 
 
 @njit(nogil=True, cache=True)

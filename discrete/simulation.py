@@ -16,11 +16,12 @@ import numpy as np
 from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
-from .dashpots import dashpot_power, has_dashpots
+from .dashpots import dashpot_power
 from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         verlet_displacement, wall_forces)
 from .packing import Packing
+from .periodic import minimum_image
 from .plasticity import return_centres
 from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
@@ -106,10 +107,9 @@ class Simulation:
         self._force_sets: list = []
         self._events = np.zeros(16, np.int64)
         self._dashpot_pending = 0
-        self._dashpot_pairs, self._pairs_have_dashpots = None, False
-        self._dashpot_v = np.zeros_like(self.aut.v)
-        self._dashpot_omg = np.zeros_like(self.aut.omg)
-        self._dashpot_rate = 0.0
+        self._dashpot_pairs, self._pairs_have_dashpots, self._damping = None, False, 0
+        self._dashpot = np.zeros((len(self.aut), 3))
+        self._dashpot_wrap = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
         self.needs_return = bool(np.any(self.table[:, M.RESP] > 0))
@@ -166,8 +166,7 @@ class Simulation:
     def _geometry(self):
         p, a = self.pairs, self.aut
         dx = a.x[p.pj] - a.x[p.pi]
-        if self.period_x > 0:
-            dx[:, 0] -= self.period_x * np.floor(dx[:, 0] / self.period_x + 0.5)
+        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
         r = np.hypot(dx[:, 0], dx[:, 1])
         p.nx[:] = dx[:, 0] / r
         p.ny[:] = dx[:, 1] / r
@@ -347,7 +346,7 @@ class Simulation:
             a = self.aut
             pi, pj = candidate_pairs(a.x, a.size, self.skin_abs, self.period_x)
             self.pairs = merge_pairs(self.pairs, pi, pj, a.x, a.size, a.material, self.table,
-                                     self.width_factor, self.period_x, len(a))
+                                     self.width_factor, self.period_x, len(a), x_ref=a.x_ref)
             assign_interface_laws(self)
             self.adj_start, self.adj_pairs = adjacency(self.pairs.pi, self.pairs.pj, len(a))
             if len(self._events) < len(self.pairs):
@@ -378,7 +377,7 @@ class Simulation:
         if log is not None:
             hp0, ut0 = p.hp.copy(), p.ut.copy()
         nev = K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
-                                p.linked, p.r0, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
+                                p.linked, p.r0, p.r_ref, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
                                 p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
                                 a.mean_stress, a.theta, self._events, self.ledger, p.slip,
                                 schedule=self._schedule)
@@ -398,35 +397,36 @@ class Simulation:
                 self._log_breaks(ev, hp0, ut0, e_old - e_new)
         a.force[:] = 0.0
         a.torque[:] = 0.0
+        if self._dashpot_pairs is not p:
+            self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
+            self._dashpot_pairs, self._pairs_have_dashpots = p, self._damping > 0
+        if self._pairs_have_dashpots:
+            self._dashpot[:] = 0.0
         tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
         args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
                 p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
                 p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, tsum, self.ledger, p.mus, p.vw,
-                p.slip)
+                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, self._dashpot[:, :2],
+                self._dashpot[:, 2], tsum, self.ledger, p.mus, p.vw, p.slip)
+        kw = dict(schedule=self._schedule, damping=self._damping, moving_images=self._period_fn is not None)
         if self.needs_return:
-            K.pair_forces(0, *args, schedule=self._schedule)
+            K.pair_forces(0, *args, **kw)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
             centre = np.empty(len(a))
             return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
                            a.theta, a.lam_eff, a.vol, p.ci, p.cj, centre)
-            K.pair_forces(1, *[centre if x is a.mean_stress else x for x in args], schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(1, *[centre if x is a.mean_stress else x for x in args], **kw)
         else:
-            K.pair_forces(2 if self.needs_stress else 3, *args, schedule=self._schedule)
+            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, *args, **kw)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                      a.return_factor, False, self.ledger)
         self.energy_vol = K.mean_stress_energy(a.lam_eff, a.vol, a.damage, a.theta)
-        if self._dashpot_pairs is not p:
-            self._dashpot_pairs, self._pairs_have_dashpots = p, has_dashpots(p)
         self._dashpot_pending = int(self._pairs_have_dashpots)
-        if self._dashpot_pending:
-            np.copyto(self._dashpot_v, a.v)
-            np.copyto(self._dashpot_omg, a.omg)
-            self._dashpot_rate, self._dashpot_dt = self.period_rate, self.dt
+        self._dashpot_dt = self.dt
         if len(self.walls):
             self.energy_wall = wall_forces(self.walls, a.x, a.v, a.size, a.force, self.dt, self.ledger)
         for item in self.interactions:
@@ -441,10 +441,9 @@ class Simulation:
         if not self._dashpot_pending:
             return
         self._dashpot_pending = 0
-        p, a = self.pairs, self.aut
-        power = dashpot_power(self._dashpot_v, self._dashpot_omg, a.v, a.omg, self._dashpot_rate, self.period_rate,
-                              p.pi, p.pj, p.linked, p.h, p.slip, p.S, p.eta1, p.eta2, p.zeta1, p.zeta2, p.nx, p.ny,
-                              p.qi, p.qj, p.wrap)
+        a = self.aut
+        power = dashpot_power(self._dashpot[:, :2], self._dashpot[:, 2], a.v, a.omg, self.period_rate,
+                              self._dashpot_wrap)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
     def enable_break_log(self, enabled: bool = True):
@@ -622,6 +621,7 @@ class Simulation:
         tsum = np.zeros((len(a), 4))
         scratch_f = np.zeros_like(a.force)
         scratch_t = np.zeros_like(a.torque)
+        scratch_d = np.zeros((len(a), 3))
         ledger = np.zeros(K.N_LEDGER)
         sig, tau = p.sig.copy(), p.tau.copy()
         if self._blocks_for is not p:
@@ -630,7 +630,7 @@ class Simulation:
                       p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
                       tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
                       a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
+                      scratch_d[:, :2], scratch_d[:, 2], tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress
@@ -653,6 +653,5 @@ class Simulation:
         if np.any(moved):
             a.u[idx] = np.where(moved, x - x_ref, a.u[idx])
         u = a.u[idx].copy()
-        if self.period_x > 0:
-            u[:, 0] -= self.period_x * np.floor(u[:, 0] / self.period_x + 0.5)
+        u[:, 0] = minimum_image(u[:, 0], self.period_x)
         return u
