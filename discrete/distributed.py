@@ -1036,8 +1036,8 @@ class DistributedSimulation:
                 "listed": int(tot[3])}
 
 
-SERIAL_SIM_KEYS = {"x_build": "_x_build", "dashpot_v": "_dashpot_v", "dashpot_omg": "_dashpot_omg",
-                   "dashpot_pending": "_dashpot_pending", "dashpot_dt": "_dashpot_dt"}
+SERIAL_SIM_KEYS = {"x_build": "_x_build", "dashpot": "_dashpot", "dashpot_pending": "_dashpot_pending",
+                   "dashpot_dt": "_dashpot_dt"}
 """``sim/<key>`` of :meth:`DistributedSimulation.state` and the name of the same array in
 :meth:`discrete.simulation.Simulation.state` (the others, ledger, ke, time, ..., are named alike)."""
 PARTITION_KEYS = ("boxes", "migrated", "repartitions")
@@ -1060,7 +1060,7 @@ def serial_state(state: dict) -> tuple[dict, dict]:
             out[key] = np.asarray(value).astype(np.int32)
         else:
             out[key] = value
-    out["sim/_dashpot_rate"] = np.float64(0.0)
+    out["sim/_dashpot_wrap"] = np.float64(0.0)
     out["sim/break_log_enabled"] = np.int8(0)
     out["sim/interactions"] = np.zeros(0, dtype="S1")
     return out, part

@@ -734,7 +734,7 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
 
     mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9) of each linked pair's
-    spring stress towards the automata's return centres, passed as ``smean`` in this mode
+    stress towards the automata's return centres, passed as ``smean`` in this mode
     (discrete/plasticity.py, T9a), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
     Forces/torques are added to ``f``/``trq``, their dashpot parts (modes 1-3) also to
