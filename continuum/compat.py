@@ -121,13 +121,65 @@ def compile_form(expr):
     return dolfinx.fem.form(expr)
 
 
-def model_to_mesh(model, comm, rank: int, gdim: int):
-    """gmsh model -> (mesh, cell_tags, facet_tags)."""
+def model_to_mesh(model, comm, rank: int, gdim: int, cell_owner=None):
+    """gmsh model -> (mesh, cell_tags, facet_tags). ``cell_owner(centroids, n_ranks) -> rank of each
+    cell`` (called on ``rank`` with the (n_cells, gdim) cell centroids) replaces DOLFINx's graph
+    partitioner; each cell is also ghosted to the owners of the cells sharing a facet with it (for
+    quadrilaterals, any two vertices), as GhostMode.shared_facet does. DOLFINx 0.5 only."""
     from dolfinx.io import gmshio
-    out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    if cell_owner is None:
+        out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+    elif not LEGACY:
+        raise NotImplementedError(f"model_to_mesh: a cell_owner partition is implemented for DOLFINx 0.5 only, "
+                                  f"this is {dolfinx.__version__}")
+    else:
+        real = gmshio.create_mesh
+
+        def create_mesh(comm_, cells, x, domain, *args, **kwargs):
+            return real(comm_, cells, x, domain, *args, partitioner=_owner_partitioner(x, cell_owner), **kwargs)
+
+        gmshio.create_mesh = create_mesh
+        try:
+            out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
+        finally:
+            gmshio.create_mesh = real
     if isinstance(out, tuple) and not hasattr(out, "mesh"):
         return out[0], out[1], out[2]
     return out.mesh, out.cell_tags, out.facet_tags
+
+
+def _owner_partitioner(x: np.ndarray, cell_owner):
+    """DOLFINx 0.5 cell partitioner: owner of each local cell from ``cell_owner`` at its centroid,
+    then the ghost ranks (owners of the cells sharing two vertices with it)."""
+    from dolfinx import cpp
+
+    def partition(comm, n_parts, tdim, cells, ghost_mode):
+        n = cells.num_nodes
+        if n == 0:
+            return cpp.graph.AdjacencyList_int32(np.zeros(0, np.int32), np.zeros(1, np.int32))
+        conn = np.asarray(cells.array, dtype=np.int64).reshape(n, -1)
+        owner = np.asarray(cell_owner(x[conn].mean(axis=1), n_parts), dtype=np.int32)
+        if owner.shape != (n,) or n_parts < 1 or owner.min() < 0 or owner.max() >= n_parts:
+            raise ValueError(f"cell_owner must give one rank in [0, {n_parts}) per cell")
+        pairs = [(i, j) for i in range(conn.shape[1]) for j in range(i + 1, conn.shape[1])]
+        edges = np.concatenate([np.sort(conn[:, [i, j]], axis=1) for i, j in pairs])
+        cell = np.tile(np.arange(n), len(pairs))
+        order = np.lexsort((edges[:, 1], edges[:, 0]))
+        edges, cell = edges[order], cell[order]
+        same = np.flatnonzero(np.all(edges[1:] == edges[:-1], axis=1))
+        a, b = cell[same], cell[same + 1]
+        cut = owner[a] != owner[b]
+        ghost_cell = np.concatenate([a[cut], b[cut]])
+        ghost_rank = np.concatenate([owner[b[cut]], owner[a[cut]]])
+        rows = np.concatenate([np.arange(n), ghost_cell])
+        ranks = np.concatenate([owner, ghost_rank])
+        first = np.concatenate([np.zeros(n, np.int8), np.ones(len(ghost_cell), np.int8)])
+        key = np.unique(np.stack([rows, first, ranks], axis=1), axis=0)
+        offsets = np.zeros(n + 1, np.int32)
+        np.cumsum(np.bincount(key[:, 0], minlength=n), out=offsets[1:])
+        return cpp.graph.AdjacencyList_int32(np.ascontiguousarray(key[:, 2], dtype=np.int32), offsets)
+
+    return partition
 
 
 def points_in_cells(mesh, points: np.ndarray) -> np.ndarray:

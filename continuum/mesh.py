@@ -40,13 +40,15 @@ class TaggedMesh:
         return np.asarray(self.cell_tags.indices[self.cell_tags.values == tag], dtype=np.int32)
 
 
-def from_gmsh_model(model, comm: MPI.Comm = MPI.COMM_WORLD, rank: int = 0, gdim: int = 2) -> TaggedMesh:
-    """Distribute the gmsh model held on ``rank`` and keep its physical group names."""
+def from_gmsh_model(model, comm: MPI.Comm = MPI.COMM_WORLD, rank: int = 0, gdim: int = 2,
+                    cell_owner=None) -> TaggedMesh:
+    """Distribute the gmsh model held on ``rank`` and keep its physical group names; ``cell_owner``
+    (centroids, n_ranks) -> rank per cell replaces the graph partitioner (compat.model_to_mesh)."""
     groups = {}
     if comm.rank == rank:
         for dim, tag in model.getPhysicalGroups():
             name = model.getPhysicalName(dim, tag) or f"{dim}:{tag}"
             groups[name] = (int(dim), int(tag))
     groups = comm.bcast(groups, root=rank)
-    mesh, cell_tags, facet_tags = compat.model_to_mesh(model, comm, rank, gdim)
+    mesh, cell_tags, facet_tags = compat.model_to_mesh(model, comm, rank, gdim, cell_owner)
     return TaggedMesh(mesh, cell_tags, facet_tags, groups)

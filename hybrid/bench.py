@@ -76,12 +76,19 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
             "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"])}
 
 
-def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel) -> CoupledModel:
+def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel, width_factor: int = 1,
+                 x_strips: bool = False) -> CoupledModel:
     """The coupled bench geometry: FE block (bottom driven by a Ricker velocity pulse, rollers at
-    the sides) under a periodic MCA block, mesh step = automaton size, on ``comm``."""
+    the sides) under a periodic MCA block, mesh step = automaton size, on ``comm``; ``width_factor``
+    widens it (as hybrid/scale.py does: automata, FE dofs and interface grow with the factor);
+    ``x_strips``: the FE partitioned in vertical strips (meshes.builders.x_strip_owner)."""
+    if not (isinstance(width_factor, int) and not isinstance(width_factor, bool) and width_factor >= 1):
+        raise ValueError(f"bench model: width_factor must be a positive integer, got {width_factor!r}")
     d = 1.0
     width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
-    tm = rectangle(width, fe_height, d, comm, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
+    width *= width_factor
+    tm = rectangle(width, fe_height, d, comm, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True,
+                   x_strips=x_strips)
     wavelet = Ricker(ROCK.c_p / (20 * d))
     solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
                                          Fixed("left", 0), Fixed("right", 0)])
@@ -89,8 +96,15 @@ def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel) -> CoupledModel:
     return cls(solid, packing, [mca_material(ROCK)], "interface")
 
 
-def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
-    """The coupled bench step (:func:`coupled_step` geometry) with the distributed MCA
+def distributed_coupled_step_4x(quick: bool = False, repeats: int = 3) -> dict:
+    """:func:`distributed_coupled_step` at 4x the bench size (the bench geometry 4x as wide: 4x the
+    automata, FE dofs and interface nodes); keys ``dcouple4x_*``."""
+    return distributed_coupled_step(quick, repeats, size_factor=4)
+
+
+def distributed_coupled_step(quick: bool = False, repeats: int = 3, size_factor: int = 1) -> dict:
+    """The coupled bench step (:func:`coupled_step` geometry, ``size_factor`` times as wide; keys
+    ``dcouple_*`` at factor 1, ``dcouple{size_factor}x_*`` otherwise) with the distributed MCA
     (hybrid/distributed_coupling.py) on all ranks of COMM_WORLD, and (when run on 2 ranks) the same
     model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
     interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
@@ -104,8 +118,9 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
     from hybrid.distributed_coupling import DistributedCoupledModel
     world = MPI.COMM_WORLD
     n_steps = 10 if quick else 50
-    model = _bench_model(quick, world, DistributedCoupledModel)
-    single = _bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel) if world.size > 1 and world.rank == 0 else None
+    model = _bench_model(quick, world, DistributedCoupledModel, size_factor)
+    single = (_bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel, size_factor)
+              if world.size > 1 and world.rank == 0 else None)
     for m in (model, single):
         if m is not None:
             for _ in range(5):
@@ -125,7 +140,7 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
         t_world.append(_timed(model.step, n_steps, world))
         cpu_world.append(world.allreduce((time.process_time() - c0) / n_steps, MPI.MAX))
         exch.append(world.allreduce((model.timing["exchange"] - before) / n_steps, MPI.MAX))
-    out = {"dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
+    out = {"dcouple_size_factor": size_factor, "dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
            "dcouple_automata": len(model.packing), "dcouple_interface_nodes": model.map.n_slots,
            "dcouple_steps_timed": n_steps, "dcouple_repeats": repeats,
            "dcouple_step_ms": 1e3 * statistics.median(t_world),
@@ -142,6 +157,8 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
                     "dcouple_step_ms_1rank_range": [1e3 * min(t_single), 1e3 * max(t_single)],
                     "dcouple_parallel_efficiency": statistics.median(eff),
                     "dcouple_parallel_efficiency_range": [min(eff), max(eff)]})
+    if size_factor != 1:
+        out = {f"dcouple{size_factor}x" + k[len("dcouple"):]: v for k, v in out.items()}
     return out
 
 

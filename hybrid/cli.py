@@ -21,9 +21,12 @@ CASE_MODULES = ("continuum.verification", "discrete.verification", "discrete.con
                 "discrete.rough_verification")
 BENCH_MODULES = {"fe": "continuum.bench", "mca": "discrete.bench", "hybrid": "hybrid.bench", "output": "hybrid.bench:output",
                  "checkpoint": "hybrid.bench:checkpoint", "lammps": "discrete.lammps:bench", "scale": "hybrid.scale",
-                 "dcouple": "hybrid.bench:distributed_coupled_step"}
-BENCH_OPT_IN = ("scale",)
-"""Bench entries run only when named with ``--only`` (``scale``: the 10^6-automata coupled run, minutes)."""
+                 "dcouple": "hybrid.bench:distributed_coupled_step",
+                 "dcouple4x": "hybrid.bench:distributed_coupled_step_4x", "weak": "hybrid.weak"}
+BENCH_OPT_IN = ("scale", "dcouple4x", "weak")
+"""Bench entries run only when named with ``--only`` (``scale``: the 10^6-automata coupled run;
+``dcouple4x``: the distributed step at 4x the bench size; ``weak``: weak scaling on 1, 2, 4 ranks,
+its own ``mpirun`` per rank count; minutes each)."""
 
 
 def _rank() -> int:

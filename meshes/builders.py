@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import numpy as np
 import gmsh
 from mpi4py import MPI
 
@@ -36,8 +37,9 @@ def _start(name: str, cell: str = "triangle") -> None:
     gmsh.model.add(name)
 
 
-def _finish(comm: MPI.Comm, refinements: int = 0, cell: str = "triangle") -> TaggedMesh:
-    """Mesh (rank 0), split every cell into four ``refinements`` times, distribute."""
+def _finish(comm: MPI.Comm, refinements: int = 0, cell: str = "triangle", cell_owner=None) -> TaggedMesh:
+    """Mesh (rank 0), split every cell into four ``refinements`` times, distribute (``cell_owner``:
+    continuum.mesh.from_gmsh_model)."""
     if refinements < 0:
         raise ValueError(f"refinements must be >= 0, got {refinements}")
     if comm.rank == 0:
@@ -49,7 +51,7 @@ def _finish(comm: MPI.Comm, refinements: int = 0, cell: str = "triangle") -> Tag
             names = {v: k for k, v in _GMSH_TYPES.items()}
             raise RuntimeError(f"gmsh produced 2D elements {[names.get(t, t) for t in found]}, "
                                f"expected only {cell} cells")
-    tm = from_gmsh_model(gmsh.model, comm, 0, gdim=2)
+    tm = from_gmsh_model(gmsh.model, comm, 0, gdim=2, cell_owner=cell_owner)
     gmsh.clear()
     return tm
 
@@ -105,14 +107,24 @@ def _box(x0: float, y0: float, x1: float, y1: float, h: float, top_points: list[
 
 def rectangle(lx: float, ly: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,
               origin: tuple[float, float] = (0.0, 0.0), names: dict[str, str] | None = None,
-              structured: bool = False, cell: str = "triangle") -> TaggedMesh:
+              structured: bool = False, cell: str = "triangle", x_strips: bool = False) -> TaggedMesh:
     """Rectangle [x0, x0+lx] x [y0, y0+ly], cells of size ``h``, four sides tagged
-    (``names`` renames sides, e.g. ``{"top": "interface"}``; ``structured``: transfinite)."""
+    (``names`` renames sides, e.g. ``{"top": "interface"}``; ``structured``: transfinite);
+    ``x_strips``: partitioned by :func:`x_strip_owner` instead of the graph partitioner."""
     _check_sizes(lx=lx, ly=ly, h=h)
     _start("rectangle", cell)
     if comm.rank == 0:
         _box(origin[0], origin[1], origin[0] + lx, origin[1] + ly, h, [], names, structured, cell)
-    return _finish(comm, cell=cell)
+    return _finish(comm, cell=cell, cell_owner=x_strip_owner(origin[0], lx) if x_strips else None)
+
+
+def x_strip_owner(x0: float, lx: float):
+    """Cell owner ``(centroids, n) -> rank``: n vertical strips of width lx / n, rank 0's centred on
+    x0 and wrapped across to x0 + lx, so that a periodic seam x0 = x0 + lx lies within one rank."""
+    def owner(centroids: np.ndarray, n: int) -> np.ndarray:
+        s = np.mod((centroids[:, 0] - x0) / lx + 0.5 / n, 1.0)
+        return np.minimum((s * n).astype(np.int32), n - 1)
+    return owner
 
 
 def blocks(boxes, h: float, comm: MPI.Comm = MPI.COMM_WORLD, structured: bool = False,

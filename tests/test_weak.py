@@ -1,0 +1,69 @@
+"""Bench entries of issue 11: weak scaling on 1, 2 and 4 ranks (hybrid/weak.py, each rank count in
+its own mpirun, 4 oversubscribed), the x-strip FE partition it uses, and the size-factor keys of
+the distributed coupled bench; quick sizes, no timing asserts."""
+import os
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from hybrid import weak
+from meshes.builders import rectangle, x_strip_owner
+
+
+def test_x_strip_owner_wraps_rank_zero_across_the_seam():
+    owner = x_strip_owner(10.0, 40.0)
+    x = np.array([[10.1, 0.0], [49.9, 0.0], [14.9, 0.0], [15.1, 0.0], [25.1, 0.0], [44.9, 0.0], [45.1, 0.0]])
+    assert owner(x, 4).tolist() == [0, 0, 0, 1, 2, 3, 0]
+    assert owner(x, 1).tolist() == [0] * 7
+
+
+def test_x_strips_mesh_is_the_same_mesh():
+    """One rank: the strip partition changes nothing but the partitioner (same cells, same area)."""
+    a = rectangle(8.0, 4.0, 1.0, MPI.COMM_SELF, structured=True)
+    b = rectangle(8.0, 4.0, 1.0, MPI.COMM_SELF, structured=True, x_strips=True)
+    na, nb = (m.mesh.topology.index_map(2).size_local for m in (a, b))
+    assert na == nb == 64
+    assert sorted(a.groups) == sorted(b.groups)
+    assert np.allclose(np.sort(a.mesh.geometry.x[:, 0]), np.sort(b.mesh.geometry.x[:, 0]))
+
+
+def test_mpirun_command_oversubscribes_only_beyond_the_cores(monkeypatch):
+    monkeypatch.setenv(weak.OPTIONS_VARIABLE, "--bind-to none")
+    env = weak.launch_environment()
+    cmd, over = weak.mpirun_command(4, 2, env)
+    assert over and cmd[-1] == "--oversubscribe" and cmd[1:5] == ["--bind-to", "none", "-n", "4"]
+    cmd, over = weak.mpirun_command(2, 2, env)
+    assert not over and "--oversubscribe" not in cmd
+    assert env["PYTHONPATH"].split(os.pathsep)[0] == str(weak.Path(weak.__file__).resolve().parents[1])
+    with pytest.raises(ValueError, match="ranks"):
+        weak.mpirun_command(0, 2, env)
+
+
+def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
+    r = weak.run_ranks((1, 2, 4), quick=True, n_steps=2, repeats=3, timeout=600)
+    runs = r["weak_runs"]
+    assert all("error" not in run for run in runs), [run.get("error") for run in runs]
+    base = runs[0]
+    cores = r["weak_cores"]
+    for run, k in zip(runs, (1, 2, 4)):
+        assert run["ranks"] == k == run["width_factor"] == len(run["automata_per_rank"])
+        assert run["oversubscribed"] == (k > cores) == r["weak_oversubscribed"][str(k)]
+        assert run["automata"] == k * base["automata"] == sum(run["automata_per_rank"])
+        assert run["interface_nodes"] == k * base["interface_nodes"]
+        assert run["fe_dofs"] == 2 * (40 * k + 1) * (100 + 1)  # quick bench FE block 40 k x 100, h = 1
+        lo, hi = run["step_ms_range"]
+        assert len(run["step_ms_all"]) == 3 and 0 < lo <= run["step_ms"] <= hi
+        assert run["mca_imbalance"] == pytest.approx(max(run["automata_per_rank"]) * k / run["automata"] - 1)
+        assert r["weak_efficiency"][str(k)] == pytest.approx(base["step_ms"] / run["step_ms"])
+    assert r["weak_efficiency"]["1"] == 1.0
+
+
+def test_size_factor_keys_of_the_distributed_bench():
+    from hybrid.bench import distributed_coupled_step
+    one = distributed_coupled_step(quick=True, repeats=1)
+    two = distributed_coupled_step(quick=True, repeats=1, size_factor=2)
+    assert one["dcouple_size_factor"] == 1 and two["dcouple2x_size_factor"] == 2
+    assert not [k for k in two if not k.startswith("dcouple2x_")]
+    assert two["dcouple2x_automata"] == 2 * one["dcouple_automata"]
+    assert two["dcouple2x_interface_nodes"] == 2 * one["dcouple_interface_nodes"]
