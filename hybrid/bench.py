@@ -33,6 +33,20 @@ def _timed(fn, n: int, comm: MPI.Comm) -> float:
     return (time.perf_counter() - t0) / n
 
 
+def _timed_after(fn, before, n: int, comm: MPI.Comm) -> float:
+    """Mean wall time of ``fn`` over ``n`` calls, each preceded by an untimed ``before`` (so that
+    ``fn`` starts with the caches ``before`` left)."""
+    comm.Barrier()
+    total = 0.0
+    for _ in range(n):
+        before()
+        t0 = time.perf_counter()
+        fn()
+        total += time.perf_counter() - t0
+    comm.Barrier()
+    return total / n
+
+
 def run(quick: bool = False) -> dict:
     return {**coupled_step(quick), **subcycling_speedup(quick), **sliding_contact(quick), **rough_sliding_rate(quick)}
 
@@ -44,7 +58,11 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
     own ratio); ``hybrid_exchange_ms`` the coupled step's time outside the FE and MCA steps
     (gather, interpolation, restriction, force scatter; ``model.timing``) and
     ``hybrid_fe_in_coupled_ms`` / ``hybrid_mca_in_coupled_ms`` their times inside the coupled
-    step (the rest of the overhead: cache reloads of each model's arrays after the other ran)."""
+    step (the rest of the overhead: cache reloads of each model's arrays after the other ran).
+    ``hybrid_fe_step_after_mca_ms`` / ``hybrid_mca_step_after_fe_ms``: each model's step alone
+    but timed right after an untimed step of the other (rank 0's times), its caches as inside the
+    coupled step; ``coupling_overhead_fraction_after_other`` the overhead over those (what the
+    coupling adds beyond the two steps and their cache reloads)."""
     import statistics
     comm = MPI.COMM_WORLD
     n_steps = 10 if quick else 50
@@ -52,7 +70,9 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
     solid, packing = model.solid, model.packing
     for _ in range(5):
         model.step()
-    times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": []}
+    times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": [],
+             "fe_after_mca": [], "mca_after_fe": []}
+    mca_step = model.mca.step if model.mca is not None else (lambda: None)
     for _ in range(repeats):
         before = dict(model.timing)
         times["coupled"].append(_timed(model.step, n_steps, comm))
@@ -61,8 +81,12 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
         times["fe"].append(_timed(solid.step, n_steps, comm))
         mca_t = _timed(model.mca.step, n_steps, MPI.COMM_SELF) if model.mca is not None else None
         times["mca"].append(model.comm.bcast(mca_t, root=0))
-    coupled, fe, mca = (min(times[k]) for k in ("coupled", "fe", "mca"))
+        times["fe_after_mca"].append(comm.bcast(_timed_after(solid.step, mca_step, n_steps, comm), root=0))
+        times["mca_after_fe"].append(comm.bcast(_timed_after(mca_step, solid.step, n_steps, comm), root=0))
+    coupled, fe, mca, fe_cold, mca_cold = (min(times[k]) for k in ("coupled", "fe", "mca", "fe_after_mca",
+                                                                     "mca_after_fe"))
     per_rep = [(c - f - m) / c for c, f, m in zip(times["coupled"], times["fe"], times["mca"])]
+    per_rep_cold = [(c - f - m) / c for c, f, m in zip(times["coupled"], times["fe_after_mca"], times["mca_after_fe"])]
     dofs = comm.allreduce(2 * solid.n_owned_nodes, MPI.SUM)
     return {"hybrid_fe_dofs": dofs, "hybrid_automata": len(packing), "hybrid_interface_nodes": model.map.n_slots,
             "hybrid_steps_timed": n_steps, "hybrid_ranks": comm.size, "hybrid_repeats": repeats,
@@ -73,7 +97,11 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
             "hybrid_exchange_ms": 1e3 * min(times["exchange"]),
             "coupling_exchange_fraction": min(times["exchange"]) / coupled,
             "hybrid_fe_in_coupled_ms": 1e3 * min(times["fe_in_coupled"]),
-            "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"])}
+            "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"]),
+            "hybrid_fe_step_after_mca_ms": 1e3 * fe_cold, "hybrid_mca_step_after_fe_ms": 1e3 * mca_cold,
+            "coupling_overhead_fraction_after_other": (coupled - fe_cold - mca_cold) / coupled,
+            "coupling_overhead_fraction_after_other_median": statistics.median(per_rep_cold),
+            "coupling_overhead_fraction_after_other_range": [min(per_rep_cold), max(per_rep_cold)]}
 
 
 def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel, width_factor: int = 1,
