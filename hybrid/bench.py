@@ -126,13 +126,15 @@ def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel, width_factor: in
 
 def distributed_coupled_step_4x(quick: bool = False, repeats: int = 3) -> dict:
     """:func:`distributed_coupled_step` at 4x the bench size (the bench geometry 4x as wide: 4x the
-    automata, FE dofs and interface nodes); keys ``dcouple4x_*``."""
+    automata, FE dofs and interface nodes, the FE cut in vertical strips); keys ``dcouple4x_*``."""
     return distributed_coupled_step(quick, repeats, size_factor=4)
 
 
 def distributed_coupled_step(quick: bool = False, repeats: int = 3, size_factor: int = 1) -> dict:
     """The coupled bench step (:func:`coupled_step` geometry, ``size_factor`` times as wide; keys
-    ``dcouple_*`` at factor 1, ``dcouple{size_factor}x_*`` otherwise) with the distributed MCA
+    ``dcouple_*`` at factor 1, ``dcouple{size_factor}x_*`` otherwise; above factor 1 the FE is cut
+    in vertical strips, meshes.builders.x_strip_owner, which keeps the periodic seam on one rank as
+    DistributedCoupledModel requires, else DOLFINx's graph partition) with the distributed MCA
     (hybrid/distributed_coupling.py) on all ranks of COMM_WORLD, and (when run on 2 ranks) the same
     model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
     interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
@@ -146,8 +148,9 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3, size_factor:
     from hybrid.distributed_coupling import DistributedCoupledModel
     world = MPI.COMM_WORLD
     n_steps = 10 if quick else 50
-    model = _bench_model(quick, world, DistributedCoupledModel, size_factor)
-    single = (_bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel, size_factor)
+    strips = size_factor > 1
+    model = _bench_model(quick, world, DistributedCoupledModel, size_factor, x_strips=strips)
+    single = (_bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel, size_factor, x_strips=strips)
               if world.size > 1 and world.rank == 0 else None)
     for m in (model, single):
         if m is not None:
@@ -168,7 +171,8 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3, size_factor:
         t_world.append(_timed(model.step, n_steps, world))
         cpu_world.append(world.allreduce((time.process_time() - c0) / n_steps, MPI.MAX))
         exch.append(world.allreduce((model.timing["exchange"] - before) / n_steps, MPI.MAX))
-    out = {"dcouple_size_factor": size_factor, "dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
+    out = {"dcouple_size_factor": size_factor, "dcouple_fe_partition": "x strips" if strips else "graph",
+           "dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
            "dcouple_automata": len(model.packing), "dcouple_interface_nodes": model.map.n_slots,
            "dcouple_steps_timed": n_steps, "dcouple_repeats": repeats,
            "dcouple_step_ms": 1e3 * statistics.median(t_world),

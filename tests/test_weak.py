@@ -8,6 +8,7 @@ import pytest
 from mpi4py import MPI
 
 from hybrid import weak
+from discrete.packing import lattice_points
 from meshes.builders import rectangle, x_strip_owner
 
 
@@ -67,3 +68,24 @@ def test_size_factor_keys_of_the_distributed_bench():
     assert not [k for k in two if not k.startswith("dcouple2x_")]
     assert two["dcouple2x_automata"] == 2 * one["dcouple_automata"]
     assert two["dcouple2x_interface_nodes"] == 2 * one["dcouple_interface_nodes"]
+
+
+def test_dcouple4x_on_two_ranks_gives_the_2_rank_efficiency_at_4x(tmp_path):
+    """``mpirun -n 2 python -m hybrid bench --only dcouple4x --quick``: 4x the quick bench (x-strip
+    FE partition, the periodic seam on one rank), the 1-rank reference and the efficiency."""
+    import json
+
+    from continuum.verification import mpirun
+    out = tmp_path / "b.json"
+    proc = mpirun(2, f"import sys; from hybrid.cli import main; sys.exit(main(['bench', '--only', 'dcouple4x', "
+                     f"'--quick', '--json', {str(out)!r}]))", timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    assert r["dcouple4x_ranks"] == 2 and r["dcouple4x_size_factor"] == 4
+    assert r["dcouple4x_fe_partition"] == "x strips"
+    assert r["dcouple4x_automata"] == 4 * len(lattice_points("hex", 1.0, 0.0, 39.5, 0.0, 100.0))
+    assert r["dcouple4x_fe_dofs"] == 2 * (160 + 1) * (100 + 1)
+    assert r["dcouple4x_step_ms_1rank"] > 0 and r["dcouple4x_step_ms"] > 0
+    lo, hi = r["dcouple4x_parallel_efficiency_range"]
+    assert lo <= r["dcouple4x_parallel_efficiency"] <= hi
+    assert 0.0 <= r["dcouple4x_mca_imbalance"] < 0.2
