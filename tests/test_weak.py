@@ -7,9 +7,13 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from hybrid import weak
+from continuum import compat
 from discrete.packing import lattice_points
+from hybrid import weak
 from meshes.builders import rectangle, x_strip_owner
+
+STRIPS = pytest.mark.skipif(not compat.LEGACY, reason="x-strip partition (compat.model_to_mesh cell_owner): "
+                                                      "DOLFINx 0.5 only")
 
 
 def test_x_strip_owner_wraps_rank_zero_across_the_seam():
@@ -19,6 +23,7 @@ def test_x_strip_owner_wraps_rank_zero_across_the_seam():
     assert owner(x, 1).tolist() == [0] * 7
 
 
+@STRIPS
 def test_x_strips_mesh_is_the_same_mesh():
     """One rank: the strip partition changes nothing but the partitioner (same cells, same area)."""
     a = rectangle(8.0, 4.0, 1.0, MPI.COMM_SELF, structured=True)
@@ -41,6 +46,7 @@ def test_mpirun_command_oversubscribes_only_beyond_the_cores(monkeypatch):
         weak.mpirun_command(0, 2, env)
 
 
+@STRIPS
 def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
     r = weak.run_ranks((1, 2, 4), quick=True, n_steps=2, repeats=3, timeout=600)
     runs = r["weak_runs"]
@@ -60,6 +66,7 @@ def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
     assert r["weak_efficiency"]["1"] == 1.0
 
 
+@STRIPS
 def test_size_factor_keys_of_the_distributed_bench():
     from hybrid.bench import distributed_coupled_step
     one = distributed_coupled_step(quick=True, repeats=1)
@@ -70,6 +77,7 @@ def test_size_factor_keys_of_the_distributed_bench():
     assert two["dcouple2x_interface_nodes"] == 2 * one["dcouple_interface_nodes"]
 
 
+@STRIPS
 def test_dcouple4x_on_two_ranks_gives_the_2_rank_efficiency_at_4x(tmp_path):
     """``mpirun -n 2 python -m hybrid bench --only dcouple4x --quick``: 4x the quick bench (x-strip
     FE partition, the periodic seam on one rank), the 1-rank reference and the efficiency."""
