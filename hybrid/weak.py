@@ -103,7 +103,8 @@ def run_ranks(ranks=WEAK_RANKS, quick: bool = False, n_steps: int = 50, repeats:
               timeout: float = 3600.0) -> dict:
     """:func:`measure` under ``mpirun -n k`` for each k of ``ranks`` (each in its own process
     group), then ``weak_efficiency`` t_1 / t_k per k (median step times; also from the busiest
-    rank's CPU time, less sensitive to other load). A failed k is reported with its stderr."""
+    rank's CPU time, less sensitive to other load; the machine's 1-minute load average before and
+    after each k). A failed k is reported with its stderr."""
     from discrete.threads import available_cores
     cores = available_cores()
     env = launch_environment()
@@ -112,10 +113,12 @@ def run_ranks(ranks=WEAK_RANKS, quick: bool = False, n_steps: int = 50, repeats:
         for k in ranks:
             path = os.path.join(tmp, f"weak_{k}.json")
             cmd, over = mpirun_command(k, cores, env)
+            load = os.getloadavg()[0]
             code = f"from hybrid.weak import measure_to_file as m; m({path!r}, {bool(quick)!r}, {n_steps}, {repeats})"
             proc = subprocess.run([*cmd, sys.executable, "-c", code], env=env, capture_output=True, text=True,
                                   timeout=timeout)
-            entry = {"ranks": k, "oversubscribed": over, "command": shlex.join(cmd)}
+            entry = {"ranks": k, "oversubscribed": over, "command": shlex.join(cmd),
+                     "load_average_1min_before_after": [load, os.getloadavg()[0]]}
             if proc.returncode != 0 or not os.path.exists(path):
                 entry["error"] = f"exit {proc.returncode}: {proc.stderr[-2000:]}"
             else:

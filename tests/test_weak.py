@@ -56,6 +56,7 @@ def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
     for run, k in zip(runs, (1, 2, 4)):
         assert run["ranks"] == k == run["width_factor"] == len(run["automata_per_rank"])
         assert run["oversubscribed"] == (k > cores) == r["weak_oversubscribed"][str(k)]
+        assert len(run["load_average_1min_before_after"]) == 2
         assert run["automata"] == k * base["automata"] == sum(run["automata_per_rank"])
         assert run["interface_nodes"] == k * base["interface_nodes"]
         assert run["fe_dofs"] == 2 * (40 * k + 1) * (100 + 1)  # quick bench FE block 40 k x 100, h = 1
