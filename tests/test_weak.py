@@ -98,3 +98,13 @@ def test_dcouple4x_on_two_ranks_gives_the_2_rank_efficiency_at_4x(tmp_path):
     lo, hi = r["dcouple4x_parallel_efficiency_range"]
     assert lo <= r["dcouple4x_parallel_efficiency"] <= hi
     assert 0.0 <= r["dcouple4x_mca_imbalance"] < 0.2
+
+
+def test_coupled_step_reports_each_model_timed_after_the_other():
+    from hybrid.bench import coupled_step
+    r = coupled_step(quick=True, repeats=2)
+    c, f, m = r["hybrid_step_ms"], r["hybrid_fe_step_after_mca_ms"], r["hybrid_mca_step_after_fe_ms"]
+    assert f > 0 and m > 0
+    assert r["coupling_overhead_fraction_after_other"] == pytest.approx((c - f - m) / c)
+    lo, hi = r["coupling_overhead_fraction_after_other_range"]
+    assert lo <= r["coupling_overhead_fraction_after_other_median"] <= hi
