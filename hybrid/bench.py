@@ -5,7 +5,8 @@
 coupled step, the FE and MCA steps timed alone on the same objects in the same run
 (five interleaved repetitions, the fastest of each kept; also the median and range of the
 repetitions' own ratios). ``scale`` (hybrid/scale.py, ``--only scale``, opt-in): the 10^6-automata
-coupled run at three sizes. ``subcycling_*``: sub-cycling
+coupled run at three sizes. ``dcouple`` / ``dcouple4x`` (opt-in): the distributed coupled step at the
+bench size / 4x, 2 ranks against 1; ``weak`` (hybrid/weak.py, opt-in): weak scaling on 1, 2, 4 ranks. ``subcycling_*``: sub-cycling
 against the common step; ``sliding_*``: two bodies in sliding contact (:func:`sliding_contact`);
 ``output_*`` (``--only output``): binary automata frame against the ASCII VTU writer (:func:`output`).
 """
