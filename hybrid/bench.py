@@ -5,7 +5,8 @@
 coupled step, the FE and MCA steps timed alone on the same objects in the same run
 (five interleaved repetitions, the fastest of each kept; also the median and range of the
 repetitions' own ratios). ``scale`` (hybrid/scale.py, ``--only scale``, opt-in): the 10^6-automata
-coupled run at three sizes. ``subcycling_*``: sub-cycling
+coupled run at three sizes. ``dcouple`` / ``dcouple4x`` (opt-in): the distributed coupled step at the
+bench size / 4x, 2 ranks against 1; ``weak`` (hybrid/weak.py, opt-in): weak scaling on 1, 2, 4 ranks. ``subcycling_*``: sub-cycling
 against the common step; ``sliding_*``: two bodies in sliding contact (:func:`sliding_contact`);
 ``output_*`` (``--only output``): binary automata frame against the ASCII VTU writer (:func:`output`).
 """
@@ -33,6 +34,20 @@ def _timed(fn, n: int, comm: MPI.Comm) -> float:
     return (time.perf_counter() - t0) / n
 
 
+def _timed_after(fn, before, n: int, comm: MPI.Comm) -> float:
+    """Mean wall time of ``fn`` over ``n`` calls, each preceded by an untimed ``before`` (so that
+    ``fn`` starts with the caches ``before`` left)."""
+    comm.Barrier()
+    total = 0.0
+    for _ in range(n):
+        before()
+        t0 = time.perf_counter()
+        fn()
+        total += time.perf_counter() - t0
+    comm.Barrier()
+    return total / n
+
+
 def run(quick: bool = False) -> dict:
     return {**coupled_step(quick), **subcycling_speedup(quick), **sliding_contact(quick), **rough_sliding_rate(quick)}
 
@@ -44,7 +59,11 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
     own ratio); ``hybrid_exchange_ms`` the coupled step's time outside the FE and MCA steps
     (gather, interpolation, restriction, force scatter; ``model.timing``) and
     ``hybrid_fe_in_coupled_ms`` / ``hybrid_mca_in_coupled_ms`` their times inside the coupled
-    step (the rest of the overhead: cache reloads of each model's arrays after the other ran)."""
+    step (the rest of the overhead: cache reloads of each model's arrays after the other ran).
+    ``hybrid_fe_step_after_mca_ms`` / ``hybrid_mca_step_after_fe_ms``: each model's step alone
+    but timed right after an untimed step of the other (rank 0's times), its caches as inside the
+    coupled step; ``coupling_overhead_fraction_after_other`` the overhead over those (what the
+    coupling adds beyond the two steps and their cache reloads)."""
     import statistics
     comm = MPI.COMM_WORLD
     n_steps = 10 if quick else 50
@@ -52,7 +71,9 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
     solid, packing = model.solid, model.packing
     for _ in range(5):
         model.step()
-    times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": []}
+    times = {"coupled": [], "fe": [], "mca": [], "exchange": [], "fe_in_coupled": [], "mca_in_coupled": [],
+             "fe_after_mca": [], "mca_after_fe": []}
+    mca_step = model.mca.step if model.mca is not None else (lambda: None)
     for _ in range(repeats):
         before = dict(model.timing)
         times["coupled"].append(_timed(model.step, n_steps, comm))
@@ -61,8 +82,12 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
         times["fe"].append(_timed(solid.step, n_steps, comm))
         mca_t = _timed(model.mca.step, n_steps, MPI.COMM_SELF) if model.mca is not None else None
         times["mca"].append(model.comm.bcast(mca_t, root=0))
-    coupled, fe, mca = (min(times[k]) for k in ("coupled", "fe", "mca"))
+        times["fe_after_mca"].append(comm.bcast(_timed_after(solid.step, mca_step, n_steps, comm), root=0))
+        times["mca_after_fe"].append(comm.bcast(_timed_after(mca_step, solid.step, n_steps, comm), root=0))
+    coupled, fe, mca, fe_cold, mca_cold = (min(times[k]) for k in ("coupled", "fe", "mca", "fe_after_mca",
+                                                                     "mca_after_fe"))
     per_rep = [(c - f - m) / c for c, f, m in zip(times["coupled"], times["fe"], times["mca"])]
+    per_rep_cold = [(c - f - m) / c for c, f, m in zip(times["coupled"], times["fe_after_mca"], times["mca_after_fe"])]
     dofs = comm.allreduce(2 * solid.n_owned_nodes, MPI.SUM)
     return {"hybrid_fe_dofs": dofs, "hybrid_automata": len(packing), "hybrid_interface_nodes": model.map.n_slots,
             "hybrid_steps_timed": n_steps, "hybrid_ranks": comm.size, "hybrid_repeats": repeats,
@@ -73,15 +98,26 @@ def coupled_step(quick: bool = False, repeats: int = 5) -> dict:
             "hybrid_exchange_ms": 1e3 * min(times["exchange"]),
             "coupling_exchange_fraction": min(times["exchange"]) / coupled,
             "hybrid_fe_in_coupled_ms": 1e3 * min(times["fe_in_coupled"]),
-            "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"])}
+            "hybrid_mca_in_coupled_ms": 1e3 * min(times["mca_in_coupled"]),
+            "hybrid_fe_step_after_mca_ms": 1e3 * fe_cold, "hybrid_mca_step_after_fe_ms": 1e3 * mca_cold,
+            "coupling_overhead_fraction_after_other": (coupled - fe_cold - mca_cold) / coupled,
+            "coupling_overhead_fraction_after_other_median": statistics.median(per_rep_cold),
+            "coupling_overhead_fraction_after_other_range": [min(per_rep_cold), max(per_rep_cold)]}
 
 
-def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel) -> CoupledModel:
+def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel, width_factor: int = 1,
+                 x_strips: bool = False) -> CoupledModel:
     """The coupled bench geometry: FE block (bottom driven by a Ricker velocity pulse, rollers at
-    the sides) under a periodic MCA block, mesh step = automaton size, on ``comm``."""
+    the sides) under a periodic MCA block, mesh step = automaton size, on ``comm``; ``width_factor``
+    widens it (as hybrid/scale.py does: automata, FE dofs and interface grow with the factor);
+    ``x_strips``: the FE partitioned in vertical strips (meshes.builders.x_strip_owner)."""
+    if not (isinstance(width_factor, int) and not isinstance(width_factor, bool) and width_factor >= 1):
+        raise ValueError(f"bench model: width_factor must be a positive integer, got {width_factor!r}")
     d = 1.0
     width, fe_height, mca_height = (40.0, 100.0, 100.0) if quick else (100.0, 520.0, 450.0)
-    tm = rectangle(width, fe_height, d, comm, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True)
+    width *= width_factor
+    tm = rectangle(width, fe_height, d, comm, origin=(0.0, -fe_height), names={"top": "interface"}, structured=True,
+                   x_strips=x_strips)
     wavelet = Ricker(ROCK.c_p / (20 * d))
     solid = ExplicitSolid(tm, ROCK, bcs=[PrescribedVelocity("bottom", 1, lambda t: 1e-3 * wavelet(t)),
                                          Fixed("left", 0), Fixed("right", 0)])
@@ -89,8 +125,17 @@ def _bench_model(quick: bool, comm: MPI.Comm, cls=CoupledModel) -> CoupledModel:
     return cls(solid, packing, [mca_material(ROCK)], "interface")
 
 
-def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
-    """The coupled bench step (:func:`coupled_step` geometry) with the distributed MCA
+def distributed_coupled_step_4x(quick: bool = False, repeats: int = 3) -> dict:
+    """:func:`distributed_coupled_step` at 4x the bench size (the bench geometry 4x as wide: 4x the
+    automata, FE dofs and interface nodes, the FE cut in vertical strips); keys ``dcouple4x_*``."""
+    return distributed_coupled_step(quick, repeats, size_factor=4)
+
+
+def distributed_coupled_step(quick: bool = False, repeats: int = 3, size_factor: int = 1) -> dict:
+    """The coupled bench step (:func:`coupled_step` geometry, ``size_factor`` times as wide; keys
+    ``dcouple_*`` at factor 1, ``dcouple{size_factor}x_*`` otherwise; above factor 1 the FE is cut
+    in vertical strips, meshes.builders.x_strip_owner, which keeps the periodic seam on one rank as
+    DistributedCoupledModel requires, else DOLFINx's graph partition) with the distributed MCA
     (hybrid/distributed_coupling.py) on all ranks of COMM_WORLD, and (when run on 2 ranks) the same
     model on one rank (rank 0, COMM_SELF, the other rank idle at a barrier), ``repeats``
     interleaved repetitions: ms per step, 2-rank parallel efficiency T1 / (2 T2) (median and range
@@ -104,8 +149,10 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
     from hybrid.distributed_coupling import DistributedCoupledModel
     world = MPI.COMM_WORLD
     n_steps = 10 if quick else 50
-    model = _bench_model(quick, world, DistributedCoupledModel)
-    single = _bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel) if world.size > 1 and world.rank == 0 else None
+    strips = size_factor > 1
+    model = _bench_model(quick, world, DistributedCoupledModel, size_factor, x_strips=strips)
+    single = (_bench_model(quick, MPI.COMM_SELF, DistributedCoupledModel, size_factor, x_strips=strips)
+              if world.size > 1 and world.rank == 0 else None)
     for m in (model, single):
         if m is not None:
             for _ in range(5):
@@ -125,7 +172,8 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
         t_world.append(_timed(model.step, n_steps, world))
         cpu_world.append(world.allreduce((time.process_time() - c0) / n_steps, MPI.MAX))
         exch.append(world.allreduce((model.timing["exchange"] - before) / n_steps, MPI.MAX))
-    out = {"dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
+    out = {"dcouple_size_factor": size_factor, "dcouple_fe_partition": "x strips" if strips else "graph",
+           "dcouple_ranks": world.size, "dcouple_fe_dofs": world.allreduce(2 * model.solid.n_owned_nodes, MPI.SUM),
            "dcouple_automata": len(model.packing), "dcouple_interface_nodes": model.map.n_slots,
            "dcouple_steps_timed": n_steps, "dcouple_repeats": repeats,
            "dcouple_step_ms": 1e3 * statistics.median(t_world),
@@ -142,6 +190,8 @@ def distributed_coupled_step(quick: bool = False, repeats: int = 3) -> dict:
                     "dcouple_step_ms_1rank_range": [1e3 * min(t_single), 1e3 * max(t_single)],
                     "dcouple_parallel_efficiency": statistics.median(eff),
                     "dcouple_parallel_efficiency_range": [min(eff), max(eff)]})
+    if size_factor != 1:
+        out = {f"dcouple{size_factor}x" + k[len("dcouple"):]: v for k, v in out.items()}
     return out
 
 
