@@ -87,7 +87,7 @@ class InterfaceMonitor:
         p, body = sim.pairs, sim.aut.body
         bi, bj = body[p.pi], body[p.pj]
         sel = ((bi == self.a) & (bj == self.b)) | ((bi == self.b) & (bj == self.a))
-        k = np.flatnonzero(sel & ((p.h < 0.0) | (p.linked == 1)))
+        k = np.flatnonzero(sel & ((p.h < p.hp) | (p.linked == 1)))
         sign = np.where(body[p.pi[k]] == self.b, 1.0, -1.0)
         return k, sign
 

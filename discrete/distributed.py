@@ -570,7 +570,7 @@ class DistributedSimulation:
         self._break_log["events"].append((np.full(n, self.time), np.full(n, self.step_count, np.int64),
                                           self.gid[p.pi[k]], self.gid[p.pj[k]], point,
                                           0.5 * p.kn[k] * dh * dh + 0.5 * p.kt[k] * u * u
-                                          - 0.5 * p.kc[k] * np.minimum(p.h[k], 0.0) ** 2, dh, u))
+                                          - 0.5 * p.kc[k] * np.minimum(p.h[k] - p.hp[k], 0.0) ** 2, dh, u))
         self._break_log["steps"].append((self.time, self.step_count, e_many_body, n, int(canon.sum()) - n))
 
     def break_log(self) -> dict:
@@ -1030,7 +1030,7 @@ class DistributedSimulation:
     def pair_counts(self) -> dict:
         c = _take_pairs(self.pairs, self.canonical)
         loc = np.array([np.sum(c.linked == 1), np.sum((c.linked == 0) & (c.ever_linked == 1)),
-                        np.sum((c.linked == 0) & (c.h < 0)), len(c)], np.float64)
+                        np.sum((c.linked == 0) & (c.h < c.hp)), len(c)], np.float64)
         tot = D.sum_in_rank_order(self.comm, loc).astype(np.int64)
         return {"linked": int(tot[0]), "broken": int(tot[1]), "unlinked_in_contact": int(tot[2]),
                 "listed": int(tot[3])}

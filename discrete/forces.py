@@ -18,7 +18,8 @@ corrected on automata with missing contacts) and ``lam_i theta_i = D sigma_mean_
 The force on i is ``(sigma n + tau t) S`` (eq. 1.13-1.14), on j the opposite; torques
 ``q_ij tau S`` and ``q_ji tau S`` (eq. 1.15); for the elastic shear of a linked pair
 ``r0/r`` and ``q0 = w r0`` instead (T3a; the shear dashpot keeps the current ``q_ij``).
-Unlinked pair: only compression ``kc h`` (h < 0) and the stick-slip friction of
+Unlinked pair: only compression ``kc (h - hp)`` (h < hp; hp <= 0 the plastic compression a
+broken bond keeps, THEORY.md T16, else 0) and the stick-slip friction of
 ``friction.stick_slip`` (static mu_s, kinetic mu_k, optional weakening; THEORY.md C2-C3).
 
 Threads (THEORY.md T-threads): given a ``PairSchedule`` the pair kernels run over its regions
@@ -268,10 +269,12 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
             if broken:
                 dh = hk - hp[k]
                 ledger[L_BROKEN] += 0.5 * kn[k] * dh * dh + 0.5 * kt[k] * ut[k] * ut[k]
-                if hk < 0.0:
-                    ledger[L_BROKEN] -= 0.5 * kc[k] * hk * hk
+                hpc = min(hp[k], 0.0)
+                hc = hk - hpc
+                if hc < 0.0:
+                    ledger[L_BROKEN] -= 0.5 * kc[k] * hc * hc
                 linked[k] = 0
-                hp[k] = 0.0
+                hp[k] = hpc
                 ut[k] = 0.0
                 events[e0 + nev] = k
                 nev += 1
@@ -286,10 +289,11 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
                 wik = wi[k]
                 ut[k] += r0k * (dphi - (wik * omg[i] + (1.0 - wik) * omg[j]) * dt)
         else:
-            if hk < 0.0:
+            hc = hk - hp[k]
+            if hc < 0.0:
                 if adh[k] > 0.0 and sig[k] < -adh[k]:
                     linked[k] = 1
-                    hp[k] = hk * (1.0 - kc[k] / kn[k])
+                    hp[k] = hk - kc[k] / kn[k] * hc
                     events[e0 + nev] = k
                     nev += 1
             elif ut[k] != 0.0 or slip[k] != 0:
@@ -604,8 +608,9 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
             # gradient of kt ut^2/2 (T3a): force kt ut r0/r along t, torques kt ut q0
             gr = r0k / (r0k + hk)
             aj = r0k - ai
-        elif hk < 0.0:
-            fn = kc[k] * hk
+        elif hk < hp[k]:
+            hc = hk - hp[k]
+            fn = kc[k] * hc
             if mode != 0:
                 qa = 0.5 * d[i] + wi[k] * (hk + r0[k] - 0.5 * (d[i] + d[j]))
                 qb = r0[k] + hk - qa
@@ -621,7 +626,7 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
                 slip[k] = s1
                 coulomb = s1 == 1
                 ledger[L_FRICTION] += e_fric
-                e_pair += 0.5 * kc[k] * hk * hk + 0.5 * kt[k] * u1 * u1
+                e_pair += 0.5 * kc[k] * hc * hc + 0.5 * kt[k] * u1 * u1
             else:
                 qa = qi[k]
                 qb = qj[k]

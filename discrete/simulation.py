@@ -461,7 +461,7 @@ class Simulation:
         self._break_log["events"].append((np.full(n, self.time), np.full(n, self.step_count, np.int64),
                                           p.pi[k].astype(np.int64), p.pj[k].astype(np.int64), point,
                                           0.5 * p.kn[k] * dh * dh + 0.5 * p.kt[k] * u * u
-                                          - 0.5 * p.kc[k] * np.minimum(p.h[k], 0.0) ** 2, dh, u))
+                                          - 0.5 * p.kc[k] * np.minimum(p.h[k] - p.hp[k], 0.0) ** 2, dh, u))
         self._break_log["steps"].append((self.time, self.step_count, e_many_body, n, len(ev) - n))
 
     def break_log(self) -> dict:
@@ -639,7 +639,7 @@ class Simulation:
         p = self.pairs
         linked = int(np.sum(p.linked == 1))
         broken = int(np.sum((p.linked == 0) & (p.ever_linked == 1)))
-        contact = int(np.sum((p.linked == 0) & (p.h < 0)))
+        contact = int(np.sum((p.linked == 0) & (p.h < p.hp)))
         return {"linked": linked, "broken": broken, "unlinked_in_contact": contact, "listed": len(p)}
 
     def displacement(self, indices=None) -> np.ndarray:

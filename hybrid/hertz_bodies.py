@@ -126,7 +126,7 @@ def contact_state(sim, body: int = 0) -> dict:
     automaton (k,) per pair (contact_output.py C7)."""
     p, aut = sim.pairs, sim.aut
     bi, bj = aut.body[p.pi], aut.body[p.pj]
-    k = np.flatnonzero((bi != bj) & (p.h < 0.0))
+    k = np.flatnonzero((bi != bj) & (p.h < p.hp))
     f_on_i = p.S[k, None] * np.column_stack([p.sig[k] * p.nx[k] - p.tau[k] * p.ny[k],
                                              p.sig[k] * p.ny[k] + p.tau[k] * p.nx[k]])
     mine = bi[k] == body

@@ -42,10 +42,9 @@ short press of 5 transit times (default 20)."""
 
 def wear_material(pair_damping: float = 0.3, break_stress: float = 0.8e9) -> Material:
     """Steel automata, elastic, bonds breaking at a stress intensity of ``break_stress`` (Pa), with
-    pair damping ``pair_damping`` x rho c (normal and shear). Elastic, not elastic-plastic: a
-    plastically compressed bond that breaks becomes a contact storing more energy than the bond
-    held (an open defect of the MCA plasticity, discrete/THEORY.md T16, reported by the case's
-    params)."""
+    pair damping ``pair_damping`` x rho c (normal and shear). Elastic: the case's gates were set
+    for elastic automata; elastic-plastic ones run and balance too (discrete/THEORY.md T9a, T16,
+    reported by the case's params)."""
     base = Material(density=7800.0, young=200e9, poisson=0.25)
     return Material(name="breakable steel", density=7800.0, young=200e9, poisson=0.25,
                     break_criterion="intensity", break_threshold=break_stress,
@@ -243,10 +242,8 @@ def rough_sliding(quick: bool = False, out: Path | None = None) -> dict:
               "profiles": [p.info for p in res["profiles"]], "coupled_dt": res["model"].dt,
               "checks": "energy balance and conservation of the automata; mu is reported, not gated",
               "not_plastic": "elastic automata: with response='elastic-plastic' (yield 0.6 GPa, hardening 10 GPa) the "
-                             "quick case runs and balances within 0.28%; its plastic channel is dissipative "
-                             "(+2.0% of the work, discrete/THEORY.md T9a) but plastically compressed bonds that "
-                             "break become contacts storing more energy than the bond held (broken-bond channel "
-                             "-2.0% of the work, T16); open",
+                             "quick case runs and balances within 0.21%, plastic channel +2.4% and broken-bond "
+                             "channel +0.6% of the work (discrete/THEORY.md T9a, T16); not gated here",
               "steady_window": "last 60% of the slide"}
     ser = res["interface"]
     save_plot(out, "rough_sliding_mu.png", lambda ax: (

@@ -48,3 +48,33 @@ def test_plastic_return_never_releases_negative_work():
     works = np.array(works)
     assert np.all(works >= 0.0), (np.flatnonzero(works < 0), works.min())
     assert np.mean(works > 0.0) > 0.5 and works.max() > 1.0
+
+
+def test_broken_compressed_bond_keeps_its_plastic_compression():
+    """A bond with a plastic compression hp < 0 that breaks becomes a contact of overlap h - hp
+    (THEORY.md T16): its contact energy kc (h - hp)^2 / 2 comes from the bond's elastic stretch,
+    not kc h^2 / 2 from the total compression, and the broken-bond ledger books exactly the
+    difference of the stored energies (pair spring and many-body term before, contact after)."""
+    mat = Material(density=7800.0, young=200e9, poisson=0.25, break_criterion="distance", break_threshold=0.01)
+    pk = P.box(2 * D, D, D, kind="square")
+    sim = Simulation(pk, [mat])
+    p = sim.pairs
+    assert len(p.pi) == 1 and p.linked[0] == 1
+    h, hp = -2e-3 * D, -1.9e-3 * D
+    e_bond = 0.5 * p.kn[0] * (h - hp) ** 2
+    sim.set_displacement([0, 1], np.array([[0.0, 0.0], [h, 0.0]]))
+    p.hp[0] = hp
+    sim.compute_forces()
+    e_vol = sim.energy_vol
+    p.thr[0] = -1.0
+    before = sim.energy()["dissipated"]["broken_bonds"]
+    sim.compute_forces()
+    assert p.linked[0] == 0 and p.hp[0] == hp
+    hc = p.h[0] - p.hp[0]
+    assert abs(hc - (h - hp)) < 1e-9 * D
+    released = sim.energy()["dissipated"]["broken_bonds"] - before
+    e_contact = 0.5 * p.kc[0] * hc ** 2
+    assert e_vol > 0 and sim.energy_vol == 0.0
+    assert abs(released - (e_bond + e_vol - e_contact)) <= 1e-9 * (e_bond + e_vol)
+    assert abs(sim.aut.force[1, 0] - (-p.kc[0] * hc)) <= 1e-9 * p.kc[0] * abs(hc)
+    assert e_contact < 0.01 * 0.5 * p.kc[0] * h ** 2
