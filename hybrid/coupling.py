@@ -888,6 +888,17 @@ class CoupledModel:
         problem = self.comm.bcast(problem, root=self.root)
         if problem:
             raise ValueError(f"CoupledModel.load_state: {problem}")
+        self._load_coupling_scalars(state, root)
+        rec = getattr(self, "_receivers", None)
+        if rec is not None and root:
+            u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
+            rec["u"].reset(u.transpose(1, 0, 2))
+            rec["v"].reset(v.transpose(1, 0, 2))
+            rec.pop("pending", None)
+
+    def _load_coupling_scalars(self, state: dict | None, root: bool) -> None:
+        """Collective: time, step count, ledger and the last exchange's slot forces and torques from
+        ``state`` (read on the root, broadcast)."""
         scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
                                 np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),
                                 np.asarray(state["coupling/slot_torque"])) if root else None, root=self.root)
@@ -895,12 +906,6 @@ class CoupledModel:
         self.ledger[:] = [tuple(float(x) for x in row) for row in scal[2]]
         self._slot_force[:] = scal[3]
         self._slot_torque[:] = scal[4]
-        rec = getattr(self, "_receivers", None)
-        if rec is not None and root:
-            u, v = np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])
-            rec["u"].reset(u.transpose(1, 0, 2))
-            rec["v"].reset(v.transpose(1, 0, 2))
-            rec.pop("pending", None)
 
     def energy_array(self) -> np.ndarray:
         """Rows (t, kinetic, elastic, dissipated, external work, total) of the whole model."""

@@ -360,13 +360,7 @@ class DistributedCoupledModel(CoupledModel):
             log = {k[14:]: v for k, v in state.items() if k.startswith("mca/break_log/")}
         self.mca.load_break_log(self.comm.bcast(log, root=self.root))
         self._rows_at = -1
-        scal = self.comm.bcast((float(state["coupling/t"]), int(state["coupling/step_count"]),
-                                np.asarray(state["coupling/ledger"]), np.asarray(state["coupling/slot_force"]),
-                                np.asarray(state["coupling/slot_torque"])) if root else None, root=self.root)
-        self.t, self.step_count = scal[0], scal[1]
-        self.ledger[:] = [tuple(float(x) for x in row) for row in scal[2]]
-        self._slot_force[:] = scal[3]
-        self._slot_torque[:] = scal[4]
+        self._load_coupling_scalars(state, root)
         if rec is not None:
             records = np.stack([np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])]) \
                 if root else None

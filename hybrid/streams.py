@@ -60,7 +60,8 @@ def read_seismograms(out) -> dict[str, np.ndarray]:
     return {"t": t, "points": points, "u": u, "v": v}
 
 
-def _safe(name: str) -> str:
+def file_stem(name: str) -> str:
+    """``name`` with every character but letters, digits, '-' and '_' replaced by '_'."""
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
@@ -86,7 +87,7 @@ class RunStreams:
         points = getattr(model, "receiver_points", None)
         self._seismograms = bool(seismograms) and points is not None
         groups = [d.group for d in self._solid.drives] if springs else []
-        self._springs = [(k, f"spring_{_safe(g)}.csv") for k, g in enumerate(groups)]
+        self._springs = [(k, f"spring_{file_stem(g)}.csv") for k, g in enumerate(groups)]
         self.writers: dict[str, SeriesWriter] = {}
         self._restored: set[str] = set()
         self._since = 0

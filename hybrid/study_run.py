@@ -343,10 +343,6 @@ RIGID_COLUMNS = ("t", "F_x", "F_y", "u_x", "u_y")
 DRIVE_COLUMNS = ("t", "R_x", "R_y", "extension")
 
 
-def _file_stem(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
-
-
 def _stacked(series: dict | None, columns) -> np.ndarray | None:
     return None if series is None else np.column_stack([series[c] for c in columns]).reshape(-1, len(columns))
 
@@ -387,9 +383,9 @@ def run(study: Study, base_dir: Path, out: Path | None = None, *, checkpoint_eve
         automata = XDMFSeries(Path(out), "mca")
     ledger_columns = ("t", "kinetic", "elastic", "dissipated", "external_work", "total") if sim is not None \
         else solid.ledger.columns
-    rigid_names = [f"rigid_{_file_stem(r.name)}.csv" for r in built.rigid] if o.rigid_every else []
-    drive_names = [f"drive_{_file_stem(dr.name)}.csv" for dr in built.drives] if o.drives_every else []
-    from hybrid.streams import RunStreams
+    from hybrid.streams import RunStreams, file_stem
+    rigid_names = [f"rigid_{file_stem(r.name)}.csv" for r in built.rigid] if o.rigid_every else []
+    drive_names = [f"drive_{file_stem(dr.name)}.csv" for dr in built.drives] if o.drives_every else []
     scratch = tempfile.TemporaryDirectory(prefix="hybrid-series-") if out is None and root else None
     series_dir = Path(out) if out is not None else (Path(scratch.name) if root else Path("."))
     streams = RunStreams(series_dir, model, ledger_columns=ledger_columns if o.ledger_every else None,
