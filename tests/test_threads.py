@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -207,15 +208,16 @@ def _mpirun(n: int, code: str, extra_env: dict) -> subprocess.CompletedProcess:
 
 @pytest.mark.skipif(os.system("command -v mpirun > /dev/null") != 0, reason="no mpirun")
 def test_mpirun_ranks_do_not_oversubscribe_and_env_overrides():
-    code = "import discrete.simulation; from discrete import threads; print('threads', threads.get_threads())"
+    code = ("import discrete.simulation; from discrete import threads; "
+            "print(f'\\nthreads {threads.get_threads()}', flush=True)")
     proc = _mpirun(2, code, {})
     assert proc.returncode == 0, proc.stderr[-3000:]
-    counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
+    counts = [int(c) for c in re.findall(r"^threads (\d+)$", proc.stdout, re.M)]
     assert len(counts) == 2
     assert all(1 <= c <= max(1, os.cpu_count() // 2) for c in counts)
     proc = _mpirun(2, code, {"NUMBA_NUM_THREADS": "2"})
     assert proc.returncode == 0, proc.stderr[-3000:]
-    counts = [int(line.split()[1]) for line in proc.stdout.splitlines() if line.startswith("threads")]
+    counts = [int(c) for c in re.findall(r"^threads (\d+)$", proc.stdout, re.M)]
     assert counts == [2, 2]
 
 
