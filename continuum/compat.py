@@ -125,14 +125,12 @@ def model_to_mesh(model, comm, rank: int, gdim: int, cell_owner=None):
     """gmsh model -> (mesh, cell_tags, facet_tags). ``cell_owner(centroids, n_ranks) -> rank of each
     cell`` (called on ``rank`` with the (n_cells, gdim) cell centroids) replaces DOLFINx's graph
     partitioner; each cell is also ghosted to the owners of the cells sharing a facet with it (for
-    quadrilaterals, any two vertices), as GhostMode.shared_facet does. DOLFINx 0.5 only."""
+    quadrilaterals, any two vertices), as GhostMode.shared_facet does. On DOLFINx 0.5 the partitioner
+    is handed to ``create_mesh`` (0.5's gmshio takes none), on 0.9+ to ``gmshio.model_to_mesh``."""
     from dolfinx.io import gmshio
     if cell_owner is None:
         out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
-    elif not LEGACY:
-        raise NotImplementedError(f"model_to_mesh: a cell_owner partition is implemented for DOLFINx 0.5 only, "
-                                  f"this is {dolfinx.__version__}")
-    else:
+    elif LEGACY:
         real = gmshio.create_mesh
 
         def create_mesh(comm_, cells, x, domain, *args, **kwargs):
@@ -143,21 +141,25 @@ def model_to_mesh(model, comm, rank: int, gdim: int, cell_owner=None):
             out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim)
         finally:
             gmshio.create_mesh = real
+    else:
+        x = gmshio.extract_geometry(model)[:, :gdim] if comm.rank == rank else np.zeros((0, gdim))
+        out = gmshio.model_to_mesh(model, comm, rank, gdim=gdim, partitioner=_owner_partitioner(x, cell_owner))
     if isinstance(out, tuple) and not hasattr(out, "mesh"):
         return out[0], out[1], out[2]
     return out.mesh, out.cell_tags, out.facet_tags
 
 
 def _owner_partitioner(x: np.ndarray, cell_owner):
-    """DOLFINx 0.5 cell partitioner: owner of each local cell from ``cell_owner`` at its centroid,
-    then the ghost ranks (owners of the cells sharing two vertices with it)."""
+    """Cell partitioner: owner of each local cell from ``cell_owner`` at its centroid (vertex mean of
+    ``x`` rows), then the ghost ranks (owners of the cells sharing two vertices with it). Signature
+    ``(comm, n_parts, tdim, cells, ghost_mode)`` on DOLFINx 0.5 (``cells`` an AdjacencyList),
+    ``(comm, n_parts, cell_types, cells)`` on 0.9+ (``cells`` one flat vertex array per cell type)."""
     from dolfinx import cpp
 
-    def partition(comm, n_parts, tdim, cells, ghost_mode):
-        n = cells.num_nodes
+    def destinations(conn: np.ndarray, n_parts: int):
+        n = conn.shape[0]
         if n == 0:
             return cpp.graph.AdjacencyList_int32(np.zeros(0, np.int32), np.zeros(1, np.int32))
-        conn = np.asarray(cells.array, dtype=np.int64).reshape(n, -1)
         owner = np.asarray(cell_owner(x[conn].mean(axis=1), n_parts), dtype=np.int32)
         if owner.shape != (n,) or n_parts < 1 or owner.min() < 0 or owner.max() >= n_parts:
             raise ValueError(f"cell_owner must give one rank in [0, {n_parts}) per cell")
@@ -179,6 +181,18 @@ def _owner_partitioner(x: np.ndarray, cell_owner):
         np.cumsum(np.bincount(key[:, 0], minlength=n), out=offsets[1:])
         return cpp.graph.AdjacencyList_int32(np.ascontiguousarray(key[:, 2], dtype=np.int32), offsets)
 
+    if LEGACY:
+        def partition(comm, n_parts, tdim, cells, ghost_mode):
+            n = cells.num_nodes
+            conn = np.asarray(cells.array, dtype=np.int64).reshape(n, -1) if n else np.zeros((0, 1), np.int64)
+            return destinations(conn, n_parts)
+        return partition
+
+    def partition(comm, n_parts, cell_types, cells):
+        if len(cell_types) != 1:
+            raise ValueError(f"cell_owner partition: one cell type expected, got {list(cell_types)}")
+        n_vertices = cpp.mesh.cell_num_vertices(cell_types[0])
+        return destinations(np.asarray(cells[0], dtype=np.int64).reshape(-1, n_vertices), n_parts)
     return partition
 
 

@@ -2,6 +2,7 @@
 its own mpirun, 4 oversubscribed), the x-strip FE partition it uses, and the size-factor keys of
 the distributed coupled bench; quick sizes, no timing asserts."""
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,10 +13,6 @@ from discrete.packing import lattice_points
 from hybrid import weak
 from meshes.builders import rectangle, x_strip_owner
 
-STRIPS = pytest.mark.skipif(not compat.LEGACY, reason="x-strip partition (compat.model_to_mesh cell_owner): "
-                                                      "DOLFINx 0.5 only")
-
-
 def test_x_strip_owner_wraps_rank_zero_across_the_seam():
     owner = x_strip_owner(10.0, 40.0)
     x = np.array([[10.1, 0.0], [49.9, 0.0], [14.9, 0.0], [15.1, 0.0], [25.1, 0.0], [44.9, 0.0], [45.1, 0.0]])
@@ -23,7 +20,6 @@ def test_x_strip_owner_wraps_rank_zero_across_the_seam():
     assert owner(x, 1).tolist() == [0] * 7
 
 
-@STRIPS
 def test_x_strips_mesh_is_the_same_mesh():
     """One rank: the strip partition changes nothing but the partitioner (same cells, same area)."""
     a = rectangle(8.0, 4.0, 1.0, MPI.COMM_SELF, structured=True)
@@ -32,6 +28,39 @@ def test_x_strips_mesh_is_the_same_mesh():
     assert na == nb == 64
     assert sorted(a.groups) == sorted(b.groups)
     assert np.allclose(np.sort(a.mesh.geometry.x[:, 0]), np.sort(b.mesh.geometry.x[:, 0]))
+
+
+def strip_partition_to_file(path: str, cell: str) -> None:
+    """Each rank's owned and ghost cells of the 8 x 4 (h = 1) x-strip rectangle, as the strip (rank)
+    ``x_strip_owner`` gives their centroids; written by rank 0 (.npz)."""
+    comm = MPI.COMM_WORLD
+    mesh = rectangle(8.0, 4.0, 1.0, comm, structured=True, cell=cell, x_strips=True).mesh
+    n_owned = mesh.topology.index_map(2).size_local
+    centroids = mesh.geometry.x[compat.geometry_dofmap(mesh)][:, :, :2].mean(axis=1)
+    strip = x_strip_owner(0.0, 8.0)(centroids, comm.size)
+    parts = comm.gather((strip[:n_owned], strip[n_owned:]), root=0)
+    if comm.rank == 0:
+        np.savez(path, **{f"{kind}{r}": part[i] for r, part in enumerate(parts) for i, kind in enumerate(("owned", "ghost"))})
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("cell, n_cells", [("triangle", 64), ("quadrilateral", 32)])
+def test_two_rank_x_strip_mesh_puts_every_cell_on_its_strip_rank(tmp_path, cell, n_cells):
+    """``mpirun -n 2``: every owned cell's centroid is in its rank's strip (x_strip_owner), all cells
+    are owned once, and the ghosts are the other strip's cells across the two cuts x = 2, 6 (one per
+    cut facet: 2 cuts x 4 facets)."""
+    from continuum.verification import mpirun
+    here = str(Path(__file__).resolve().parent)
+    path = tmp_path / "strips.npz"
+    proc = mpirun(2, f"import sys; sys.path.insert(0, {here!r}); from test_weak import strip_partition_to_file as f; "
+                     f"f({str(path)!r}, {cell!r})", timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as d:
+        for r in (0, 1):
+            assert np.all(d[f"owned{r}"] == r) and np.all(d[f"ghost{r}"] == 1 - r)
+            assert len(d[f"ghost{r}"]) == 2 * 4
+        assert len(d["owned0"]) + len(d["owned1"]) == n_cells
+        assert len(d["owned0"]) == len(d["owned1"])
 
 
 def test_mpirun_command_oversubscribes_only_beyond_the_cores(monkeypatch):
@@ -46,7 +75,6 @@ def test_mpirun_command_oversubscribes_only_beyond_the_cores(monkeypatch):
         weak.mpirun_command(0, 2, env)
 
 
-@STRIPS
 def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
     r = weak.run_ranks((1, 2, 4), quick=True, n_steps=2, repeats=3, timeout=600)
     runs = r["weak_runs"]
@@ -67,7 +95,6 @@ def test_weak_scaling_runs_on_1_2_4_ranks_and_reports_well_formed_json():
     assert r["weak_efficiency"]["1"] == 1.0
 
 
-@STRIPS
 def test_size_factor_keys_of_the_distributed_bench():
     from hybrid.bench import distributed_coupled_step
     one = distributed_coupled_step(quick=True, repeats=1)
@@ -78,7 +105,6 @@ def test_size_factor_keys_of_the_distributed_bench():
     assert two["dcouple2x_interface_nodes"] == 2 * one["dcouple_interface_nodes"]
 
 
-@STRIPS
 def test_dcouple4x_on_two_ranks_gives_the_2_rank_efficiency_at_4x(tmp_path):
     """``mpirun -n 2 python -m hybrid bench --only dcouple4x --quick``: 4x the quick bench (x-strip
     FE partition, the periodic seam on one rank), the 1-rank reference and the efficiency."""
