@@ -43,6 +43,7 @@ from .packing import Packing
 from .periodic import minimum_image
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .plasticity import return_centres
+from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
 
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
@@ -270,8 +271,7 @@ class DistributedSimulation:
         if not self.corrected:
             d_mb = self.table[aut.material, M.LAM] / (self.table[aut.material, M.LAM] + aut.gmod)
             aut.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * aut.coverage)
-        K.areal_strain(everyone, self.adj_start, self.adj_pairs, pairs.pi, pairs.linked, pairs.ci, pairs.cj,
-                       pairs.h, aut.theta)
+        K.areal_strain(everyone, Adjacency(self.adj_start, self.adj_pairs), pair_arrays(pairs), aut.theta)
         owned = owner[gid] == self.rank
         self._rows_setup = self._owned_rows(owned)
         keep_p = owned[pairs.pi] | owned[pairs.pj]
@@ -825,19 +825,14 @@ class DistributedSimulation:
 
     def _kinematics(self, q: Pairs, theta, events, ledger) -> int:
         a = self.aut
-        return K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, 0.0, self.dt, q.pi, q.pj, q.linked, q.r0, q.r_ref, q.wi, q.ci, q.cj,
-                                 q.kn, q.kt, q.kc, q.hp, q.ut, q.sig, q.qi, q.qj, q.nx, q.ny, q.h, q.wrap, q.crit,
-                                 q.thr, q.scomp, q.adh, a.stress_intensity, a.mean_stress, theta, events, ledger,
-                                 q.slip, schedule=self._schedule if q is self.pairs else None)
+        return K.pair_kinematics(automaton_arrays(a, theta=theta), pair_arrays(q), self.period_x, 0.0, self.dt, events,
+                                 ledger, schedule=self._schedule if q is self.pairs else None)
 
     def _forces(self, q: Pairs, f, trq, fdash, tdash, tsum, ledger, mode: int = 2, centre=None):
         a = self.aut
-        K.pair_forces(mode, a.v, a.omg, a.size, self.dt, q.pi, q.pj, q.linked, q.r0, q.S, q.wi, q.ci, q.cj, q.kn,
-                      q.kt, q.kc, q.mu, q.eta1, q.eta2, q.zeta1, q.zeta2, q.hp, q.ut, q.sig, q.tau, q.qi, q.qj,
-                      q.nx, q.ny, q.h, q.wrap, 0.0, a.theta, a.lam_eff, a.vol, a.gmod, a.damage, a.return_factor,
-                      a.mean_stress if centre is None else centre, f, trq, fdash, tdash, tsum, ledger, q.mus, q.vw,
-                      q.slip, damping=self._damping, moving_images=False,
-                      schedule=self._schedule if q is self.pairs else None)
+        aut = automaton_arrays(a) if centre is None else automaton_arrays(a, mean_stress=centre)
+        K.pair_forces(mode, aut, pair_arrays(q), force_sums(f, trq, fdash, tdash, tsum), self.dt, 0.0, ledger,
+                      damping=self._damping, moving_images=False, schedule=self._schedule if q is self.pairs else None)
 
     def compute_forces(self):
         """Collective: ghost refresh, pair kinematics and switching, many-body weights, forces; the
@@ -876,7 +871,7 @@ class DistributedSimulation:
             self._refresh_pass(touched)
             D.refresh(self.comm, self.plan, [a.coverage], tag=13)
             self._refresh_pass(touched)
-            K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h, a.theta)
+            K.areal_strain(touched, Adjacency(self.adj_start, self.adj_pairs), pair_arrays(p), a.theta)
             e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched], a.theta[touched])
             self.ledger[K.L_BROKEN] += e_old - e_new
             if log is not None:
@@ -901,8 +896,7 @@ class DistributedSimulation:
             D.refresh(self.comm, self.plan, [a.return_factor, a.mean_stress, a.stress_intensity, a.damage], tag=15)
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
             centre = np.zeros(len(a))
-            return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
-                           a.theta, a.lam_eff, a.vol, p.ci, p.cj, centre)
+            return_centres(Adjacency(self.adj_start, self.adj_pairs), pair_arrays(p), automaton_arrays(a), centre)
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [centre], tag=16)
             te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx

@@ -40,6 +40,7 @@ from .friction import stick_slip
 from .periodic import image
 from .materials import G, HARD, HD, LAM, RESP, SD, SY
 from . import threads
+from .records import Adjacency, AutomatonArrays, ForceSums, PairArrays, pair_end
 
 # ledger slots (accumulated by the kernels)
 L_DAMP, L_FRICTION, L_PLASTIC, L_BROKEN, L_DEGRADATION, L_ELASTIC_PAIR, L_WORK, L_MASSDAMP, L_WORK_PENDING = range(9)
@@ -205,16 +206,19 @@ def small_angle(y: float, x: float) -> float:
 
 
 @njit(nogil=True, cache=True)
-def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
-                          r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp,
-                          adh, sint, smean, theta, events, ledger, slip):
-    """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``):
+def pair_kinematics_range(k0, k1, skip_far, far, e0, aut, pairs, period_x, period_rate, dt, events, ledger):
+    """``pair_kinematics`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``) of the
+    records ``aut`` (:class:`~discrete.records.AutomatonArrays`) and ``pairs`` (``PairArrays``):
     centre difference ``d = D + s`` (D = x_ref_j - x_ref_i - wrap (P, 0), s = u_j - u_i),
     ``n = d / |d|``, linked stretch ``h = (r_ref - r0) + (2 D.s + s.s) / (|d| + r_ref)`` (T17),
     unlinked overlap ``h = |d| - r0``, shear increment ``r0 (dphi - (w_i omega_i + w_j omega_j) dt)``
     (T3a); switched pairs go to ``events[e0:]``, returns their count; ``ledger`` is this block's row.
     ``r_ref`` is the pairs' constant |D| except across a periodic boundary (wrap != 0, where D
     follows the period, which may change in time) and after a change of image: recomputed there."""
+    x_ref, u, v, omg, theta, sint, smean = aut.x_ref, aut.u, aut.v, aut.omg, aut.theta, aut.stress_intensity, aut.mean_stress
+    pi, pj, linked, r0, r_ref, wi, ci, cj = pairs.pi, pairs.pj, pairs.linked, pairs.r0, pairs.r_ref, pairs.wi, pairs.ci, pairs.cj
+    kn, kt, kc, hp, ut, sig, nx, ny, h = pairs.kn, pairs.kt, pairs.kc, pairs.hp, pairs.ut, pairs.sig, pairs.nx, pairs.ny, pairs.h
+    wrap, crit, thr, scomp, adh, slip = pairs.wrap, pairs.crit, pairs.thr, pairs.scomp, pairs.adh, pairs.slip
     nev = 0
     periodic = period_x > 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
@@ -304,9 +308,8 @@ def pair_kinematics_range(k0, k1, skip_far, far, e0, x_ref, u, v, omg, period_x,
 
 
 @njit(nogil=True, cache=True)
-def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, x_ref, u, v, omg,
-                            period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig,
-                            qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip):
+def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts, rows, far_events, aut, pairs,
+                            period_x, period_rate, dt, events):
     """``pair_kinematics_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending, events to ``far_events``); region r's event count to ``counts[r]``, its ledger
     sums to ``rows[r]``."""
@@ -315,18 +318,14 @@ def pair_kinematics_regions(regions, bounds, region_far, far, far_pairs, counts,
         r = regions[s]
         if r < nreg:
             k0 = bounds[r]
-            counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, x_ref, u, v, omg, period_x,
-                                              period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut,
-                                              sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean,
-                                              theta, events, rows[r], slip)
+            counts[r] = pair_kinematics_range(k0, bounds[r + 1], region_far[r] > 0, far, k0, aut, pairs, period_x,
+                                              period_rate, dt, events, rows[r])
         else:
             nfar = 0
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
-                nfar += pair_kinematics_range(k, k + 1, False, far, nfar, x_ref, u, v, omg, period_x, period_rate, dt,
-                                              pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc, hp, ut, sig, qi, qj, nx,
-                                              ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, far_events,
-                                              rows[nreg], slip)
+                nfar += pair_kinematics_range(k, k + 1, False, far, nfar, aut, pairs, period_x, period_rate, dt,
+                                              far_events, rows[nreg])
             counts[nreg] = nfar
 
 
@@ -348,10 +347,10 @@ def gather_events(events, bounds, counts, far_events):
     return nev
 
 
-def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt, kc,
-                    hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta,
-                    events, ledger, slip, schedule: PairSchedule | None = None) -> int:
-    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains.
+def pair_kinematics(aut: AutomatonArrays, pairs: PairArrays, period_x: float, period_rate: float, dt: float,
+                    events: np.ndarray, ledger: np.ndarray, schedule: PairSchedule | None = None) -> int:
+    """Pair geometry, shear increment, linked <-> unlinked switching and the areal strains
+    ``aut.theta`` of the records ``aut`` and ``pairs`` (:mod:`discrete.records`).
 
     Switching uses the pair / automaton stresses of the previous step. Returns the number of
     pairs that switched (their indices, ascending, in ``events``). ``theta`` is accumulated over
@@ -370,16 +369,15 @@ def pair_kinematics(x_ref, u, v, omg, period_x, period_rate, dt, pi, pj, linked,
     independent of the thread count. Without, one region (ascending pairs, calling thread).
     """
     if schedule is None:
-        schedule = serial_schedule(len(pi))
+        schedule = serial_schedule(len(pairs.pi))
     nreg = schedule.nreg
     counts = np.zeros(nreg + 1, np.int64)
     rows = np.zeros((nreg + 1, N_LEDGER))
     far_events = np.empty(len(schedule.far_pairs), np.int64)
-    theta[:] = 0.0
+    aut.theta[:] = 0.0
     _run_colours(schedule, pair_kinematics_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, counts, rows, far_events,
-                  x_ref, u, v, omg, float(period_x), float(period_rate), float(dt), pi, pj, linked, r0, r_ref, wi, ci, cj, kn, kt,
-                  kc, hp, ut, sig, qi, qj, nx, ny, h, wrap, crit, thr, scomp, adh, sint, smean, theta, events, slip))
+                  aut, pairs, float(period_x), float(period_rate), float(dt), events))
     total = rows.sum(axis=0)
     ledger[L_BROKEN] += total[L_BROKEN]
     ledger[L_FRICTION] += total[L_FRICTION]
@@ -480,12 +478,11 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
                     + mu[2] * nx[k] * ny[k] * r0[k]
             else:
                 c = c0 * scale
+            other = pair_end(k, i, pi, pj, ci, cj)[0]
             if pi[k] == i:
                 ci[k] = c
-                other = pj[k]
             else:
                 cj[k] = c
-                other = pi[k]
             if linked[k] == 1:
                 num_all += A[i] * c0 * c
                 den_all += c * c
@@ -504,24 +501,24 @@ def refresh_weights(automata, adj_start, adj_pairs, pi, pj, linked, r0, S, wi, n
 
 
 @njit(nogil=True, cache=True)
-def areal_strain_range(a0, a1, automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta):
+def areal_strain_range(a0, a1, automata, adj, pairs, theta):
     """``areal_strain`` of ``automata[a0:a1]``."""
+    pi, pj, linked, ci, cj, h = pairs.pi, pairs.pj, pairs.linked, pairs.ci, pairs.cj, pairs.h
     for a in range(a0, a1):
         i = automata[a]
         th = 0.0
-        for s in range(adj_start[i], adj_start[i + 1]):
-            k = adj_pairs[s]
+        for s in range(adj.start[i], adj.start[i + 1]):
+            k = adj.pairs[s]
             if linked[k] == 1:
-                th += ci[k] * h[k] if pi[k] == i else cj[k] * h[k]
+                th += pair_end(k, i, pi, pj, ci, cj)[1] * h[k]
         theta[i] = th
 
 
-def areal_strain(automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta) -> None:
-    """theta_i = sum over linked pairs of c_ik h_k (ascending adjacency order), for the given
+def areal_strain(automata: np.ndarray, adj: Adjacency, pairs: PairArrays, theta: np.ndarray) -> None:
+    """theta_i = sum over linked pairs of c_ik h_k (T1; ascending adjacency order), for the given
     (distinct) automata; threads over contiguous shares of ``automata`` (each writes its own)."""
     shares = threads.split(len(automata), min(threads.get_threads(), -(-len(automata) // BLOCK)))
-    threads.run([(areal_strain_range, (a0, a1, automata, adj_start, adj_pairs, pi, linked, ci, cj, h, theta))
-                 for a0, a1 in shares])
+    threads.run([(areal_strain_range, (a0, a1, automata, adj, pairs, theta)) for a0, a1 in shares])
 
 
 @njit(cache=True)
@@ -534,10 +531,9 @@ def mean_stress_energy(lam_eff, vol, dmg, theta):
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt,
-                      kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                      theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip):
-    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``): the force on i
+def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, aut, pairs, sums, dt, period_rate, ledger):
+    """``pair_forces`` of the pairs k0 <= k < k1 (far ones left out with ``skip_far``) of the records
+    ``aut``, ``pairs``, adding to ``sums`` (:mod:`discrete.records`): the force on i
     ``(fn + f_dn) n + (gr ft + f_dt) t`` (on j the opposite), torques ``a_i ft + q_ij f_dt`` and
     ``a_j ft + q_ji f_dt``; linked (T1-T4, T3a): ``fn = f_d kn (h - hp) + p_i V_i c_i + p_j V_j c_j``
     (``p = lam (1 - D) theta``, ``f_d = 1 - (D_i + D_j)/2``), ``ft = f_d kt ut``, ``gr = r0 / (r0 + h)``,
@@ -546,6 +542,14 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
     (0 while slipping). ``ledger`` is this region's row (its elastic pair energy is added to the row's slot).
     ``damping`` 0: no dashpots (eta, zeta not read), 1: linear ones only (eta2, zeta2 not read),
     2: linear and quadratic; ``images`` 0: ``wrap`` not read (no image velocity)."""
+    v, omg, d, theta, lam_eff, vol, gmod = aut.v, aut.omg, aut.size, aut.theta, aut.lam_eff, aut.vol, aut.gmod
+    dmg, mret, smean = aut.damage, aut.return_factor, aut.mean_stress
+    pi, pj, linked, r0, S, wi, ci, cj = pairs.pi, pairs.pj, pairs.linked, pairs.r0, pairs.S, pairs.wi, pairs.ci, pairs.cj
+    kn, kt, kc, mu, mus, vw = pairs.kn, pairs.kt, pairs.kc, pairs.mu, pairs.mus, pairs.vw
+    eta1, eta2, zeta1, zeta2 = pairs.eta1, pairs.eta2, pairs.zeta1, pairs.zeta2
+    hp, ut, sig, tau, qi, qj = pairs.hp, pairs.ut, pairs.sig, pairs.tau, pairs.qi, pairs.qj
+    nx, ny, h, wrap, slip = pairs.nx, pairs.ny, pairs.h, pairs.wrap, pairs.slip
+    f, trq, fdash, tdash, tsum = sums.force, sums.torque, sums.dash_force, sums.dash_torque, sums.tsum
     e_pair = 0.0
     e_damp = 0.0
     for k in range(np.uint64(k0), np.uint64(k1)):
@@ -700,27 +704,21 @@ def pair_forces_range(k0, k1, skip_far, far, mode, damping, images, v, omg, d, d
 
 
 @njit(nogil=True, cache=True)
-def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0,
-                        S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                        wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum,
-                        mus, vw, slip):
+def pair_forces_regions(regions, bounds, region_far, far, far_pairs, rows, mode, damping, images, aut, pairs, sums, dt,
+                        period_rate):
     """``pair_forces_range`` over the listed regions in order (index ``nreg``: the far pairs,
     ascending); region r's ledger sums to ``rows[r]``."""
     nreg = bounds.shape[0] - 1
     for s in range(regions.shape[0]):
         r = regions[s]
         if r < nreg:
-            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, damping, images, v, omg, d, dt, pi, pj,
-                              linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
-                              tau, qi, qj, nx, ny, h, wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret,
-                              smean, f, trq, fdash, tdash, tsum, rows[r], mus, vw, slip)
+            pair_forces_range(bounds[r], bounds[r + 1], region_far[r] > 0, far, mode, damping, images, aut, pairs, sums,
+                              dt, period_rate, rows[r])
         else:
             for t in range(far_pairs.shape[0]):
                 k = far_pairs[t]
-                pair_forces_range(k, k + 1, False, far, mode, damping, images, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj,
-                                  kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h,
-                                  wrap, period_rate, theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash,
-                                  tdash, tsum, rows[nreg], mus, vw, slip)
+                pair_forces_range(k, k + 1, False, far, mode, damping, images, aut, pairs, sums, dt, period_rate,
+                                  rows[nreg])
 
 
 def damping_kind(eta1, eta2, zeta1, zeta2) -> int:
@@ -730,20 +728,19 @@ def damping_kind(eta1, eta2, zeta1, zeta2) -> int:
     return 1 if eta1.any() or zeta1.any() else 0
 
 
-def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu,
-                eta1, eta2, zeta1, zeta2, hp, ut, sig, tau, qi, qj, nx, ny, h, wrap, period_rate,
-                theta, lam_eff, vol, gmod, dmg, mret, smean, f, trq, fdash, tdash, tsum, ledger, mus, vw, slip,
-                schedule: PairSchedule | None = None, damping: int | None = None,
+def pair_forces(mode: int, aut: AutomatonArrays, pairs: PairArrays, sums: ForceSums, dt: float, period_rate: float,
+                ledger: np.ndarray, schedule: PairSchedule | None = None, damping: int | None = None,
                 moving_images: bool = True) -> float:
-    """Pair stresses and forces.
+    """Pair stresses and forces of the records ``aut`` and ``pairs``, added to ``sums``
+    (:mod:`discrete.records`).
 
-    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``tsum``.
+    mode 0: trial elastic stresses only, accumulate the Love-Weber sums ``sums.tsum``.
     mode 1: radial return with the automaton factors ``mret`` (THEORY.md T9) of each linked pair's
-    stress towards the automata's return centres, passed as ``smean`` in this mode
+    stress towards the automata's return centres, passed as ``aut.mean_stress`` in this mode
     (discrete/plasticity.py, T9a), then forces.
     mode 2: forces, accumulate ``tsum`` (elastic path); mode 3: forces only (elastic path).
-    Forces/torques are added to ``f``/``trq``, their dashpot parts (modes 1-3) also to
-    ``fdash``/``tdash`` (for the second half of the dashpot work, ``dashpots.dashpot_power``, T15);
+    Forces/torques are added to ``sums.force``/``torque``, their dashpot parts (modes 1-3) also to
+    ``dash_force``/``dash_torque`` (for the second half of the dashpot work, ``dashpots.dashpot_power``, T15);
     returns ``sum_k wrap_k (f_dn n_x - f_dt n_y)`` (the dashpots against the periodic image
     velocity), ledger slots accumulate (the elastic pair energy slot is set, modes 1-3).
     Threads (THEORY.md T-threads): with ``schedule`` its regions (per pair: ``pair_forces_range``),
@@ -758,18 +755,15 @@ def pair_forces(mode, v, omg, d, dt, pi, pj, linked, r0, S, wi, ci, cj, kn, kt, 
         raise ValueError(f"pair_forces: mode {mode!r} is not one of 0 (trial), 1 (return), 2 (forces + tsum), "
                          f"3 (forces)")
     if schedule is None:
-        schedule = serial_schedule(len(pi))
+        schedule = serial_schedule(len(pairs.pi))
     if damping is None:
-        damping = damping_kind(eta1, eta2, zeta1, zeta2)
+        damping = damping_kind(pairs.eta1, pairs.eta2, pairs.zeta1, pairs.zeta2)
     if damping not in (0, 1, 2):
         raise ValueError(f"pair_forces: damping {damping!r} is not one of 0 (none), 1 (linear), 2 (quadratic)")
     rows = np.zeros((schedule.nreg + 1, N_ROW))
     _run_colours(schedule, pair_forces_regions,
                  (schedule.bounds, schedule.region_far, schedule.far, schedule.far_pairs, rows, int(mode),
-                  int(damping), int(bool(moving_images)), v, omg, d,
-                  float(dt), pi, pj, linked, r0, S, wi, ci, cj, kn, kt, kc, mu, eta1, eta2, zeta1, zeta2, hp, ut, sig,
-                  tau, qi, qj, nx, ny, h, wrap, float(period_rate), theta, lam_eff, vol, gmod, dmg, mret, smean, f,
-                  trq, fdash, tdash, tsum, mus, vw, slip))
+                  int(damping), int(bool(moving_images)), aut, pairs, sums, float(dt), float(period_rate)))
     total = rows.sum(axis=0)
     ledger[L_DAMP] += total[L_DAMP]
     ledger[L_FRICTION] += total[L_FRICTION]

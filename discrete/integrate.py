@@ -14,6 +14,7 @@ from numba import njit
 
 from .forces import BLOCK, L_DAMP, L_MASSDAMP, L_WORK, L_WORK_PENDING, N_LEDGER
 from .periodic import image
+from .records import pair_end
 from . import threads
 
 FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
@@ -205,23 +206,17 @@ def stiffness_rows(m, J, pi, pj, kn, kt, kc, linked, ci, cj, nx, ny, lam_eff, vo
             k = adj_pairs[s]
             if linked[k] != 1:
                 continue
-            if pi[k] == i:
-                c = ci[k]
-                other = pj[k]
-                sx -= c * nx[k]
-                sy -= c * ny[k]
-            else:
-                c = cj[k]
-                other = pi[k]
-                sx += c * nx[k]
-                sy += c * ny[k]
+            other, c = pair_end(k, i, pi, pj, ci, cj)
+            side = -1.0 if pi[k] == i else 1.0
+            sx += side * c * nx[k]
+            sy += side * c * ny[k]
             s2 += c * c / m[other]
         lam_e = lam_eff[i] * vol[i] * ((sx * sx + sy * sy) / m[i] + s2)
         row[i] += lam_e
         for s in range(adj_start[i], adj_start[i + 1]):
             k = adj_pairs[s]
             if linked[k] == 1:
-                row[pj[k] if pi[k] == i else pi[k]] += lam_e
+                row[pair_end(k, i, pi, pj, ci, cj)[0]] += lam_e
     return row
 
 

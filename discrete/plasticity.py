@@ -18,19 +18,22 @@ import numpy as np
 from numba import njit
 
 from . import threads
+from .records import Adjacency, AutomatonArrays, PairArrays
 
 BLOCK = 2048
 
 
 @njit(nogil=True, cache=True)
-def return_centre_range(i0, i1, adj_start, adj_pairs, pi, pj, linked, kn, S, h, hp, dmg, theta, lam_eff, vol, ci,
-                        cj, centre):
+def return_centre_range(i0, i1, adj, pairs, aut, centre):
     """``return_centres`` of the automata i0 <= i < i1 (ascending adjacency order)."""
+    pi, pj, linked, kn, S, h, hp, ci, cj = pairs.pi, pairs.pj, pairs.linked, pairs.kn, pairs.S, pairs.h, pairs.hp, \
+        pairs.ci, pairs.cj
+    dmg, theta, lam_eff, vol = aut.damage, aut.theta, aut.lam_eff, aut.vol
     for i in range(i0, i1):
         num = 0.0
         den = 0.0
-        for s in range(adj_start[i], adj_start[i + 1]):
-            k = adj_pairs[s]
+        for s in range(adj.start[i], adj.start[i + 1]):
+            k = adj.pairs[s]
             if linked[k] == 1:
                 a = pi[k]
                 b = pj[k]
@@ -42,12 +45,10 @@ def return_centre_range(i0, i1, adj_start, adj_pairs, pi, pj, linked, kn, S, h, 
         centre[i] = num / den if den > 0.0 else 0.0
 
 
-def return_centres(adj_start, adj_pairs, pi, pj, linked, kn, S, h, hp, dmg, theta, lam_eff, vol, ci, cj,
-                   centre) -> None:
-    """c_i of every automaton into ``centre`` (module docstring); threads over fixed blocks, each
-    automaton summed alone, so the result is independent of the thread and rank count."""
+def return_centres(adj: Adjacency, pairs: PairArrays, aut: AutomatonArrays, centre: np.ndarray) -> None:
+    """c_i of every automaton into ``centre`` (module docstring) from the records of
+    :mod:`discrete.records`; threads over fixed blocks, each automaton summed alone, so the result
+    is independent of the thread and rank count."""
     n = len(centre)
     shares = threads.split(n, min(threads.get_threads(), max(-(-n // BLOCK), 1)))
-    threads.run([(return_centre_range, (i0, i1, adj_start, adj_pairs, pi, pj, linked, kn, S, h, hp, dmg, theta,
-                                        lam_eff, vol, ci, cj, centre))
-                 for i0, i1 in shares])
+    threads.run([(return_centre_range, (i0, i1, adj, pairs, aut, centre)) for i0, i1 in shares])

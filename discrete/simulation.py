@@ -23,6 +23,7 @@ from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfr
 from .packing import Packing
 from .periodic import minimum_image
 from .plasticity import return_centres
+from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
 from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
 
@@ -154,8 +155,7 @@ class Simulation:
             if not self.corrected:
                 d_mb = self.table[a.material, M.LAM] / (self.table[a.material, M.LAM] + a.gmod)
                 a.lam_eff *= (1.0 - d_mb) / (1.0 - d_mb * a.coverage)
-            K.areal_strain(everyone, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
-                           a.theta)
+            K.areal_strain(everyone, Adjacency(self.adj_start, self.adj_pairs), pair_arrays(p), a.theta)
 
     def _pair_blocks(self):
         """Two-colour region schedule of the current pair list for the threaded pair kernels
@@ -376,10 +376,8 @@ class Simulation:
         log = self._break_log
         if log is not None:
             hp0, ut0 = p.hp.copy(), p.ut.copy()
-        nev = K.pair_kinematics(a.x_ref, a.u, a.v, a.omg, self.period_x, self.period_rate, self.dt, p.pi, p.pj,
-                                p.linked, p.r0, p.r_ref, p.wi, p.ci, p.cj, p.kn, p.kt, p.kc, p.hp, p.ut, p.sig, p.qi,
-                                p.qj, p.nx, p.ny, p.h, p.wrap, p.crit, p.thr, p.scomp, p.adh, a.stress_intensity,
-                                a.mean_stress, a.theta, self._events, self.ledger, p.slip,
+        aut, pairs = automaton_arrays(a), pair_arrays(p)
+        nev = K.pair_kinematics(aut, pairs, self.period_x, self.period_rate, self.dt, self._events, self.ledger,
                                 schedule=self._schedule)
         if nev:
             ev = self._events[:nev]
@@ -388,8 +386,7 @@ class Simulation:
             e_old = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched],
                                          a.theta[touched])
             self._refresh(touched)
-            K.areal_strain(touched, self.adj_start, self.adj_pairs, p.pi, p.linked, p.ci, p.cj, p.h,
-                           a.theta)
+            K.areal_strain(touched, Adjacency(self.adj_start, self.adj_pairs), pairs, a.theta)
             e_new = K.mean_stress_energy(a.lam_eff[touched], a.vol[touched], a.damage[touched],
                                          a.theta[touched])
             self.ledger[K.L_BROKEN] += e_old - e_new
@@ -403,23 +400,19 @@ class Simulation:
         if self._pairs_have_dashpots:
             self._dashpot[:] = 0.0
         tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
-        args = (a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
-                p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut, p.sig, p.tau, p.qi,
-                p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff, a.vol, a.gmod,
-                a.damage, a.return_factor, a.mean_stress, a.force, a.torque, self._dashpot[:, :2],
-                self._dashpot[:, 2], tsum, self.ledger, p.mus, p.vw, p.slip)
+        sums = force_sums(a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum)
+        args = (pairs, sums, self.dt, self.period_rate, self.ledger)
         kw = dict(schedule=self._schedule, damping=self._damping, moving_images=self._period_fn is not None)
         if self.needs_return:
-            K.pair_forces(0, *args, **kw)
+            K.pair_forces(0, aut, *args, **kw)
             K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                  a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
                                  a.return_factor, True, self.ledger)
             centre = np.empty(len(a))
-            return_centres(self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.kn, p.S, p.h, p.hp, a.damage,
-                           a.theta, a.lam_eff, a.vol, p.ci, p.cj, centre)
-            self._dashpot_wrap = K.pair_forces(1, *[centre if x is a.mean_stress else x for x in args], **kw)
+            return_centres(Adjacency(self.adj_start, self.adj_pairs), pairs, aut, centre)
+            self._dashpot_wrap = K.pair_forces(1, automaton_arrays(a, mean_stress=centre), *args, **kw)
         else:
-            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, *args, **kw)
+            self._dashpot_wrap = K.pair_forces(2 if self.needs_stress else 3, aut, *args, **kw)
             if self.needs_stress:
                 K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage,
                                      a.plastic_strain, a.stress, a.stress_intensity, a.mean_stress,
@@ -626,11 +619,9 @@ class Simulation:
         sig, tau = p.sig.copy(), p.tau.copy()
         if self._blocks_for is not p:
             self._pair_blocks()
-        K.pair_forces(0, a.v, a.omg, a.size, self.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj,
-                      p.kn, p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp, p.ut.copy(), sig,
-                      tau, p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, self.period_rate, a.theta, a.lam_eff,
-                      a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, scratch_f, scratch_t,
-                      scratch_d[:, :2], scratch_d[:, 2], tsum, ledger, p.mus, p.vw, p.slip.copy(), schedule=self._schedule)
+        K.pair_forces(0, automaton_arrays(a), pair_arrays(p, ut=p.ut.copy(), sig=sig, tau=tau, slip=p.slip.copy()),
+                      force_sums(scratch_f, scratch_t, scratch_d[:, :2], scratch_d[:, 2], tsum), self.dt,
+                      self.period_rate, ledger, schedule=self._schedule)
         K.automaton_response(tsum, a.finv, a.material, self.table, a.area, a.damage, a.plastic_strain,
                              a.stress, a.stress_intensity, a.mean_stress, a.return_factor, False, ledger)
         return a.stress

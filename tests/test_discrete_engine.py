@@ -293,6 +293,7 @@ def test_dashpot_power_from_the_automaton_sums_equals_the_pair_sum():
     the boundary see the image velocity ``-wrap dP/dt``), old and new velocities random."""
     from discrete import forces as K
     from discrete.dashpots import dashpot_power
+    from discrete.records import automaton_arrays, force_sums, pair_arrays
     rho, young = 7800.0, 200e9
     base = Material(density=rho, young=young, poisson=0.25)
     mat = Material(density=rho, young=young, poisson=0.25, damping_normal=(0.05 * rho * base.c_p, 3e3),
@@ -309,11 +310,9 @@ def test_dashpot_power_from_the_automaton_sums_equals_the_pair_sum():
     qi, qj, slip = p.qi.copy(), p.qj.copy(), p.slip.copy()
     dash = np.zeros((n, 3))
     fd, td = dash[:, :2], dash[:, 2]
-    wrap_term = K.pair_forces(3, v0, w0, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn,
-                              p.kt, p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(),
-                              p.sig.copy(), p.tau.copy(), qi, qj, p.nx, p.ny, p.h, p.wrap, rate, a.theta, a.lam_eff,
-                              a.vol, a.gmod, a.damage, a.return_factor, a.mean_stress, np.zeros((n, 2)), np.zeros(n),
-                              fd, td, np.zeros((0, 4)), np.zeros(K.N_LEDGER), p.mus, p.vw, slip)
+    pairs = pair_arrays(p, hp=p.hp.copy(), ut=p.ut.copy(), sig=p.sig.copy(), tau=p.tau.copy(), qi=qi, qj=qj, slip=slip)
+    wrap_term = K.pair_forces(3, automaton_arrays(a, v=v0, omg=w0), pairs, force_sums(np.zeros((n, 2)), np.zeros(n), fd, td),
+                              sim.dt, rate, np.zeros(K.N_LEDGER))
     k = np.flatnonzero((p.linked == 1) | (p.h < 0.0))
     i, j = p.pi[k], p.pj[k]
     ex, ey = p.nx[k], p.ny[k]
@@ -345,3 +344,18 @@ def test_small_angle_series_equals_atan2():
         assert abs(small_angle(zi * xi, xi) - ref) <= 2.0 * np.spacing(abs(ref))
     for y, xi in ((0.3, 1.0), (-2.0, 0.5), (1e-3, -1.0), (-1e-3, 0.0)):
         assert small_angle(y, xi) == math.atan2(y, xi)
+
+
+def test_kernel_records_are_views_and_name_an_unknown_field():
+    """The typed records of the pair kernels (discrete/records.py) hold the engine's own arrays
+    (a kernel writing ``pairs.h`` writes the simulation's), and a replaced field that is not a
+    field of the record is refused by name."""
+    from discrete.records import PAIR_FIELDS, automaton_arrays, pair_arrays
+    sim = Simulation(P.box(0.006, 0.004, D), [Material(density=7800.0, young=200e9, poisson=0.25)])
+    pairs, aut = pair_arrays(sim.pairs), automaton_arrays(sim.aut)
+    assert all(getattr(pairs, name) is getattr(sim.pairs, name) for name in PAIR_FIELDS)
+    assert aut.theta is sim.aut.theta and aut.x_ref is sim.aut.x_ref
+    centre = np.zeros(len(sim.aut))
+    assert automaton_arrays(sim.aut, mean_stress=centre).mean_stress is centre
+    with pytest.raises(ValueError, match="mean_stres"):
+        automaton_arrays(sim.aut, mean_stres=centre)

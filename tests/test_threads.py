@@ -271,6 +271,7 @@ def test_scheduled_pair_forces_equal_the_serial_kernel_to_round_off():
     """Every pair is processed exactly once by the region schedule (far pairs included): the
     forces equal those of the serial kernel (no schedule, ascending pairs) to round-off."""
     from discrete import forces as K
+    from discrete.records import automaton_arrays, force_sums, pair_arrays
     sim = threaded_problem("renumbered")
     sim.run(20)
     p, a = sim.pairs, sim.aut
@@ -281,11 +282,9 @@ def test_scheduled_pair_forces_equal_the_serial_kernel_to_round_off():
         f, trq, tsum, ledger = np.zeros_like(a.force), np.zeros_like(a.torque), np.zeros((len(a), 4)), np.zeros(K.N_LEDGER)
         dash = np.zeros((len(a), 3))
         fd, td = dash[:, :2], dash[:, 2]
-        K.pair_forces(2, a.v, a.omg, a.size, sim.dt, p.pi, p.pj, p.linked, p.r0, p.S, p.wi, p.ci, p.cj, p.kn, p.kt,
-                      p.kc, p.mu, p.eta1, p.eta2, p.zeta1, p.zeta2, p.hp.copy(), p.ut.copy(), p.sig.copy(),
-                      p.tau.copy(), p.qi, p.qj, p.nx, p.ny, p.h, p.wrap, sim.period_rate, a.theta, a.lam_eff, a.vol,
-                      a.gmod, a.damage, a.return_factor, a.mean_stress, f, trq, fd, td, tsum, ledger, p.mus, p.vw,
-                      p.slip.copy(), schedule=schedule)
+        pairs = pair_arrays(p, hp=p.hp.copy(), ut=p.ut.copy(), sig=p.sig.copy(), tau=p.tau.copy(), slip=p.slip.copy())
+        K.pair_forces(2, automaton_arrays(a), pairs, force_sums(f, trq, fd, td, tsum), sim.dt, sim.period_rate, ledger,
+                      schedule=schedule)
         return f, trq, fd, td, tsum, ledger
 
     before = threads.get_threads()
