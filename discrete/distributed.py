@@ -559,6 +559,18 @@ class DistributedSimulation:
         ``break_log`` gathers."""
         self._break_log = {"events": [], "steps": []} if enabled else None
 
+    @property
+    def break_log_enabled(self) -> bool:
+        """True while bond breaks are logged (``enable_break_log``)."""
+        return self._break_log is not None
+
+    def clear_break_log(self) -> None:
+        """Drop the breaks logged so far on this rank and go on logging (``Simulation.clear_break_log``;
+        call it on every rank after the collective ``break_log``)."""
+        if self._break_log is None:
+            raise ValueError("clear_break_log: the break log is off; call enable_break_log() before running")
+        self._break_log = {"events": [], "steps": []}
+
     def _log_breaks(self, ev, hp0, ut0, e_many_body: float):
         p, a = self.pairs, self.aut
         canon = self.canonical[ev]

@@ -444,6 +444,18 @@ class Simulation:
         and drops the log. Costs two pair-array copies per step while enabled, nothing otherwise."""
         self._break_log = {"events": [], "steps": []} if enabled else None
 
+    @property
+    def break_log_enabled(self) -> bool:
+        """True while bond breaks are logged (``enable_break_log``)."""
+        return self._break_log is not None
+
+    def clear_break_log(self) -> None:
+        """Drop the breaks logged so far and go on logging (a caller that streams the log to a file
+        calls it after each ``break_log``, so memory holds only the breaks since)."""
+        if self._break_log is None:
+            raise ValueError("clear_break_log: the break log is off; call enable_break_log() before running")
+        self._break_log = {"events": [], "steps": []}
+
     def _log_breaks(self, ev, hp0, ut0, e_many_body: float):
         p, a = self.pairs, self.aut
         k = ev[p.linked[ev] == 0]

@@ -10,8 +10,14 @@ One run (:func:`study`, or step by step :func:`run`, :func:`analyse`, :func:`plo
   and the largest contact normal stress p_max), ``wear.csv`` (streamed, WearMonitor C13: debris
   particles, worn mass and volume against the sliding distance, third-body thickness, bulk
   masses), each with its ``.npz`` at close;
-- ``breaks.npz`` (bond-break log C14), ``receivers.npz`` (FE velocity at one point inside each
-  FE block), ``profiles.npz`` (surface profiles before and after);
+- the model's histories, written every ``stream_every`` steps and dropped from memory
+  (hybrid/streams.py, docs/OUTPUT.md "Time series"): ``ledger.csv`` (energy rows),
+  ``spring_top.csv`` (the drive: t, force, x_d, u_mean, every step), ``seismograms.csv`` +
+  ``receivers.csv`` (u, v at one point inside each FE block, every step; ``seismograms.npz`` at
+  close), ``breaks.csv`` + ``break_steps.csv`` (bond-break log C14); so the memory of a run does not
+  grow with its length (the post-run analysis reads them back);
+- ``breaks.npz`` (the break log), ``receivers.npz`` (the receivers' t, points, u, v), ``profiles.npz``
+  (surface profiles before and after), written at the end;
 - ``fields.xdmf`` (FE fields, ParaView) and ``mca.xdmf`` + ``mca.h5`` (automata, binary, with ``body``
   and ``state`` = 0 linked, 1 broken (a bulk automaton with a broken bond), 2 debris);
 - PNG plots: mu(t), A_r(t), worn mass against distance, AE event rate, energy distribution and
@@ -103,12 +109,14 @@ def _profiles(wear_monitor) -> dict:
 
 def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float | None = None,
         progress: bool | None = None, force_progress: bool = False, frames: int = 3, paraview: bool = True,
-        flush_every: int = 1, callback=None, every: int = 10, wear_every: int | None = None) -> dict:
+        flush_every: int = 1, callback=None, every: int = 10, wear_every: int | None = None,
+        stream_every: int = 100) -> dict:
     """One rough-sliding run with the study's outputs streamed into ``out`` (module docstring).
 
     progress: a :class:`hybrid.progress.Progress` on stderr (default: when stderr is a TTY);
     frames: XDMF / VTU frames (end of the press, then evenly over the slide, the last at the
-    end); callback(state): also called with ``rough_run``'s state (after the study's own hook).
+    end); callback(state): also called with ``rough_run``'s state (after the study's own hook);
+    stream_every: steps between writes of the streamed histories (with ``out``; the memory bound).
     A KeyboardInterrupt stops the run; the result then has ``interrupted`` True and holds what
     was computed. Collective under MPI; the series live on rank 0."""
     if size not in SIZES:
@@ -184,7 +192,8 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
     wear_path = out / "wear.csv" if (out is not None and root) else None
     res = rough_run(size, every=every, wear_every=wear_every, callback=hook,
                     interface_writer=writers.get("interface"), wear_writer=wear_path,
-                    receivers=receiver_points, interruptible=True, all_ranks=True, pressure=pressure, **overrides)
+                    receivers=receiver_points, interruptible=True, all_ranks=True, pressure=pressure,
+                    stream_to=out, stream_every=stream_every, **overrides)
     for w in writers.values():
         w.close()
     timings["run"] = time.perf_counter() - t_wall - timings.get("build", 0.0)

@@ -28,6 +28,10 @@ from discrete.roughness import self_affine_profile
 from discrete.wear import WearMonitor, anchors
 from hybrid.report import report, within
 from hybrid.sliding import sliding_model
+from hybrid.streams import LEDGER as LEDGER_FILE, RunStreams, file_stem
+
+LEDGER_COLUMNS = ("t", "kinetic", "elastic", "dissipated", "external_work", "total")
+"""Columns of ``CoupledModel.energy_array`` (the ledger file of a streamed run)."""
 
 D = 1e-3
 
@@ -90,7 +94,7 @@ def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3,
 
 def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, callback=None,
               interface_writer=None, wear_writer=None, receivers=None, interruptible: bool = False,
-              all_ranks: bool = False, **overrides) -> dict:
+              all_ranks: bool = False, stream_to=None, stream_every: int = 100, **overrides) -> dict:
     """Press, then slide ``periods`` periods; interface series every ``every`` steps, wear every
     ``wear_every``.
 
@@ -103,7 +107,11 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
     geometry returning them, recording u and v every step (``CoupledModel.add_receivers``, in the
     result as ``seismogram``); ``interruptible``: a
     KeyboardInterrupt stops the run and the result so far is returned with ``interrupted`` True;
-    ``all_ranks``: ranks without the MCA step along and return the FE part (series None)."""
+    ``all_ranks``: ranks without the MCA step along and return the FE part (series None);
+    ``stream_to``: a directory the model's histories (ledger, drive, receivers, bond-break log) are
+    written to every ``stream_every`` steps and dropped from memory (hybrid/streams.py
+    ``RunStreams``), the result's ``ledger``, ``drive``, ``seismogram`` and ``breaks`` then read back
+    from the files on rank 0 (None elsewhere)."""
     model, geom, profiles, cfg = rough_model(size, **overrides)
     sim, solid = model.mca, model.solid
     if sim is None and not all_ranks:
@@ -114,6 +122,11 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
     mass0 = count0 = relief = None
     if sim is not None:
         sim.enable_break_log()
+    streams = None
+    if stream_to is not None:
+        streams = RunStreams(stream_to, model, ledger_columns=LEDGER_COLUMNS, seismograms=receivers is not None,
+                             breaks=True, flush_every=stream_every, comm=model.comm)
+    if sim is not None:
         interface = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0), writer=interface_writer)
         wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
                                  "slider": anchors(sim, body=1, flag="coupled")}, writer=wear_writer)
@@ -125,16 +138,25 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
              "slide_time": geom["drive_start"] + slide_time, "interface_monitor": interface, "wear_monitor": wear}
 
     def pressing(m) -> None:
-        state["interface"] = interface.current() if interface is not None else None
-        callback(state)
+        if streams is not None:
+            streams.step_done()
+        if callback is not None and m.step_count % every == 0:
+            state["interface"] = interface.current() if interface is not None else None
+            callback(state)
 
     drive = next(d for d in solid.drives if d.group == "top")
     interrupted = False
     e_start = mca_start = None
     try:
-        model.run(geom["drive_start"], energy_every=every, callback=pressing if callback is not None else None,
-                  callback_every=every)
-        e_start = model.energy_array()[-1]
+        model.run(geom["drive_start"], energy_every=every,
+                  callback=pressing if (callback is not None or streams is not None) else None,
+                  callback_every=1 if streams is not None else every)
+        if streams is not None:
+            streams.drain()
+            ledger = streams.series(LEDGER_FILE)
+            e_start = np.array([ledger[c][-1] for c in LEDGER_COLUMNS]) if ledger is not None else None
+        else:
+            e_start = model.energy_array()[-1]
         mca_start = sim.energy() if sim is not None else None
         state["phase"] = "slide"
         n = int(math.ceil(slide_time / model.dt))
@@ -151,6 +173,8 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
                 state["sliding_distance"] = drive.position(model.t - model.dt)
                 if callback is not None:
                     callback(state)
+            if streams is not None:
+                streams.step_done()
     except KeyboardInterrupt:
         if not interruptible:
             raise
@@ -159,16 +183,28 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
         for mon in (interface, wear):
             if mon is not None:
                 mon.close()
-    if e_start is None:
-        e_start = model.energy_array()[-1] if len(model.ledger) else None
+    if streams is not None:
+        streams.close()
+        ledger = streams.series(LEDGER_FILE)
+        ledger = np.column_stack([ledger[c] for c in LEDGER_COLUMNS]) if ledger is not None else None
+        if e_start is None and ledger is not None and len(ledger):
+            e_start = ledger[-1]
+        histories = {"ledger": ledger, "drive": streams.series(f"spring_{file_stem(drive.group)}.csv"),
+                     "seismogram": streams.seismogram(), "breaks": streams.break_log()}
+    else:
+        if e_start is None:
+            e_start = model.energy_array()[-1] if len(model.ledger) else None
+        histories = {"ledger": model.energy_array(), "drive": solid.drive_history("top"),
+                     "seismogram": model.seismogram() if receivers is not None else None,
+                     "breaks": sim.break_log() if sim is not None else None}
     return {"model": model, "geometry": geom, "config": cfg, "profiles": profiles,
             "interface": interface.series() if interface is not None else None,
             "wear": wear.series() if wear is not None else None, "wear_monitor": wear, "interface_monitor": interface,
-            "drive": solid.drive_history("top"), "ledger": model.energy_array(), "ledger_start": e_start,
+            "drive": histories["drive"], "ledger": histories["ledger"], "ledger_start": e_start,
             "mca_start": mca_start, "mca_end": sim.energy() if sim is not None else None,
             "slide_start": geom["drive_start"], "slide_end": model.t, "mass_start": mass0, "count_start": count0,
-            "relief": relief, "breaks": sim.break_log() if sim is not None else None,
-            "seismogram": model.seismogram() if receivers is not None else None, "interrupted": interrupted}
+            "relief": relief, "breaks": histories["breaks"], "seismogram": histories["seismogram"],
+            "interrupted": interrupted}
 
 
 def rough_metrics(res: dict) -> dict:

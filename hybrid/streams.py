@@ -9,8 +9,11 @@ Rank 0 writes; collecting the receiver samples is collective.
 Files in ``out``: ``ledger.csv``; ``seismograms.csv`` (``t``, then ``u_x_k, u_y_k, v_x_k, v_y_k``
 of receiver k) with the points in ``receivers.csv`` (``k, x, y``), and ``seismograms.npz`` (``t``,
 ``points``, ``u``, ``v`` (nr, nt, 2)) written from the CSV at close; ``spring_<group>.csv`` (t,
-force, x_d, u_mean of an FE SpringDrive, one row per step); and the series the caller samples
-itself (:meth:`RunStreams.add` / :meth:`RunStreams.write`). Every value is written with ``repr``
+force, x_d, u_mean of an FE SpringDrive, one row per step); with ``breaks``, the MCA's bond-break
+log (discrete/THEORY.md C14) as ``breaks.csv`` (one row per break: time, step, i, j, x, y, energy,
+dh, ut) and ``break_steps.csv`` (one row per step with switches: time, step, many_body, breaks,
+links), read back by :func:`read_break_log` in the layout of ``Simulation.break_log``; and the series
+the caller samples itself (:meth:`RunStreams.add` / :meth:`RunStreams.write`). Every value is written with ``repr``
 and reads back bit for bit. A checkpoint stores the bytes of every file so far
 (:meth:`RunStreams.snapshot`, under ``streams/<file>`` of the checkpoint's ``extra``); a restart
 writes them back (:meth:`RunStreams.restore`) and appends, so a run restarted from a checkpoint
@@ -31,6 +34,10 @@ LEDGER = "ledger.csv"
 SEISMOGRAMS = "seismograms.csv"
 RECEIVERS = "receivers.csv"
 SPRING_COLUMNS = ("t", "force", "x_d", "u_mean")
+BREAKS = "breaks.csv"
+BREAK_STEPS = "break_steps.csv"
+BREAK_COLUMNS = ("time", "step", "i", "j", "x", "y", "energy", "dh", "ut")
+BREAK_STEP_COLUMNS = ("time", "step", "many_body", "breaks", "links")
 
 
 def seismogram_columns(n_receivers: int) -> tuple[str, ...]:
@@ -60,6 +67,27 @@ def read_seismograms(out) -> dict[str, np.ndarray]:
     return {"t": t, "points": points, "u": u, "v": v}
 
 
+def break_rows(log: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(rows of ``BREAK_COLUMNS``, rows of ``BREAK_STEP_COLUMNS``) of a ``Simulation.break_log``."""
+    events = np.column_stack([log["time"], log["step"], log["i"], log["j"], log["x"][:, 0], log["x"][:, 1],
+                              log["energy"], log["dh"], log["ut"]]).reshape(-1, len(BREAK_COLUMNS))
+    steps = np.column_stack([log["step_time"], log["step_index"], log["step_many_body"], log["step_breaks"],
+                             log["step_links"]]).reshape(-1, len(BREAK_STEP_COLUMNS))
+    return events, steps
+
+
+def read_break_log(out) -> dict[str, np.ndarray]:
+    """The break log streamed into ``out`` (``breaks.csv``, ``break_steps.csv``) in the layout of
+    ``Simulation.break_log``, also while the run is still writing it."""
+    out = Path(out)
+    ev, st = read_series(out / BREAKS), read_series(out / BREAK_STEPS)
+    whole = lambda v: np.asarray(v).astype(np.int64)
+    return {"time": ev["time"], "step": whole(ev["step"]), "i": whole(ev["i"]), "j": whole(ev["j"]),
+            "x": np.column_stack([ev["x"], ev["y"]]).reshape(-1, 2), "energy": ev["energy"], "dh": ev["dh"],
+            "ut": ev["ut"], "step_time": st["time"], "step_index": whole(st["step"]),
+            "step_many_body": st["many_body"], "step_breaks": whole(st["breaks"]), "step_links": whole(st["links"])}
+
+
 def file_stem(name: str) -> str:
     """``name`` with every character but letters, digits, '-' and '_' replaced by '_'."""
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
@@ -70,12 +98,14 @@ class RunStreams:
 
     ``ledger_columns``: the ledger's columns, or None for no ledger file; ``seismograms``: stream the
     receivers' samples (the model must have receivers); ``springs``: stream the FE SpringDrive
-    histories; ``flush_every`` >= 1: steps between writes (the memory bound); ``restore``: the
-    ``extra`` of the checkpoint a restart starts from (files written back, then appended to).
+    histories; ``breaks``: stream the bond-break log of the model's MCA (``model.mca``, its
+    ``enable_break_log`` on; drained with ``break_log`` + ``clear_break_log``); ``flush_every`` >= 1:
+    steps between writes (the memory bound); ``restore``: the ``extra`` of the checkpoint a restart
+    starts from (files written back, then appended to).
     """
 
     def __init__(self, out, model, *, ledger_columns: Sequence[str] | None, seismograms: bool,
-                 springs: bool = True, flush_every: int = 1, restore: dict | None = None,
+                 springs: bool = True, breaks: bool = False, flush_every: int = 1, restore: dict | None = None,
                  comm: MPI.Comm = MPI.COMM_WORLD):
         if int(flush_every) < 1:
             raise ValueError(f"RunStreams: flush_every = {flush_every!r} must be >= 1 (steps)")
@@ -88,6 +118,10 @@ class RunStreams:
         self._seismograms = bool(seismograms) and points is not None
         groups = [d.group for d in self._solid.drives] if springs else []
         self._springs = [(k, f"spring_{file_stem(g)}.csv") for k, g in enumerate(groups)]
+        self._breaks = bool(breaks)
+        sim = getattr(model, "mca", None)
+        if self._breaks and sim is not None and not sim.break_log_enabled:
+            raise ValueError("RunStreams: breaks=True but the model's MCA logs no breaks (call mca.enable_break_log())")
         self.writers: dict[str, SeriesWriter] = {}
         self._restored: set[str] = set()
         self._since = 0
@@ -103,6 +137,9 @@ class RunStreams:
                 self.add(SEISMOGRAMS, seismogram_columns(len(points)))
             for _, name in self._springs:
                 self.add(name, SPRING_COLUMNS)
+            if self._breaks:
+                self.add(BREAKS, BREAK_COLUMNS)
+                self.add(BREAK_STEPS, BREAK_STEP_COLUMNS)
         self.drain()
 
     # -------------------------------------------------------------- files
@@ -132,7 +169,17 @@ class RunStreams:
     def drain(self) -> None:
         """Collective: write what the model recorded since the last drain, clear it, flush."""
         seis = self.model.seismogram() if self._seismograms else None
+        sim = getattr(self.model, "mca", None) if self._breaks else None
+        log = sim.break_log() if sim is not None else None
+        if sim is not None:
+            sim.clear_break_log()
         if self.root:
+            if log is not None:
+                events, steps = break_rows(log)
+                if len(events):
+                    self.writers[BREAKS].write_rows(events)
+                if len(steps):
+                    self.writers[BREAK_STEPS].write_rows(steps)
             if LEDGER in self.writers and self._ledger_rows:
                 self.writers[LEDGER].write_rows(np.asarray(self._ledger_rows, dtype=float))
             if seis is not None and len(seis["t"]):
@@ -179,6 +226,13 @@ class RunStreams:
             return None
         self.flush()
         return read_seismograms(self.out)
+
+    def break_log(self) -> dict[str, np.ndarray] | None:
+        """The whole break log so far, read back from the files (rank 0 with ``breaks``; None elsewhere)."""
+        if not (self.root and self._breaks):
+            return None
+        self.flush()
+        return read_break_log(self.out)
 
     def series(self, name: str) -> dict[str, np.ndarray] | None:
         """The series ``name`` so far, read back from its file (rank 0; None elsewhere)."""

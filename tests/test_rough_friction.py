@@ -242,3 +242,35 @@ def test_sweep_two_pressures_tiny(tmp_path):
         assert s["normal_force_mean"] == pytest.approx(p * s["width"], rel=0.2)
         assert res["rows"][k]["archard_K"] == s["archard_K"]
     assert table["normal_force_mean"][1] / table["normal_force_mean"][0] == pytest.approx(4.0, rel=0.2)
+
+
+# ---------------------------------------------------------------- streamed histories (tiny)
+def test_streamed_histories_bound_memory_and_equal_the_in_memory_run(tmp_path):
+    """With an output directory the run's histories (ledger, drive, receivers, bond-break log) go
+    to files every ``stream_every`` steps: the model never holds more than that many steps of the
+    drive or receiver records, the files are readable mid-run, and the result read back from them
+    equals, bit for bit, the same run kept in memory."""
+    from hybrid import friction_study as F
+    from hybrid.streams import read_break_log, read_seismograms
+    peak = {"drive": 0, "seismogram": 0, "rows_mid_run": 0}
+    out = tmp_path / "streamed"
+
+    def watch(state):
+        model = state["model"]
+        peak["drive"] = max(peak["drive"], len(model.solid.drive_history(0)["t"]))
+        peak["seismogram"] = max(peak["seismogram"], len(model.solid.seismogram()["t"]))
+        if state["phase"] == "slide" and not peak["rows_mid_run"] and (out / "seismograms.csv").exists():
+            peak["rows_mid_run"] = len(read_seismograms(out)["t"])
+
+    streamed = F.run("tiny", out, frames=0, paraview=False, stream_every=7, callback=watch)
+    kept = F.run("tiny", None, frames=0, paraview=False)
+    assert 0 < peak["drive"] <= 7 and 0 < peak["seismogram"] <= 7
+    assert 0 < peak["rows_mid_run"] < len(kept["drive"]["t"])
+    assert np.array_equal(streamed["ledger"], kept["ledger"]) and len(kept["ledger"]) > 100
+    assert np.array_equal(streamed["ledger_start"], kept["ledger_start"])
+    for key in ("drive", "seismogram", "breaks"):
+        assert set(streamed[key]) == set(kept[key]), key
+        for name, value in kept[key].items():
+            assert np.array_equal(streamed[key][name], value), (key, name)
+    assert len(kept["breaks"]["time"]) > 10 and len(kept["drive"]["t"]) > 1000
+    assert np.array_equal(read_break_log(out)["energy"], kept["breaks"]["energy"])
