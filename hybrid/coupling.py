@@ -398,7 +398,7 @@ class CoupledModel:
             n = substeps if substeps != "auto" else max(1, int(math.floor(fe_dt / self.mca_dt_stable)))
             report.update(substeps=n, scheme=f"{subcycling} (legacy; not energy-stable over long runs, MULTISTEP.md M1)")
             return report
-        self._band = BandSubcycler(self, layers)
+        self._band = self._band_subcycler(layers)
         fine = min(self.mca_dt_stable, self._band.stable_substep())
         n = substeps if substeps != "auto" else int(math.ceil(fraction * fe_dt / fine * (1.0 - 1e-12)))
         report.update(substep_stable=fine, band_layers=layers, band_step_fraction=fraction,
@@ -415,6 +415,10 @@ class CoupledModel:
             return report
         report.update(substeps=n, scheme=f"nodal-partition sub-cycling, transition band of {layers} cell layer(s)")
         return report
+
+    def _band_subcycler(self, layers: int) -> BandSubcycler:
+        """The transition-band sub-cycler of this model (hook: the distributed model's is rank-local)."""
+        return BandSubcycler(self, layers)
 
     def _check_subcycling_constraints(self) -> None:
         """r-RESPA integrates the slots itself: interface nodes may only be held at zero velocity."""

@@ -15,31 +15,46 @@ rank-local (no gather of the interface, no broadcast of the forces):
    and the torque's nodal forces G^T T are ghost-accumulated as in the rank-0 path.
 
 With one automaton per interface node (mesh step = automaton size, case b) the interpolation
-weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path. Supported: the
-common step (``substeps=1``), case b, rotation (spin and torque exchange), receivers in both domains
-(gathered for output only), the energy ledger (global sums in rank order), checkpoints
+weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path.
+
+Sub-cycling (``substeps`` > 1 or ``"auto"``, ``subcycling="band"``, hybrid/MULTISTEP.md M2) is
+rank-local too (:class:`DistributedBandSubcycler`): each rank integrates the band nodes it owns
+with the n sub-steps of the MCA, the band force summed over its local cells and ghost-accumulated
+by one reverse scatter per sub-step, the owners' sub-step velocities forward-scattered to the ghost
+band nodes. Set-up and time step are the rank-0 scheme's (``build_band``; its band matrices on
+rank 0 at set-up only, for the stable sub-step); results equal it to round-off (the band force's
+summation order). The legacy ``"respa"`` and
+``"interpolation"`` schemes are refused.
+
+Supported: the common step and band sub-cycling, case b, rotation (spin and torque exchange),
+receivers in both domains (gathered for output only), the energy ledger (global sums in rank order), checkpoints
 (``state`` / ``load_state``, hence ``hybrid.checkpoint``): the state is rank-independent and in the
 layout of :meth:`CoupledModel.state` (the MCA in the serial engine's layout,
 ``discrete.distributed.serial_state``, plus the partition under ``mca_partition/``), so a
 checkpoint continues on any rank count and in either model (a CoupledModel checkpoint restarts a
 DistributedCoupledModel and back; tests/test_distributed_checkpoint.py), the break log
-included. NotImplementedError: sub-cycling (``substeps`` other than 1), automata between
-interface nodes (mesh step k > 1 automaton sizes), an interface slot carried by FE nodes of two
+included, and the band's sub-step velocity. NotImplementedError: the legacy sub-cycling schemes,
+automata between interface nodes (mesh step k > 1 automaton sizes), an interface slot carried by FE nodes of two
 ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
 ``half_interface_pairs`` without clipped surface cells, and whatever ``DistributedSimulation``
 refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from mpi4py import MPI
+from scipy import sparse
 
 from continuum import compat
 from discrete.distributed import DistributedSimulation, distributed_state, serial_state
+from discrete.domain import sum_in_rank_order
 from discrete.packing import Packing
 from discrete.periodic import minimum_image
 from hybrid import kernels
 from hybrid.coupling import CoupledModel
+from hybrid.multistep import BandSubcycler, SubcyclingError, band_stable_step, p1_element_stiffness
 
 
 def _reverse_add(x) -> None:
@@ -48,6 +63,229 @@ def _reverse_add(x) -> None:
         x.scatter_reverse(compat.dolfinx.la.ScatterMode.add)
     else:
         x.scatter_reverse(compat.dolfinx.la.InsertMode.add)
+
+
+class DistributedBandSubcycler(BandSubcycler):
+    """:class:`hybrid.multistep.BandSubcycler` with the band integrated rank-locally (MULTISTEP.md M2).
+
+    Each rank integrates the band nodes it owns (the band *entries*: band indices, the FE nodes of one
+    interface slot across a periodic MCA seam sharing one); its ghost band nodes receive the
+    owners' v^{j+1/2} by the FE's forward scatter after every sub-step and drift themselves. Per
+    sub-step t_j the force on an owned entry b is
+
+        F_b = r_b^n - sum_cells K_e u_e(t_j) + F_MCA,b + (G^T T)_b,
+
+    the cell sums over the local cells touching the band (``p1_element_stiffness``, the ring at
+    u_r^n + j tau v_r^{n+1/2}) and the torque forces ghost-accumulated by one reverse scatter; the
+    spin G v of the node-automata is that of the model's common step with the band's sub-step
+    velocity. The set-up (``build_band``, the stable sub-step) is the rank-0 scheme's."""
+
+    def __init__(self, model, layers: int = 1):
+        if model.rotation and layers < 1:
+            raise SubcyclingError("DistributedCoupledModel: band sub-cycling with rotation needs band_layers >= 1 "
+                                  "(the spin cells must lie in the band)")
+        super().__init__(model, layers)
+        s, b = model.solid, self.band
+        bi, ri = b.band_index, b.ring_index
+        self._nodes = np.flatnonzero(bi >= 0)
+        self._keys, entry = np.unique(bi[self._nodes], return_inverse=True)
+        self._entry = entry.astype(np.int64)
+        own_node = self._nodes < s.n_owned_nodes
+        own_entry = np.zeros(len(self._keys), bool)
+        own_entry[self._entry[own_node]] = True
+        if np.any(own_entry[self._entry[~own_node]]):
+            raise NotImplementedError("DistributedCoupledModel: a band slot is carried by FE nodes of two ranks")
+        self._own_nodes_b = self._nodes[own_node]
+        self._own_entry_b = self._entry[own_node]
+        self._own_e = np.flatnonzero(own_entry)
+        self.owned_entries = self._keys[self._own_e]
+        ghost = ~own_node
+        self._ghost_nodes_b, self._ghost_entry_b = self._nodes[ghost], self._entry[ghost]
+        self._ghost_e = np.unique(self._ghost_entry_b)
+        count = np.bincount(self._own_entry_b, minlength=len(self._keys)).astype(float)
+        self._own_share = (1.0 / np.maximum(count, 1.0))[self._own_entry_b, None]
+        self._slot_e = np.searchsorted(self._keys, model.owned_slots)
+        self._mass_e = b.mass[self._keys]
+        self._inv_mass_e = np.repeat(1.0 / self._mass_e, 2)
+        self._held_e = b.held[self._keys].reshape(-1)
+        self._node_dofs = np.stack([2 * self._nodes, 2 * self._nodes + 1], axis=1)
+        cells = np.flatnonzero((bi[s.cell_nodes] >= 0).any(axis=1))
+        cn = s.cell_nodes[cells]
+        is_band = bi[cn] >= 0
+        if np.any(ri[cn][~is_band] < 0):
+            raise RuntimeError("DistributedBandSubcycler: a node of a cell touching the band is in neither band nor ring")
+        self._ring_nodes = np.unique(cn[~is_band])
+        row_of = np.full(s.n_nodes, -1, np.int64)
+        row_of[self._nodes] = np.arange(len(self._nodes))
+        col_of = np.full(s.n_nodes, -1, np.int64)
+        col_of[self._nodes] = self._entry
+        col_of[self._ring_nodes] = np.arange(len(self._ring_nodes))
+        mat = s.material
+        ke = p1_element_stiffness(s.grad[cells], s.area[cells], mat.lam, mat.mu).reshape(len(cells), 36)
+        comp = np.arange(2)
+        row = (2 * row_of[cn][:, :, None] + comp).reshape(len(cells), 6)
+        col = (2 * col_of[cn][:, :, None] + comp).reshape(len(cells), 6)
+        band_dof = np.repeat(is_band, 2, axis=1)
+        rows, cols = np.repeat(row, 6, axis=1), np.tile(col, (1, 6))
+        row_band, col_band = np.repeat(band_dof, 6, axis=1), np.tile(band_dof, (1, 6))
+        bb, br = row_band & col_band, row_band & ~col_band
+        nr = 2 * len(self._nodes)
+        self._k_bb = sparse.csr_matrix((ke[bb], (rows[bb], cols[bb])), shape=(nr, 2 * len(self._keys)))
+        self._k_br = sparse.csr_matrix((ke[br], (rows[br], cols[br])), shape=(nr, 2 * len(self._ring_nodes)))
+        self._f_carrier = compat.dolfinx.fem.Function(s.V)
+        self._v_carrier = compat.dolfinx.fem.Function(s.V)
+        self._f_dofs = np.union1d(self._node_dofs.ravel(), model._torque_dofs).astype(np.int64)
+        self._u_e: np.ndarray | None = None
+        self._v_e: np.ndarray | None = None
+
+    def stable_substep(self) -> float:
+        """The band nodes' bound on the sub-step (the rank-0 scheme's; collective)."""
+        m = self.model
+        stiff = m._slot_mca_stiffness_all()
+        value = band_stable_step(self.band, stiff) if m.comm.rank == m.root else None
+        return m.comm.bcast(value, root=m.root)
+
+    # ------------------------------------------------------------------ ghost exchange
+    def _ghosts(self, values: np.ndarray) -> None:
+        """Entries (n_entries, 2) of the ghost band nodes set, in place, from their owners' (forward
+        scatter); the carrier then holds ``values`` at every local band node."""
+        carrier = self._v_carrier.x.array
+        own = self._own_nodes_b
+        carrier[2 * own] = values[self._own_entry_b, 0]
+        carrier[2 * own + 1] = values[self._own_entry_b, 1]
+        if self.model.comm.size > 1:
+            compat.scatter_forward(self._v_carrier.x)
+        g = self._ghost_nodes_b
+        values[self._ghost_entry_b, 0] = carrier[2 * g]
+        values[self._ghost_entry_b, 1] = carrier[2 * g + 1]
+
+    def _owned_mean(self, arr: np.ndarray) -> np.ndarray:
+        """Entries (n_entries, 2) of the owned band nodes' nodal values (mean over one entry's nodes)."""
+        out = np.zeros((len(self._keys), 2))
+        np.add.at(out, self._own_entry_b, self._own_share * arr.reshape(-1, 2)[self._own_nodes_b])
+        return out
+
+    def _owned_sum(self, arr: np.ndarray) -> np.ndarray:
+        out = np.zeros((len(self._keys), 2))
+        np.add.at(out, self._own_entry_b, arr.reshape(-1, 2)[self._own_nodes_b])
+        return out
+
+    def _cell_forces(self, u_e: np.ndarray, u_ring: np.ndarray, torque: np.ndarray | None) -> np.ndarray:
+        """-sum_cells K_e u_e (+ G^T T) on the owned entries, ghost-accumulated (one reverse scatter)."""
+        buf = self._f_carrier.x.array
+        buf[self._f_dofs] = 0.0
+        elastic = self._k_bb @ u_e.reshape(-1) + self._k_br @ u_ring.reshape(-1)
+        buf[self._node_dofs.ravel()] = -elastic
+        if torque is not None:
+            self.model._owned_torque_forces(torque, buf)
+        if self.model.comm.size > 1:
+            _reverse_add(self._f_carrier.x)
+        return self._owned_sum(buf)
+
+    # ------------------------------------------------------------------ step
+    def fast_loop(self, u0: np.ndarray, residual: np.ndarray, ur0: np.ndarray, vr: np.ndarray, record_energy: bool):
+        """The ``n`` sub-steps of the MCA and the band (class docstring) from the entries' u^n ``u0``
+        (owned and ghost) and ``self._v_e``; returns u^{n+1} of the entries (``self._v_e`` holds the
+        last sub-step velocity) and, if asked, the energy at t_n (kinetic of band + MCA, MCA elastic,
+        dissipated, external work), global."""
+        m = self.model
+        sim, n, dt = m.mca, m.substeps, m.dt
+        tau = dt / n
+        u, v = u0.copy(), self._v_e
+        own, ghost, slot_e = self._own_e, self._ghost_e, self._slot_e
+        held = self._held_e.reshape(-1, 2)[own]
+        inv_mass = self._inv_mass_e.reshape(-1, 2)[own]
+        vcar = self._v_carrier.x.array
+        energy = None
+        for j in range(n):
+            rows = m._rows()
+            a = sim.aut
+            a.u[rows] = u[slot_e]
+            a.x[rows] = a.x_ref[rows] + a.u[rows]
+            a.v[rows] = v[slot_e]
+            if m.rotation:
+                a.omg[rows] = m._spin_owned(vcar)
+            sim.step()
+            rows = m._rows()
+            a = sim.aut
+            force = residual + self._cell_forces(u, ur0 + (j * tau) * vr, a.torque[rows] if m.rotation else None)
+            force[slot_e] += a.force[rows]
+            v_old = v[own].copy() if j == 0 else None
+            v[own] += tau * force[own] * inv_mass
+            v[own] = np.where(held, 0.0, v[own])
+            u[own] += tau * v[own]
+            self._ghosts(v)
+            u[ghost] += tau * v[ghost]
+            if j == 0 and record_energy:
+                e = sim.energy()
+                band_ke = float(np.sum(0.5 * v_old * v[own] / inv_mass))
+                band_ke = float(sum_in_rank_order(m.comm, np.array([band_ke]))[0])
+                energy = (e["kinetic"] + band_ke, e["elastic"], sum(e["dissipated"].values()), e["external_work"])
+        return u, energy
+
+    def step(self, record_energy: bool) -> tuple:
+        """The coupled step, rank-local; returns (mca_energy, kinetic_fix, times) for the ledger row."""
+        m, s = self.model, self.model.solid
+        t0 = time.perf_counter()
+        if self._v_e is None:
+            self._v_e = self._owned_mean(s.v.x.array)
+            self._ghosts(self._v_e)
+        if self._u_e is None:
+            self._u_e = self._owned_mean(s.u.x.array)
+            self._ghosts(self._u_e)
+        u0 = self._u_e.copy()
+        u0[self._own_e] = self._owned_mean(s.u.x.array)[self._own_e]
+        f_b = self._owned_sum(s.force)
+        v_old = s.v.x.array[self._own_dofs].copy()
+        out = {"fe_band_ke": 0.0, "mca_energy": None, "times": [t0, t0, t0, t0]}
+
+        def advance_band(u_arr: np.ndarray, v_arr: np.ndarray) -> None:
+            out["fe_band_ke"] = float(np.sum(0.5 * s.mass[self._own_dofs] * v_old * v_arr[self._own_dofs]))
+            ta = time.perf_counter()
+            ring = self._ring_nodes
+            vr = v_arr.reshape(-1, 2)[ring]
+            ur0 = u_arr.reshape(-1, 2)[ring] - m.dt * vr
+            residual = f_b - self._cell_forces(u0, ur0, None)
+            self._v_carrier.x.array[self._node_dofs] = self._v_e[self._entry]
+            tb = time.perf_counter()
+            m._record_mca_receivers(before=True)
+            u, out["mca_energy"] = self.fast_loop(u0, residual, ur0, vr, record_energy)
+            m._record_mca_receivers(before=False)
+            tc = time.perf_counter()
+            self._u_e = u
+            u_arr.reshape(-1, 2)[self._nodes] = u[self._entry]
+            v_arr.reshape(-1, 2)[self._nodes] = ((u - u0) / m.dt)[self._entry]
+            out["times"] = [ta, tb, tc, time.perf_counter()]
+
+        s.step(record_energy=record_energy, after_drift=advance_band)
+        t4 = time.perf_counter()
+        ta, tb, tc, td = out["times"]
+        kinetic_fix = -m.comm.allreduce(out["fe_band_ke"], MPI.SUM) if record_energy else 0.0
+        times = (t0, t0 + (tb - ta), t0 + (tc - ta), t0 + (td - ta), t4)
+        return out["mca_energy"], kinetic_fix, times
+
+    def state(self) -> dict[str, np.ndarray] | None:
+        """Collective: on the root the band nodes' sub-step velocity in band order (the layout of
+        :meth:`BandSubcycler.state`, rank-independent; gathered for output only), None elsewhere."""
+        m = self.model
+        if self._v_e is None:
+            return {} if m.comm.rank == m.root else None
+        parts = m.comm.gather((self._keys[self._own_e], self._v_e[self._own_e]), root=m.root)
+        if m.comm.rank != m.root:
+            return None
+        v = np.zeros((self.band.n, 2))
+        for keys, vals in parts:
+            v[keys] = vals
+        return {"v_fine": v}
+
+    def load_state(self, state: dict | None) -> None:
+        """Collective: restore a :meth:`state` given on the root (ignored elsewhere)."""
+        m = self.model
+        v = m.comm.bcast(None if state is None else state.get("v_fine"), root=m.root)
+        if v is not None and np.shape(v) != (self.band.n, 2):
+            raise ValueError(f"band state: v_fine has shape {np.shape(v)}, this band {(self.band.n, 2)}")
+        self._v_e = None if v is None else np.array(v, dtype=float)[self._keys]
+        self._u_e = None
 
 
 class DistributedCoupledModel(CoupledModel):
@@ -63,13 +301,14 @@ class DistributedCoupledModel(CoupledModel):
                  substeps: int | str = 1, subcycling: str = "band", band_layers: int = 1,
                  band_step_fraction: float = 0.5, half_interface_pairs: bool = True, rotation: bool = True,
                  mca_options: dict | None = None):
-        if substeps != 1:
-            raise NotImplementedError(f"DistributedCoupledModel: substeps = {substeps!r} (sub-cycling) is not "
-                                      f"supported; only the common step substeps=1")
+        if substeps != 1 and subcycling != "band":
+            raise NotImplementedError(f"DistributedCoupledModel: subcycling = {subcycling!r} is not supported; "
+                                      f"sub-cycling (substeps = {substeps!r}) only with the transition band, "
+                                      f"subcycling='band'")
         if mca_options and "pinned" in mca_options:
             raise ValueError("DistributedCoupledModel: mca_options may not contain 'pinned' (the node-automata "
                              "are pinned to the owners of their FE nodes)")
-        super().__init__(solid, packing, materials, interface, dt=dt, substeps=1, subcycling=subcycling,
+        super().__init__(solid, packing, materials, interface, dt=dt, substeps=substeps, subcycling=subcycling,
                          band_layers=band_layers, band_step_fraction=band_step_fraction,
                          half_interface_pairs=half_interface_pairs, rotation=rotation, mca_options=mca_options)
 
@@ -150,6 +389,9 @@ class DistributedCoupledModel(CoupledModel):
         self.comm.Allreduce(local, out, op=MPI.SUM)
         return out
 
+    def _band_subcycler(self, layers: int) -> DistributedBandSubcycler:
+        return DistributedBandSubcycler(self, layers)
+
     def _set_mca_step(self, dt: float) -> None:
         if not dt <= self.mca.dt_stable * (1.0 + 1e-12):
             raise ValueError(f"MCA time step {dt:.6g} s exceeds its stable step {self.mca.dt_stable:.6g} s")
@@ -171,7 +413,10 @@ class DistributedCoupledModel(CoupledModel):
     # ------------------------------------------------------------------ step
     def step(self, record_energy: bool = False) -> None:
         """One coupled step (CoupledModel.step), the exchange rank-local (module docstring)."""
-        import time
+        if self._band is not None:
+            mca_energy, kinetic_fix, times = self._band.step(record_energy)
+            self._finish_step(record_energy, mca_energy, kinetic_fix, times)
+            return
         t0 = time.perf_counter()
         sim, s = self.mca, self.solid
         self._record_mca_receivers(before=True)
@@ -212,31 +457,37 @@ class DistributedCoupledModel(CoupledModel):
         t4 = time.perf_counter()
         self._finish_step(record_energy, mca_energy, 0.0, (t0, t1, t2, t3, t4))
 
-    def _spin_owned(self) -> np.ndarray:
-        """Spin of the owned node-automata: the cell sums of ``kernels.spin_partial`` at the nodal
-        dof 2 j, ghost-accumulated to the node's owner."""
+    def _spin_owned(self, v: np.ndarray | None = None) -> np.ndarray:
+        """Spin of the owned node-automata from the nodal velocity ``v`` (owned + ghost entries;
+        default the FE's v): the cell sums of ``kernels.spin_partial`` at the nodal dof 2 j,
+        ghost-accumulated to the node's owner."""
         buf = self._t_carrier.x.array
         buf[self._spin_dofs_all] = 0.0
-        kernels.spin_partial(self._fe_v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        kernels.spin_partial(self._fe_v if v is None else v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
         if self.comm.size > 1:
             _reverse_add(self._t_carrier.x)
         spin = np.zeros(len(self.owned_slots))
         np.add.at(spin, self._own_compact, buf[2 * self._own_nodes])
         return spin
 
-    def _apply_owned_torque(self, torque: np.ndarray, force: np.ndarray | None = None) -> None:
-        """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
-        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated; with
-        ``force`` (the owned nodes' MCA forces) added to the owned nodes before that accumulation,
-        so that one scatter carries both to the ghost copies."""
+    def _owned_torque_forces(self, torque: np.ndarray, buf: np.ndarray) -> None:
+        """buf += G^T T over the local cells (not yet ghost-accumulated) of the owned slot torques
+        ``torque`` (owned-slot order), T forward-scattered to the ghost copies of the nodes first."""
         carrier = self._t_carrier.x.array
         carrier[self._spin_dofs_all] = 0.0
         carrier[2 * self._own_nodes] = torque[self._own_compact]
         if self.comm.size > 1:
             compat.scatter_forward(self._t_carrier.x)
+        kernels.torque_forces(carrier, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+
+    def _apply_owned_torque(self, torque: np.ndarray, force: np.ndarray | None = None) -> None:
+        """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
+        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated; with
+        ``force`` (the owned nodes' MCA forces) added to the owned nodes before that accumulation,
+        so that one scatter carries both to the ghost copies."""
         buf = self._torque_force.x.array
         buf[self._force_dofs] = 0.0
-        kernels.torque_forces(carrier, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        self._owned_torque_forces(torque, buf)
         if force is not None:
             buf[self._own_dofs] += force
         if self.comm.size > 1:
@@ -291,6 +542,7 @@ class DistributedCoupledModel(CoupledModel):
         migration and repartition counters), which :meth:`CoupledModel.load_state` ignores."""
         solid = self.solid.state()
         mca = self.mca.state(root=self.root)
+        band = self._band.state() if self._band is not None else None
         try:
             log = self.mca.break_log()
         except ValueError:
@@ -316,6 +568,8 @@ class DistributedCoupledModel(CoupledModel):
                     "coupling/ledger": self.energy_array(),
                     "coupling/slot_force": np.array(serial["aut/force"][node], dtype=float),
                     "coupling/slot_torque": np.array(serial["aut/torque"][node], dtype=float)})
+        if band is not None:
+            out.update({f"coupling/band/{k}": v for k, v in band.items()})
         if rec is not None:
             out.update({"coupling/receiver_points": rec["points"].copy(), "coupling/receiver_u": records[0],
                         "coupling/receiver_v": records[1]})
@@ -360,6 +614,9 @@ class DistributedCoupledModel(CoupledModel):
             log = {k[14:]: v for k, v in state.items() if k.startswith("mca/break_log/")}
         self.mca.load_break_log(self.comm.bcast(log, root=self.root))
         self._rows_at = -1
+        if self._band is not None:
+            self._band.load_state({k[14:]: v for k, v in state.items() if k.startswith("coupling/band/")}
+                                  if root else None)
         self._load_coupling_scalars(state, root)
         if rec is not None:
             records = np.stack([np.asarray(state["coupling/receiver_u"]), np.asarray(state["coupling/receiver_v"])]) \
@@ -384,6 +641,10 @@ class DistributedCoupledModel(CoupledModel):
 
     def slot_mca_stiffness(self) -> np.ndarray:
         return self._slot_mca_stiffness_all()
+
+    def owned_band_entries(self) -> int:
+        """How many band DOFs (band sub-cycling) this rank integrates; 0 without sub-cycling."""
+        return 0 if self._band is None else len(self._band.owned_entries)
 
 
 def lamb_model(per_wavelength: int, offsets_in_wavelengths: list[float], amplitude: float = 1e6,

@@ -136,21 +136,27 @@ def strip_model(cls=DistributedCoupledModel, **kw):
 def strip_records(model) -> dict:
     for k in range(STRIP["steps"]):
         model.step(record_energy=k % 10 == 0)
+    return strip_records_after(model)
+
+
+def strip_records_after(model) -> dict:
+    """The receivers' seismograms and the ledger rows of ``model`` so far."""
     seis = model.seismogram()
     return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array()}
 
 
-def strip_to_file(path: str) -> None:
-    """mpirun driver: the strip on the distributed path; rank 0 writes the records and the slots
-    owned per rank."""
+def strip_to_file(path: str, **kw) -> None:
+    """mpirun driver: the strip on the distributed path (``kw`` to the model); rank 0 writes the
+    records, the slots owned per rank and (sub-cycled) the band entries owned per rank."""
     from mpi4py import MPI
     out = {}
     for rotation in (True, False):
-        model = strip_model(rotation=rotation)
+        model = strip_model(rotation=rotation, **kw)
         out.update({f"{k}_{rotation}": v for k, v in strip_records(model).items()})
     slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
+    band = MPI.COMM_WORLD.gather(model.owned_band_entries())
     if MPI.COMM_WORLD.rank == 0:
-        np.savez(path, slots=np.array(slots), **out)
+        np.savez(path, slots=np.array(slots), band=np.array(band), **out)
 
 
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
@@ -177,9 +183,85 @@ def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
         assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
 
 
+def _balance(energy: np.ndarray) -> float:
+    """max |E_total(t) - E_total(0)| over the largest energy term of the ledger rows."""
+    return float(np.max(np.abs(energy[:, 5] - energy[0, 5])) / np.max(np.abs(energy[:, 1:5])))
+
+
+SUBCYCLED = [{"substeps": 2}, {"substeps": "auto", "band_step_fraction": 1.0}]
+
+
+@pytest.mark.parametrize("kw", SUBCYCLED, ids=["2", "auto"])
+def test_subcycled_one_rank_equals_the_rank0_path(kw):
+    """Band sub-cycling (2 MCA and band sub-steps per FE step; "auto" at band_step_fraction 1 also
+    resolves to 2 here) on 1 rank: the rank-local band integrator equals CoupledModel's within
+    1e-13 relative, not bitwise: its band force is summed cell by cell (local element stiffness,
+    then nodes) where the rank-0 path multiplies the assembled band matrices (measured 8e-16 u,
+    2e-15 v, 5e-16 energy)."""
+    runs = []
+    for cls in (CoupledModel, DistributedCoupledModel):
+        model = strip_model(cls, **kw)
+        assert model.scheme["substeps"] == 2 and model.scheme["scheme"].startswith("nodal-partition")
+        runs.append(strip_records(model))
+    assert np.max(np.abs(runs[0]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    for key in ("u", "v", "energy"):
+        assert _rel(runs[0][key], runs[1][key]) < 1e-13, key
+
+
+def test_subcycled_two_ranks_equal_one_rank(tmp_path):
+    """mpirun -n 2, substeps=2, the interface (and the band) cut by the FE partition, with and
+    without rotation: the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative
+    (FE and MCA receivers, energy rows; measured 4e-15 v, 1e-15 energy), and its ledger balance is
+    the rank-0 path's (0.35% here: the coarse/fine junction's oscillation, MULTISTEP.md M4)."""
+    kw = SUBCYCLED[0]
+    ones = {rotation: strip_records(strip_model(CoupledModel, rotation=rotation, **kw)) for rotation in (True, False)}
+    path = tmp_path / "strip_sub.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0) and np.all(two["band"] > 0), (two["slots"], two["band"])
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+            assert abs(_balance(e2) - _balance(e1)) < 1e-6 * _balance(e1), rotation
+
+
+def test_subcycled_checkpoint_restarts_either_model():
+    """The band's sub-step velocity travels in the checkpoint (``coupling/band/v_fine``, band order):
+    100 sub-cycled steps, state, a fresh model, 100 more against 200 in one go; the distributed
+    model restarts itself bitwise, and a CoupledModel checkpoint restarts it and back within 1e-13."""
+    from hybrid.distributed_coupling import DistributedCoupledModel as Dist
+    n, kw = 100, SUBCYCLED[0]
+
+    def run(model, steps: range):
+        for k in steps:
+            model.step(record_energy=k % 10 == 0)
+        return model
+
+    ref = run(strip_model(Dist, **kw), range(2 * n))
+    for first, second in ((Dist, Dist), (Dist, CoupledModel), (CoupledModel, Dist)):
+        state = run(strip_model(first, **kw), range(n)).state()
+        assert state["coupling/band/v_fine"].shape == (ref._band.band.n, 2)
+        restarted = strip_model(second, **kw)
+        restarted.load_state(state)
+        got = strip_records_after(run(restarted, range(n, 2 * n)))
+        want = strip_records_after(ref)
+        for key in ("u", "v", "energy"):
+            if first is second:
+                np.testing.assert_array_equal(got[key], want[key])
+            else:
+                assert _rel(want[key], got[key]) < 1e-13, (key, first.__name__, second.__name__)
+
+
 def test_unsupported_options_raise():
-    with pytest.raises(NotImplementedError, match="substeps"):
-        _column(1, False, substeps=2)
+    with pytest.raises(NotImplementedError, match="subcycling"):
+        _column(1, False, substeps=2, subcycling="respa")
     with pytest.raises(NotImplementedError, match="between interface nodes"):
         _column(2, False)
     with pytest.raises(ValueError, match="pinned"):
