@@ -105,6 +105,7 @@ class DistributedBandSubcycler(BandSubcycler):
         count = np.bincount(self._own_entry_b, minlength=len(self._keys)).astype(float)
         self._own_share = (1.0 / np.maximum(count, 1.0))[self._own_entry_b, None]
         self._slot_e = np.searchsorted(self._keys, model.owned_slots)
+        self._need_e = np.searchsorted(self._keys, model._btw_slots)
         self._mass_e = b.mass[self._keys]
         self._inv_mass_e = np.repeat(1.0 / self._mass_e, 2)
         self._held_e = b.held[self._keys].reshape(-1)
@@ -170,14 +171,18 @@ class DistributedBandSubcycler(BandSubcycler):
         np.add.at(out, self._own_entry_b, arr.reshape(-1, 2)[self._own_nodes_b])
         return out
 
-    def _cell_forces(self, u_e: np.ndarray, u_ring: np.ndarray, torque: np.ndarray | None) -> np.ndarray:
-        """-sum_cells K_e u_e (+ G^T T) on the owned entries, ghost-accumulated (one reverse scatter)."""
+    def _cell_forces(self, u_e: np.ndarray, u_ring: np.ndarray, torque: np.ndarray | None,
+                     between: bool = False) -> np.ndarray:
+        """-sum_cells K_e u_e (+ G^T T of the slot torques, + P^T F of the between automata pinned
+        here) on the owned entries, ghost-accumulated (one reverse scatter)."""
         buf = self._f_carrier.x.array
         buf[self._f_dofs] = 0.0
         elastic = self._k_bb @ u_e.reshape(-1) + self._k_br @ u_ring.reshape(-1)
         buf[self._node_dofs.ravel()] = -elastic
         if torque is not None:
             self.model._owned_torque_forces(torque, buf)
+        if between:
+            self.model._between_loads_into(buf, None)
         if self.model.comm.size > 1:
             _reverse_add(self._f_carrier.x)
         return self._owned_sum(buf)
@@ -192,7 +197,7 @@ class DistributedBandSubcycler(BandSubcycler):
         sim, n, dt = m.mca, m.substeps, m.dt
         tau = dt / n
         u, v = u0.copy(), self._v_e
-        own, ghost, slot_e = self._own_e, self._ghost_e, self._slot_e
+        own, ghost, slot_e, need_e = self._own_e, self._ghost_e, self._slot_e, self._need_e
         held = self._held_e.reshape(-1, 2)[own]
         inv_mass = self._inv_mass_e.reshape(-1, 2)[own]
         vcar = self._v_carrier.x.array
@@ -203,12 +208,16 @@ class DistributedBandSubcycler(BandSubcycler):
             a.u[rows] = u[slot_e]
             a.x[rows] = a.x_ref[rows] + a.u[rows]
             a.v[rows] = v[slot_e]
+            spin = m._slot_spins(vcar) if m.rotation else (None, None)
             if m.rotation:
-                a.omg[rows] = m._spin_owned(vcar)
+                a.omg[rows] = spin[0]
+            if m._has_between:
+                m._set_between(u[need_e], v[need_e], spin[1])
             sim.step()
             rows = m._rows()
             a = sim.aut
-            force = residual + self._cell_forces(u, ur0 + (j * tau) * vr, a.torque[rows] if m.rotation else None)
+            force = residual + self._cell_forces(u, ur0 + (j * tau) * vr, a.torque[rows] if m.rotation else None,
+                                                 between=m._has_between)
             force[slot_e] += a.force[rows]
             v_old = v[own].copy() if j == 0 else None
             v[own] += tau * force[own] * inv_mass
@@ -317,10 +326,6 @@ class DistributedCoupledModel(CoupledModel):
         """The distributed MCA, node-automata pinned to the owners of their nodes; the stable step
         and the slot masses (set-up only: one Allreduce)."""
         imap, comm = self.map, self.comm
-        if len(imap.automata) != imap.n_slots:
-            raise NotImplementedError(
-                f"DistributedCoupledModel: {len(imap.automata) - imap.n_slots} automata lie between interface "
-                f"nodes (mesh step k > 1 automaton sizes); only one automaton per interface node (case b)")
         own_nodes = self.nodes[: self.n_owned].astype(np.int64)
         own_slots = self.node_slots[: self.n_owned]
         lo = np.full(imap.n_slots, comm.size, np.int64)
@@ -336,7 +341,10 @@ class DistributedCoupledModel(CoupledModel):
             raise NotImplementedError(f"DistributedCoupledModel: the interface slot at ({x:.6g}, {y:.6g}) is carried "
                                       f"by FE nodes owned by ranks {int(slot_lo[k])} and {int(slot_hi[k])} (a periodic "
                                       f"FE seam cut by the partition); not supported")
-        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.node_automata, slot_lo), **options)
+        self._has_between = len(imap.automata) > imap.n_slots
+        pin = self._pin_between(slot_lo)
+        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.automata, np.concatenate([slot_lo, pin])),
+                                         **options)
         sim = self.mca
         sim.set_coupled(imap.automata)
         clipped = sim.surface_cells == "clipped"
@@ -350,8 +358,7 @@ class DistributedCoupledModel(CoupledModel):
         self._own_gids = imap.node_automata[self.owned_slots]
         self._rows_at = -1
         share = 1.0 if clipped else 0.5
-        mass = np.zeros(imap.n_slots)
-        mass[self.owned_slots] = share * sim.aut.mass[self._rows()]
+        mass = self._restrict_mine(share * sim.aut.mass[self._rows()], share * sim.aut.mass[self._between_rows()])
         slot_mass = np.zeros_like(mass)
         comm.Allreduce(mass, slot_mass, op=MPI.SUM)
         self._setup_exchange()
@@ -375,16 +382,16 @@ class DistributedCoupledModel(CoupledModel):
         self._force_dofs = np.union1d(self._torque_dofs, self._iface_dofs).astype(np.int64)
 
     def _slot_mca_stiffness_all(self) -> np.ndarray:
-        """Gershgorin stiffness 2 sum_pairs(a) (k_n + k_t) of each node-automaton (linked pairs), from
-        the owner's local pairs (it holds every pair of an owned automaton); one Allreduce."""
+        """Gershgorin stiffness 2 sum_a P_aj sum_pairs(a) (k_n + k_t) of the interface automata on each
+        slot (linked pairs), from the owners' local pairs (an owner holds every pair of its automata);
+        one Allreduce."""
         sim = self.mca
         p, n = sim.pairs, len(sim.aut)
         k_aut = np.zeros(n)
         lk = p.linked == 1
         np.add.at(k_aut, p.pi[lk], p.kn[lk] + p.kt[lk])
         np.add.at(k_aut, p.pj[lk], p.kn[lk] + p.kt[lk])
-        local = np.zeros(self.map.n_slots)
-        local[self.owned_slots] = 2.0 * k_aut[self._rows()]
+        local = self._restrict_mine(2.0 * k_aut[self._rows()], 2.0 * k_aut[self._between_rows()])
         out = np.zeros_like(local)
         self.comm.Allreduce(local, out, op=MPI.SUM)
         return out
@@ -404,11 +411,100 @@ class DistributedCoupledModel(CoupledModel):
         """Local rows of the owned node-automata in slot order (recomputed after a contact rebuild)."""
         sim = self.mca
         if self._rows_at != sim.rebuilds:
-            rows = np.searchsorted(sim.gid, self._own_gids)
-            if len(rows) and not (np.array_equal(sim.gid[rows], self._own_gids) and np.all(sim.owned[rows])):
-                raise RuntimeError("DistributedCoupledModel: a node-automaton left the rank of its FE node")
-            self._own_rows, self._rows_at = rows, sim.rebuilds
+            found = []
+            for gids in (self._own_gids, self._btw_gids):
+                rows = np.searchsorted(sim.gid, gids)
+                if len(rows) and not (np.array_equal(sim.gid[rows], gids) and np.all(sim.owned[rows])):
+                    raise RuntimeError("DistributedCoupledModel: an interface automaton left the rank it is pinned to")
+                found.append(rows)
+            (self._own_rows, self._btw_rows), self._rows_at = found, sim.rebuilds
         return self._own_rows
+
+    def _between_rows(self) -> np.ndarray:
+        """Local rows of the between-node automata pinned to this rank (``self._btw``)."""
+        self._rows()
+        return self._btw_rows
+
+    # ------------------------------------------------------------------ automata between nodes
+    def _pin_between(self, slot_owner: np.ndarray) -> np.ndarray:
+        """The rank of each automaton between interface nodes (imap.automata[n_slots:]): the owner of
+        its slot a if that rank holds every FE copy of slot b (owned or ghost), else the owner of b if
+        it holds every copy of a (set-up: one Allreduce). Sets ``self._btw`` (the indices, into the
+        between automata, of those pinned here), their weights and the local copies of their slots."""
+        imap, comm, n = self.map, self.comm, self.map.n_slots
+        sa, sb, wa = imap.slot_a[n:], imap.slot_b[n:], imap.weight_a[n:]
+        local_count = np.bincount(self.node_slots, minlength=n)
+        complete = local_count == self.slot_multiplicity
+        ok = np.zeros((2, len(sa)), np.int64)
+        ok[0] = (slot_owner[sa] == comm.rank) & complete[sb]
+        ok[1] = (slot_owner[sb] == comm.rank) & complete[sa]
+        ok_all = np.zeros_like(ok)
+        comm.Allreduce(ok, ok_all, op=MPI.MAX)
+        pin = np.where(ok_all[0] > 0, slot_owner[sa], np.where(ok_all[1] > 0, slot_owner[sb], -1))
+        if np.any(pin < 0):
+            k = int(np.flatnonzero(pin < 0)[0])
+            xa, ya = imap.slot_xy[sa[k]]
+            xb, yb = imap.slot_xy[sb[k]]
+            raise NotImplementedError(
+                f"DistributedCoupledModel: the automaton between interface nodes ({xa:.6g}, {ya:.6g}) and "
+                f"({xb:.6g}, {yb:.6g}) has no rank owning one of them with the other as owned or ghost node")
+        mine = np.flatnonzero(pin == comm.rank)
+        self._btw = mine
+        self._btw_gids = imap.automata[n + mine]
+        self._btw_w = wa[mine]
+        self._btw_slots, inv = np.unique(np.concatenate([sa[mine], sb[mine]]), return_inverse=True)
+        self._btw_a, self._btw_b = inv[: len(mine)], inv[len(mine):]
+        copy = np.flatnonzero(np.isin(self.node_slots, self._btw_slots))
+        self._btw_nodes = self.nodes[copy].astype(np.int64)
+        self._btw_compact = np.searchsorted(self._btw_slots, self.node_slots[copy]).astype(np.int64)
+        self._btw_share = np.ascontiguousarray(self._share[copy])
+        self._btw_rows = np.zeros(0, np.int64)
+        return pin
+
+    def _restrict_mine(self, node_values: np.ndarray, between_values: np.ndarray) -> np.ndarray:
+        """P^T of this rank's automata (owned node-automata, then the between ones pinned here; the
+        slot-a terms first, then the slot-b terms) as a full slot array; summed over the ranks by the caller."""
+        out = np.zeros((self.map.n_slots,) + node_values.shape[1:])
+        out[self.owned_slots] = node_values
+        w = self._btw_w.reshape((-1,) + (1,) * (between_values.ndim - 1))
+        np.add.at(out, self._btw_slots[self._btw_a], w * between_values)
+        np.add.at(out, self._btw_slots[self._btw_b], (1.0 - w) * between_values)
+        return out
+
+    def _set_between(self, u_need: np.ndarray, v_need: np.ndarray, w_need: np.ndarray | None) -> None:
+        """The between automata pinned here from the values (u, v, spin) of their slots (compact order):
+        u_i = w_i u_a + (1 - w_i) u_b, x_i = X_i + u_i, likewise v and omega (coupling.InterfaceMap)."""
+        rows = self._between_rows()
+        if not len(rows):
+            return
+        a = self.mca.aut
+        w = self._btw_w[:, None]
+        a.u[rows] = w * u_need[self._btw_a] + (1.0 - w) * u_need[self._btw_b]
+        a.x[rows] = a.x_ref[rows] + a.u[rows]
+        a.v[rows] = w * v_need[self._btw_a] + (1.0 - w) * v_need[self._btw_b]
+        if w_need is not None:
+            a.omg[rows] = self._btw_w * w_need[self._btw_a] + (1.0 - self._btw_w) * w_need[self._btw_b]
+
+    def _between_loads_into(self, f_buf: np.ndarray | None, t_buf: np.ndarray | None) -> None:
+        """Add the P^T F (into the nodal ``f_buf``) and P^T T (into ``t_buf`` at the dofs 2 j) of the
+        between automata pinned here to the local copies of their slots, split by the slot's share;
+        not yet ghost-accumulated."""
+        rows = self._between_rows()
+        if not len(rows):
+            return
+        a, w = self.mca.aut, self._btw_w
+        nc = len(self._btw_slots)
+        for buf, val, dim in ((f_buf, a.force[rows], 2), (t_buf, a.torque[rows], 1)):
+            if buf is None:
+                continue
+            wv = w.reshape((-1,) + (1,) * (val.ndim - 1))
+            slot = np.zeros((nc,) + val.shape[1:])
+            np.add.at(slot, self._btw_a, wv * val)
+            np.add.at(slot, self._btw_b, (1.0 - wv) * val)
+            share = self._btw_share.reshape((-1,) + (1,) * (val.ndim - 1))
+            per_copy = (share * slot[self._btw_compact]).reshape(len(self._btw_nodes), -1)
+            for c in range(dim):
+                np.add.at(buf, 2 * self._btw_nodes + c, per_copy[:, c])
 
     # ------------------------------------------------------------------ step
     def step(self, record_energy: bool = False) -> None:
@@ -429,8 +525,15 @@ class DistributedCoupledModel(CoupledModel):
         a.u[rows] = u_slot
         a.x[rows] = a.x_ref[rows] + a.u[rows]
         a.v[rows] = v_slot
+        spin = self._slot_spins() if self.rotation else (None, None)
         if self.rotation:
-            a.omg[rows] = self._spin_owned()
+            a.omg[rows] = spin[0]
+        if self._has_between:
+            nc = len(self._btw_slots)
+            u_need, v_need = np.zeros((nc, 2)), np.zeros((nc, 2))
+            kernels.gather_slots(self._fe_u, self._fe_v, self._btw_nodes, self._btw_compact, self._btw_share,
+                                 u_need, v_need)
+            self._set_between(u_need, v_need, spin[1])
         t1 = time.perf_counter()
         sim.step()
         self._record_mca_receivers(before=False)
@@ -442,8 +545,8 @@ class DistributedCoupledModel(CoupledModel):
         rows = self._rows()
         a = sim.aut
         force = a.force[rows][self._own_compact] * self._own_share[:, None]
-        if self.rotation and self.comm.size > 1:
-            self._apply_owned_torque(a.torque[rows], force)
+        if (self.rotation and self.comm.size > 1) or self._has_between:
+            self._apply_owned_torque(a.torque[rows] if self.rotation else None, force)
         else:
             carrier = self._f_carrier.x.array
             carrier[self._own_dofs] = force
@@ -457,39 +560,61 @@ class DistributedCoupledModel(CoupledModel):
         t4 = time.perf_counter()
         self._finish_step(record_energy, mca_energy, 0.0, (t0, t1, t2, t3, t4))
 
-    def _spin_owned(self, v: np.ndarray | None = None) -> np.ndarray:
-        """Spin of the owned node-automata from the nodal velocity ``v`` (owned + ghost entries;
-        default the FE's v): the cell sums of ``kernels.spin_partial`` at the nodal dof 2 j,
-        ghost-accumulated to the node's owner."""
+    def _slot_spins(self, v: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """Spin of the owned node-automata and (between automata: else None) of the slots of the
+        between automata pinned here (compact order), from the nodal velocity ``v`` (owned + ghost
+        entries; default the FE's v): the cell sums of ``kernels.spin_partial`` at the nodal dof 2 j,
+        ghost-accumulated to the node's owner (and, for the between automata, forward-scattered back
+        to the ghost copies: a slot's value is the sum over its FE copies, all local by the pinning)."""
         buf = self._t_carrier.x.array
         buf[self._spin_dofs_all] = 0.0
-        kernels.spin_partial(self._fe_v if v is None else v, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
+        kernels.spin_partial(self._fe_v if v is None else v, self._spin_nodes, self._spin_grad, self._spin_dof,
+                             self._spin_weight, buf)
         if self.comm.size > 1:
-            _reverse_add(self._t_carrier.x)
+            if self._has_between:
+                compat.scatter_add(self._t_carrier.x)
+            else:
+                _reverse_add(self._t_carrier.x)
         spin = np.zeros(len(self.owned_slots))
         np.add.at(spin, self._own_compact, buf[2 * self._own_nodes])
-        return spin
+        if not self._has_between:
+            return spin, None
+        need = np.zeros(len(self._btw_slots))
+        np.add.at(need, self._btw_compact, buf[2 * self._btw_nodes])
+        return spin, need
 
     def _owned_torque_forces(self, torque: np.ndarray, buf: np.ndarray) -> None:
-        """buf += G^T T over the local cells (not yet ghost-accumulated) of the owned slot torques
-        ``torque`` (owned-slot order), T forward-scattered to the ghost copies of the nodes first."""
+        """buf += G^T T over the local cells (not yet ghost-accumulated) of the slot torques: those of
+        the owned node-automata ``torque`` (owned-slot order) plus P^T T of the between automata
+        (added at their slots' copies and ghost-accumulated to the slot owner first), the totals
+        forward-scattered to the ghost copies of the nodes."""
         carrier = self._t_carrier.x.array
         carrier[self._spin_dofs_all] = 0.0
+        if self._has_between:
+            self._between_loads_into(None, carrier)
+            if self.comm.size > 1:
+                _reverse_add(self._t_carrier.x)
+            total = torque.copy()
+            np.add.at(total, self._own_compact, carrier[2 * self._own_nodes])
+            torque = total
         carrier[2 * self._own_nodes] = torque[self._own_compact]
         if self.comm.size > 1:
             compat.scatter_forward(self._t_carrier.x)
         kernels.torque_forces(carrier, self._spin_nodes, self._spin_grad, self._spin_dof, self._spin_weight, buf)
 
-    def _apply_owned_torque(self, torque: np.ndarray, force: np.ndarray | None = None) -> None:
-        """Nodal forces G^T T of the owned slot torques: T forward-scattered to the ghost copies of
-        the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated; with
-        ``force`` (the owned nodes' MCA forces) added to the owned nodes before that accumulation,
-        so that one scatter carries both to the ghost copies."""
+    def _apply_owned_torque(self, torque: np.ndarray | None, force: np.ndarray | None = None) -> None:
+        """Nodal forces G^T T of the owned slot torques (None: no rotation): T forward-scattered to the
+        ghost copies of the nodes, then ``kernels.torque_forces`` over the local cells, ghost-accumulated;
+        with ``force`` (the owned nodes' MCA forces) and P^T F of the between automata pinned here added
+        before that accumulation, so that one scatter carries them to the owners and ghost copies."""
         buf = self._torque_force.x.array
         buf[self._force_dofs] = 0.0
-        self._owned_torque_forces(torque, buf)
+        if torque is not None:
+            self._owned_torque_forces(torque, buf)
         if force is not None:
             buf[self._own_dofs] += force
+        if self._has_between:
+            self._between_loads_into(buf, None)
         if self.comm.size > 1:
             compat.scatter_add(self._torque_force.x)
         self.solid.force[self._force_dofs] += buf[self._force_dofs]
@@ -559,15 +684,15 @@ class DistributedCoupledModel(CoupledModel):
         if log is not None:
             serial["sim/break_log_enabled"] = np.int8(1)
             serial.update({f"break_log/{k}": v for k, v in log.items()})
-        node = self.map.node_automata
+        aut = self.map.automata
         out = {f"solid/{k}": v for k, v in solid.items()}
         out.update({f"mca/{k}": v for k, v in serial.items()})
         out.update({f"mca_partition/{k}": v for k, v in partition.items()})
         out.update({"coupling/t": np.float64(self.t), "coupling/step_count": np.int64(self.step_count),
                     "coupling/dt": np.float64(self.dt), "coupling/substeps": np.int64(self.substeps),
                     "coupling/ledger": self.energy_array(),
-                    "coupling/slot_force": np.array(serial["aut/force"][node], dtype=float),
-                    "coupling/slot_torque": np.array(serial["aut/torque"][node], dtype=float)})
+                    "coupling/slot_force": self.map.restrict(np.asarray(serial["aut/force"], float)[aut]),
+                    "coupling/slot_torque": self.map.restrict(np.asarray(serial["aut/torque"], float)[aut])})
         if band is not None:
             out.update({f"coupling/band/{k}": v for k, v in band.items()})
         if rec is not None:

@@ -118,11 +118,12 @@ STRIP = {"width": 40.0, "fe_height": 8.0, "mca_height": 6.0, "steps": 200}
 STRIP_RECEIVERS = [(10.0, -1.0), (25.0, -1.0), (10.0, 3.0), (25.0, 3.0)]
 
 
-def strip_model(cls=DistributedCoupledModel, **kw):
+def strip_model(cls=DistributedCoupledModel, mesh_step: int = 1, **kw):
     """A wide FE strip (bottom fixed) under an MCA layer, non-periodic, so that a 2-rank FE
-    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA."""
+    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA.
+    ``mesh_step``: FE cell size in automaton sizes (k > 1: k - 1 automata between interface nodes)."""
     w, h = STRIP["width"], STRIP["fe_height"]
-    tm = rectangle(w, h, 1.0, origin=(0.0, -h), names={"top": "interface"}, structured=True)
+    tm = rectangle(w, h, float(mesh_step), origin=(0.0, -h), names={"top": "interface"}, structured=True)
     solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
     packing = Packing(lattice_points("hex", 1.0, 0.0, w, 0.0, STRIP["mca_height"]), 1.0, 0, "hex")
     model = cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
@@ -259,11 +260,44 @@ def test_subcycled_checkpoint_restarts_either_model():
                 assert _rel(want[key], got[key]) < 1e-13, (key, first.__name__, second.__name__)
 
 
+@pytest.mark.parametrize("kw", [{}, SUBCYCLED[0]], ids=["common", "subcycled"])
+def test_automata_between_nodes_two_ranks_equal_one_rank(kw, tmp_path):
+    """Mesh step 2 automaton sizes (one automaton between neighbouring interface nodes, weights 1/2,
+    pinned to the owner of one node, the other node's values from the FE ghost layer, forces and
+    torques back by the reverse scatter): mpirun -n 2, with and without rotation, equals the 1-rank
+    rank-0 path within 1e-10 relative (receivers, energy rows; measured 1-3e-15, the partition seen
+    puts 9 and 11 of the 20 between automata on the ranks, one with its second node a ghost), and the
+    distributed model on 1 rank equals it within 1e-13 (summation order; measured ~2e-15). Common
+    step and band sub-cycling."""
+    kw = {"mesh_step": 2, **kw}
+    ones = {}
+    for rotation in (True, False):
+        model = strip_model(CoupledModel, rotation=rotation, **kw)
+        assert len(model.map.automata) == 2 * model.map.n_slots - 1
+        ones[rotation] = strip_records(model)
+    assert np.max(np.abs(ones[True]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    local = strip_records(strip_model(DistributedCoupledModel, rotation=True, **kw))
+    for key in ("u", "v", "energy"):
+        assert _rel(ones[True][key], local[key]) < 1e-13, key
+    path = tmp_path / "strip_k2.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0), two["slots"]
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+
+
 def test_unsupported_options_raise():
     with pytest.raises(NotImplementedError, match="subcycling"):
         _column(1, False, substeps=2, subcycling="respa")
-    with pytest.raises(NotImplementedError, match="between interface nodes"):
-        _column(2, False)
     with pytest.raises(ValueError, match="pinned"):
         _column(1, False, mca_options={"pinned": ([0], [0])})
     model = _column(1, False)
