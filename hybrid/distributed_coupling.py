@@ -15,7 +15,14 @@ rank-local (no gather of the interface, no broadcast of the forces):
    and the torque's nodal forces G^T T are ghost-accumulated as in the rank-0 path.
 
 With one automaton per interface node (mesh step = automaton size, case b) the interpolation
-weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path.
+weights are 1 and 0, so the state and forces are bitwise those of the rank-0 path. An automaton
+between interface nodes a and b (mesh step k > 1 automaton sizes; ``InterfaceMap.interpolate``,
+x_i = X_i + w u_a + (1 - w) u_b) is pinned to the owner of a if that rank holds b (owned or ghost,
+every FE copy of its slot), else to the owner of b; it reads the other node from the FE ghost
+layer (its spin from the ghost-accumulated cell sums forward-scattered back), and its P^T F and
+P^T T (``InterfaceMap.restrict``) are added at the local copies of both nodes and ghost-accumulated
+by the reverse scatter, the slot torques before G^T T. The results equal the rank-0 path to
+round-off (another summation order).
 
 Sub-cycling (``substeps`` > 1 or ``"auto"``, ``subcycling="band"``, hybrid/MULTISTEP.md M2) is
 rank-local too (:class:`DistributedBandSubcycler`): each rank integrates the band nodes it owns
@@ -23,19 +30,19 @@ with the n sub-steps of the MCA, the band force summed over its local cells and 
 by one reverse scatter per sub-step, the owners' sub-step velocities forward-scattered to the ghost
 band nodes. Set-up and time step are the rank-0 scheme's (``build_band``; its band matrices on
 rank 0 at set-up only, for the stable sub-step); results equal it to round-off (the band force's
-summation order). The legacy ``"respa"`` and
-``"interpolation"`` schemes are refused.
+summation order). The legacy ``"respa"`` and ``"interpolation"`` schemes are refused.
 
-Supported: the common step and band sub-cycling, case b, rotation (spin and torque exchange),
-receivers in both domains (gathered for output only), the energy ledger (global sums in rank order), checkpoints
-(``state`` / ``load_state``, hence ``hybrid.checkpoint``): the state is rank-independent and in the
-layout of :meth:`CoupledModel.state` (the MCA in the serial engine's layout,
+Supported: the common step and band sub-cycling, automata on and between interface nodes,
+rotation (spin and torque exchange), receivers in both domains (gathered for output only), the
+energy ledger (global sums in rank order), checkpoints (``state`` / ``load_state``, hence
+``hybrid.checkpoint``): the state is rank-independent and in the layout of
+:meth:`CoupledModel.state` (the MCA in the serial engine's layout,
 ``discrete.distributed.serial_state``, plus the partition under ``mca_partition/``), so a
 checkpoint continues on any rank count and in either model (a CoupledModel checkpoint restarts a
-DistributedCoupledModel and back; tests/test_distributed_checkpoint.py), the break log
-included, and the band's sub-step velocity. NotImplementedError: the legacy sub-cycling schemes,
-automata between interface nodes (mesh step k > 1 automaton sizes), an interface slot carried by FE nodes of two
-ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
+DistributedCoupledModel and back; tests/test_distributed_checkpoint.py), the break log and the
+band's sub-step velocity included. NotImplementedError: the legacy sub-cycling schemes, an
+automaton between two nodes of which no owner holds the other, an interface slot carried by FE
+nodes of two ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
 ``half_interface_pairs`` without clipped surface cells, and whatever ``DistributedSimulation``
 refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
 """
@@ -73,12 +80,14 @@ class DistributedBandSubcycler(BandSubcycler):
     owners' v^{j+1/2} by the FE's forward scatter after every sub-step and drift themselves. Per
     sub-step t_j the force on an owned entry b is
 
-        F_b = r_b^n - sum_cells K_e u_e(t_j) + F_MCA,b + (G^T T)_b,
+        F_b = r_b^n - sum_cells K_e u_e(t_j) + (P^T F_MCA)_b + (G^T P^T T_MCA)_b,
 
-    the cell sums over the local cells touching the band (``p1_element_stiffness``, the ring at
-    u_r^n + j tau v_r^{n+1/2}) and the torque forces ghost-accumulated by one reverse scatter; the
-    spin G v of the node-automata is that of the model's common step with the band's sub-step
-    velocity. The set-up (``build_band``, the stable sub-step) is the rank-0 scheme's."""
+    r_b^n = f_FE,b(t_n) + sum_cells K_e u_e(t_n) (MULTISTEP.md M2), the cell sums over the local
+    cells touching the band (``p1_element_stiffness``, the ring at u_r^n + j tau v_r^{n+1/2}), the
+    torque forces and the P^T F of between automata pinned to a neighbour rank ghost-accumulated by
+    one reverse scatter; the spin G v and the between automata's state are those of the model's
+    common step with the band's sub-step u and v. The set-up (``build_band``, the stable sub-step)
+    is the rank-0 scheme's."""
 
     def __init__(self, model, layers: int = 1):
         if model.rotation and layers < 1:
@@ -114,7 +123,8 @@ class DistributedBandSubcycler(BandSubcycler):
         cn = s.cell_nodes[cells]
         is_band = bi[cn] >= 0
         if np.any(ri[cn][~is_band] < 0):
-            raise RuntimeError("DistributedBandSubcycler: a node of a cell touching the band is in neither band nor ring")
+            raise RuntimeError("DistributedBandSubcycler: a node of a cell touching the band is in neither band "
+                               "nor ring")
         self._ring_nodes = np.unique(cn[~is_band])
         row_of = np.full(s.n_nodes, -1, np.int64)
         row_of[self._nodes] = np.arange(len(self._nodes))
@@ -343,8 +353,8 @@ class DistributedCoupledModel(CoupledModel):
                                       f"FE seam cut by the partition); not supported")
         self._has_between = len(imap.automata) > imap.n_slots
         pin = self._pin_between(slot_lo)
-        self.mca = DistributedSimulation(packing, materials, comm, pinned=(imap.automata, np.concatenate([slot_lo, pin])),
-                                         **options)
+        pinned = (imap.automata, np.concatenate([slot_lo, pin]))
+        self.mca = DistributedSimulation(packing, materials, comm, pinned=pinned, **options)
         sim = self.mca
         sim.set_coupled(imap.automata)
         clipped = sim.surface_cells == "clipped"

@@ -214,8 +214,8 @@ class Coupling:
     rotation: bool = key(True, help="couple the automata spins")
     mca_parallel: str = key("rank0", help="where the MCA runs: on rank 0 (hybrid.coupling.CoupledModel) or "
                                           "distributed over the ranks, node-automata on their FE nodes' ranks "
-                                          "(hybrid.distributed_coupling.DistributedCoupledModel: substeps = 1, "
-                                          "automata on the interface nodes only, no [[rigid]], [[mca_drives]] "
+                                          "(hybrid.distributed_coupling.DistributedCoupledModel: sub-cycling "
+                                          "only with subcycling = \"band\", no [[rigid]], [[mca_drives]] "
                                           "or automata output)", choices=("rank0", "distributed"))
 
 
@@ -568,8 +568,9 @@ def _cross_checks(study: Study, err: _Errors) -> None:
         err.add("mca.dt", study.mca.dt, "not used by a coupled run: set the common step time.dt")
     if study.coupling.mca_parallel == "distributed":
         why = 'not supported with coupling.mca_parallel = "distributed"'
-        if s != 1:
-            err.add("coupling.substeps", s, f"must be 1 ({why}: sub-cycling)")
+        if s != 1 and study.coupling.subcycling != "band":
+            err.add("coupling.subcycling", study.coupling.subcycling,
+                    f'must be "band" with substeps = {s!r} ({why}: the legacy sub-cycling schemes)')
         if study.rigid:
             err.add("rigid[0].name", study.rigid[0].name, f"rigid surfaces are {why}")
         if study.mca_drives:

@@ -295,6 +295,44 @@ def test_automata_between_nodes_two_ranks_equal_one_rank(kw, tmp_path):
             assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
 
 
+def strip_state_to_file(path: str, steps: int, **kw) -> None:
+    """mpirun driver: ``steps`` steps of the distributed strip (``kw`` to the model); rank 0 writes
+    the model's state and the band entries owned per rank."""
+    from mpi4py import MPI
+    model = strip_model(**kw)
+    for k in range(steps):
+        model.step(record_energy=k % 10 == 0)
+    state = model.state()
+    band = MPI.COMM_WORLD.gather(model.owned_band_entries())
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, band_owned=np.array(band), **state)
+
+
+def test_subcycled_two_rank_checkpoint_restarts_on_one_rank(tmp_path):
+    """A sub-cycled, mesh step 2 checkpoint taken on 2 ranks (the band's sub-step velocity gathered
+    in band order) restarts a 1-rank CoupledModel: 100 + 100 steps equal 200 in one go within 1e-10."""
+    n, kw = 100, {"mesh_step": 2, **SUBCYCLED[0]}
+    path = tmp_path / "state.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_state_to_file({str(path)!r}, {n}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as f:
+        state = {k: f[k] for k in f.files}
+    assert np.all(state.pop("band_owned") > 0)
+    want = strip_model(CoupledModel, **kw)
+    for k in range(2 * n):
+        want.step(record_energy=k % 10 == 0)
+    got = strip_model(CoupledModel, **kw)
+    got.load_state(state)
+    for k in range(n, 2 * n):
+        got.step(record_energy=k % 10 == 0)
+    a, b = strip_records_after(want), strip_records_after(got)
+    for key in ("u", "v"):
+        assert _rel(a[key], b[key]) < 1e-10, key
+    assert float(np.max(np.abs(a["energy"][:, 1:] - b["energy"][:, 1:])) / np.max(np.abs(a["energy"][:, 1:5]))) < 1e-10
+
+
 def test_unsupported_options_raise():
     with pytest.raises(NotImplementedError, match="subcycling"):
         _column(1, False, substeps=2, subcycling="respa")

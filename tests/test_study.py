@@ -305,12 +305,13 @@ def test_mca_parallel_is_validated():
     msg = _error(data)
     assert "x.toml: coupling.mca_parallel = 'distribute': not allowed" in msg
     assert "allowed: 'rank0', 'distributed'" in msg
-    data["coupling"].update(mca_parallel="distributed", substeps=2)
+    data["coupling"].update(mca_parallel="distributed", substeps=2, subcycling="respa")
     data["output"]["automata_every"] = 5
     msg = _error(data)
-    assert "x.toml: coupling.substeps = 2: must be 1 (not supported with coupling.mca_parallel = \"distributed\"" in msg
+    assert ("x.toml: coupling.subcycling = 'respa': must be \"band\" with substeps = 2 (not supported with "
+            "coupling.mca_parallel = \"distributed\"") in msg
     assert "x.toml: output.automata_every = 5: must be 0 (automata output is not supported" in msg
-    data["coupling"]["substeps"], data["output"]["automata_every"] = 1, 0
+    data["coupling"]["subcycling"], data["output"]["automata_every"] = "band", 0
     assert study.validate(data, "x.toml").coupling.mca_parallel == "distributed"
 
 
