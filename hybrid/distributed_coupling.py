@@ -97,24 +97,28 @@ class DistributedBandSubcycler(BandSubcycler):
         s, b = model.solid, self.band
         bi, ri = b.band_index, b.ring_index
         self._nodes = np.flatnonzero(bi >= 0)
-        self._keys, entry = np.unique(bi[self._nodes], return_inverse=True)
-        self._entry = entry.astype(np.int64)
         own_node = self._nodes < s.n_owned_nodes
-        own_entry = np.zeros(len(self._keys), bool)
-        own_entry[self._entry[own_node]] = True
-        if np.any(own_entry[self._entry[~own_node]]):
+        own_keys, ghost_keys = np.unique(bi[self._nodes[own_node]]), np.unique(bi[self._nodes[~own_node]])
+        if len(np.intersect1d(own_keys, ghost_keys)):
             raise NotImplementedError("DistributedCoupledModel: a band slot is carried by FE nodes of two ranks")
+        self._keys = np.concatenate([own_keys, ghost_keys])
+        position = np.full(b.n, -1, np.int64)
+        position[self._keys] = np.arange(len(self._keys))
+        self._entry = position[bi[self._nodes]]
         self._own_nodes_b = self._nodes[own_node]
         self._own_entry_b = self._entry[own_node]
-        self._own_e = np.flatnonzero(own_entry)
-        self.owned_entries = self._keys[self._own_e]
+        self._own_e = slice(0, len(own_keys))
+        self.owned_entries = own_keys
         ghost = ~own_node
         self._ghost_nodes_b, self._ghost_entry_b = self._nodes[ghost], self._entry[ghost]
-        self._ghost_e = np.unique(self._ghost_entry_b)
+        self._ghost_e = slice(len(own_keys), len(self._keys))
         count = np.bincount(self._own_entry_b, minlength=len(self._keys)).astype(float)
-        self._own_share = (1.0 / np.maximum(count, 1.0))[self._own_entry_b, None]
-        self._slot_e = np.searchsorted(self._keys, model.owned_slots)
-        self._need_e = np.searchsorted(self._keys, model._btw_slots)
+        share = (1.0 / np.maximum(count, 1.0))[self._own_entry_b]
+        shape, ij = (len(self._keys), len(self._own_nodes_b)), (self._own_entry_b, np.arange(len(self._own_nodes_b)))
+        self._sum_own = sparse.csr_matrix((np.ones(len(share)), ij), shape=shape)
+        self._mean_own = sparse.csr_matrix((share, ij), shape=shape)
+        self._slot_e = position[model.owned_slots]
+        self._need_e = position[model._btw_slots]
         self._mass_e = b.mass[self._keys]
         self._inv_mass_e = np.repeat(1.0 / self._mass_e, 2)
         self._held_e = b.held[self._keys].reshape(-1)
@@ -171,15 +175,13 @@ class DistributedBandSubcycler(BandSubcycler):
         values[self._ghost_entry_b, 1] = carrier[2 * g + 1]
 
     def _owned_mean(self, arr: np.ndarray) -> np.ndarray:
-        """Entries (n_entries, 2) of the owned band nodes' nodal values (mean over one entry's nodes)."""
-        out = np.zeros((len(self._keys), 2))
-        np.add.at(out, self._own_entry_b, self._own_share * arr.reshape(-1, 2)[self._own_nodes_b])
-        return out
+        """Entries (n_entries, 2) of the owned band nodes' nodal values (mean over one entry's nodes;
+        zero on ghost entries)."""
+        return self._mean_own @ arr.reshape(-1, 2)[self._own_nodes_b]
 
     def _owned_sum(self, arr: np.ndarray) -> np.ndarray:
-        out = np.zeros((len(self._keys), 2))
-        np.add.at(out, self._own_entry_b, arr.reshape(-1, 2)[self._own_nodes_b])
-        return out
+        """Entries (n_entries, 2) of the owned band nodes' nodal values summed over one entry's nodes."""
+        return self._sum_own @ arr.reshape(-1, 2)[self._own_nodes_b]
 
     def _cell_forces(self, u_e: np.ndarray, u_ring: np.ndarray, torque: np.ndarray | None,
                      between: bool = False) -> np.ndarray:
