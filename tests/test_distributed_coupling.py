@@ -157,7 +157,7 @@ def strip_to_file(path: str, **kw) -> None:
     slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
     band = MPI.COMM_WORLD.gather(model.owned_band_entries())
     if MPI.COMM_WORLD.rank == 0:
-        np.savez(path, slots=np.array(slots), band=np.array(band), **out)
+        np.savez(path, slots=np.array(slots), band=np.array(band), dt=model.dt, substeps=model.substeps, **out)
 
 
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
@@ -209,13 +209,16 @@ def test_subcycled_one_rank_equals_the_rank0_path(kw):
         assert _rel(runs[0][key], runs[1][key]) < 1e-13, key
 
 
-def test_subcycled_two_ranks_equal_one_rank(tmp_path):
-    """mpirun -n 2, substeps=2, the interface (and the band) cut by the FE partition, with and
-    without rotation: the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative
-    (FE and MCA receivers, energy rows; measured 4e-15 v, 1e-15 energy), and its ledger balance is
-    the rank-0 path's (0.35% here: the coarse/fine junction's oscillation, MULTISTEP.md M4)."""
-    kw = SUBCYCLED[0]
-    ones = {rotation: strip_records(strip_model(CoupledModel, rotation=rotation, **kw)) for rotation in (True, False)}
+@pytest.mark.parametrize("kw", SUBCYCLED, ids=["2", "auto"])
+def test_subcycled_two_ranks_equal_one_rank(kw, tmp_path):
+    """mpirun -n 2, sub-cycled (2, and "auto" resolving to 2 with the same step), the interface (and
+    the band) cut by the FE partition, with and without rotation: the 2-rank distributed run equals
+    the 1-rank rank-0 path within 1e-10 relative (FE and MCA receivers, energy rows; measured 4e-15
+    v, 1e-15 energy), and its ledger balance is the rank-0 path's (0.35% here: the coarse/fine
+    junction's oscillation, MULTISTEP.md M4)."""
+    models = {rotation: strip_model(CoupledModel, rotation=rotation, **kw) for rotation in (True, False)}
+    dt, substeps = models[True].dt, models[True].substeps
+    ones = {rotation: strip_records(model) for rotation, model in models.items()}
     path = tmp_path / "strip_sub.npz"
     code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
             f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
@@ -223,6 +226,7 @@ def test_subcycled_two_ranks_equal_one_rank(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     with np.load(path) as two:
         assert np.all(two["slots"] > 0) and np.all(two["band"] > 0), (two["slots"], two["band"])
+        assert int(two["substeps"]) == substeps == 2 and float(two["dt"]) == dt
         for rotation, one in ones.items():
             for key in ("u", "v"):
                 got = two[f"{key}_{rotation}"]
