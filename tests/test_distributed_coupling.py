@@ -118,11 +118,12 @@ STRIP = {"width": 40.0, "fe_height": 8.0, "mca_height": 6.0, "steps": 200}
 STRIP_RECEIVERS = [(10.0, -1.0), (25.0, -1.0), (10.0, 3.0), (25.0, 3.0)]
 
 
-def strip_model(cls=DistributedCoupledModel, **kw):
+def strip_model(cls=DistributedCoupledModel, mesh_step: int = 1, **kw):
     """A wide FE strip (bottom fixed) under an MCA layer, non-periodic, so that a 2-rank FE
-    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA."""
+    partition cuts the interface: an initial FE displacement pulse (1 cm) crosses into the MCA.
+    ``mesh_step``: FE cell size in automaton sizes (k > 1: k - 1 automata between interface nodes)."""
     w, h = STRIP["width"], STRIP["fe_height"]
-    tm = rectangle(w, h, 1.0, origin=(0.0, -h), names={"top": "interface"}, structured=True)
+    tm = rectangle(w, h, float(mesh_step), origin=(0.0, -h), names={"top": "interface"}, structured=True)
     solid = ExplicitSolid(tm, ROCK, bcs=[Fixed("bottom")])
     packing = Packing(lattice_points("hex", 1.0, 0.0, w, 0.0, STRIP["mca_height"]), 1.0, 0, "hex")
     model = cls(solid, packing, [hv.mca_material(ROCK)], "interface", **kw)
@@ -136,21 +137,27 @@ def strip_model(cls=DistributedCoupledModel, **kw):
 def strip_records(model) -> dict:
     for k in range(STRIP["steps"]):
         model.step(record_energy=k % 10 == 0)
+    return strip_records_after(model)
+
+
+def strip_records_after(model) -> dict:
+    """The receivers' seismograms and the ledger rows of ``model`` so far."""
     seis = model.seismogram()
     return {"u": seis["u"], "v": seis["v"], "energy": model.energy_array()}
 
 
-def strip_to_file(path: str) -> None:
-    """mpirun driver: the strip on the distributed path; rank 0 writes the records and the slots
-    owned per rank."""
+def strip_to_file(path: str, **kw) -> None:
+    """mpirun driver: the strip on the distributed path (``kw`` to the model); rank 0 writes the
+    records, the slots owned per rank and (sub-cycled) the band entries owned per rank."""
     from mpi4py import MPI
     out = {}
     for rotation in (True, False):
-        model = strip_model(rotation=rotation)
+        model = strip_model(rotation=rotation, **kw)
         out.update({f"{k}_{rotation}": v for k, v in strip_records(model).items()})
     slots = MPI.COMM_WORLD.gather(len(model.owned_slots))
+    band = MPI.COMM_WORLD.gather(model.owned_band_entries())
     if MPI.COMM_WORLD.rank == 0:
-        np.savez(path, slots=np.array(slots), **out)
+        np.savez(path, slots=np.array(slots), band=np.array(band), dt=model.dt, substeps=model.substeps, **out)
 
 
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
@@ -177,11 +184,162 @@ def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
         assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
 
 
+def _balance(energy: np.ndarray) -> float:
+    """max |E_total(t) - E_total(0)| over the largest energy term of the ledger rows."""
+    return float(np.max(np.abs(energy[:, 5] - energy[0, 5])) / np.max(np.abs(energy[:, 1:5])))
+
+
+SUBCYCLED = [{"substeps": 2}, {"substeps": "auto", "band_step_fraction": 1.0}]
+
+
+@pytest.mark.parametrize("kw", SUBCYCLED, ids=["2", "auto"])
+def test_subcycled_one_rank_equals_the_rank0_path(kw):
+    """Band sub-cycling (2 MCA and band sub-steps per FE step; "auto" at band_step_fraction 1 also
+    resolves to 2 here) on 1 rank: the rank-local band integrator equals CoupledModel's within
+    1e-13 relative, not bitwise: its band force is summed cell by cell (local element stiffness,
+    then nodes) where the rank-0 path multiplies the assembled band matrices (measured 8e-16 u,
+    2e-15 v, 5e-16 energy)."""
+    runs = []
+    for cls in (CoupledModel, DistributedCoupledModel):
+        model = strip_model(cls, **kw)
+        assert model.scheme["substeps"] == 2 and model.scheme["scheme"].startswith("nodal-partition")
+        runs.append(strip_records(model))
+    assert np.max(np.abs(runs[0]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    for key in ("u", "v", "energy"):
+        assert _rel(runs[0][key], runs[1][key]) < 1e-13, key
+
+
+@pytest.mark.parametrize("kw", SUBCYCLED, ids=["2", "auto"])
+def test_subcycled_two_ranks_equal_one_rank(kw, tmp_path):
+    """mpirun -n 2, sub-cycled (2, and "auto" resolving to 2 with the same step), the interface (and
+    the band) cut by the FE partition, with and without rotation: the 2-rank distributed run equals
+    the 1-rank rank-0 path within 1e-10 relative (FE and MCA receivers, energy rows; measured 4e-15
+    v, 1e-15 energy), and its ledger balance is the rank-0 path's (0.35% here: the coarse/fine
+    junction's oscillation, MULTISTEP.md M4)."""
+    models = {rotation: strip_model(CoupledModel, rotation=rotation, **kw) for rotation in (True, False)}
+    dt, substeps = models[True].dt, models[True].substeps
+    ones = {rotation: strip_records(model) for rotation, model in models.items()}
+    path = tmp_path / "strip_sub.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0) and np.all(two["band"] > 0), (two["slots"], two["band"])
+        assert int(two["substeps"]) == substeps == 2 and float(two["dt"]) == dt
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+            assert abs(_balance(e2) - _balance(e1)) < 1e-6 * _balance(e1), rotation
+
+
+def test_subcycled_checkpoint_restarts_either_model():
+    """The band's sub-step velocity travels in the checkpoint (``coupling/band/v_fine``, band order):
+    100 sub-cycled steps, state, a fresh model, 100 more against 200 in one go; the distributed
+    model restarts itself bitwise, and a CoupledModel checkpoint restarts it and back within 1e-13."""
+    from hybrid.distributed_coupling import DistributedCoupledModel as Dist
+    n, kw = 100, SUBCYCLED[0]
+
+    def run(model, steps: range):
+        for k in steps:
+            model.step(record_energy=k % 10 == 0)
+        return model
+
+    ref = run(strip_model(Dist, **kw), range(2 * n))
+    for first, second in ((Dist, Dist), (Dist, CoupledModel), (CoupledModel, Dist)):
+        state = run(strip_model(first, **kw), range(n)).state()
+        assert state["coupling/band/v_fine"].shape == (ref._band.band.n, 2)
+        restarted = strip_model(second, **kw)
+        restarted.load_state(state)
+        got = strip_records_after(run(restarted, range(n, 2 * n)))
+        want = strip_records_after(ref)
+        for key in ("u", "v", "energy"):
+            if first is second:
+                np.testing.assert_array_equal(got[key], want[key])
+            else:
+                assert _rel(want[key], got[key]) < 1e-13, (key, first.__name__, second.__name__)
+
+
+@pytest.mark.parametrize("kw", [{}, SUBCYCLED[0]], ids=["common", "subcycled"])
+def test_automata_between_nodes_two_ranks_equal_one_rank(kw, tmp_path):
+    """Mesh step 2 automaton sizes (one automaton between neighbouring interface nodes, weights 1/2,
+    pinned to the owner of one node, the other node's values from the FE ghost layer, forces and
+    torques back by the reverse scatter): mpirun -n 2, with and without rotation, equals the 1-rank
+    rank-0 path within 1e-10 relative (receivers, energy rows; measured 1-3e-15, the partition seen
+    puts 9 and 11 of the 20 between automata on the ranks, one with its second node a ghost), and the
+    distributed model on 1 rank equals it within 1e-13 (summation order; measured ~2e-15). Common
+    step and band sub-cycling."""
+    kw = {"mesh_step": 2, **kw}
+    ones = {}
+    for rotation in (True, False):
+        model = strip_model(CoupledModel, rotation=rotation, **kw)
+        assert len(model.map.automata) == 2 * model.map.n_slots - 1
+        ones[rotation] = strip_records(model)
+    assert np.max(np.abs(ones[True]["u"][2:])) > 1e-4   # the pulse reached the MCA receivers
+    local = strip_records(strip_model(DistributedCoupledModel, rotation=True, **kw))
+    for key in ("u", "v", "energy"):
+        assert _rel(ones[True][key], local[key]) < 1e-13, key
+    path = tmp_path / "strip_k2.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0), two["slots"]
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+
+
+def strip_state_to_file(path: str, steps: int, **kw) -> None:
+    """mpirun driver: ``steps`` steps of the distributed strip (``kw`` to the model); rank 0 writes
+    the model's state and the band entries owned per rank."""
+    from mpi4py import MPI
+    model = strip_model(**kw)
+    for k in range(steps):
+        model.step(record_energy=k % 10 == 0)
+    state = model.state()
+    band = MPI.COMM_WORLD.gather(model.owned_band_entries())
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, band_owned=np.array(band), **state)
+
+
+def test_subcycled_two_rank_checkpoint_restarts_on_one_rank(tmp_path):
+    """A sub-cycled, mesh step 2 checkpoint taken on 2 ranks (the band's sub-step velocity gathered
+    in band order) restarts a 1-rank CoupledModel: 100 + 100 steps equal 200 in one go within 1e-10."""
+    n, kw = 100, {"mesh_step": 2, **SUBCYCLED[0]}
+    path = tmp_path / "state.npz"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); "
+            f"import test_distributed_coupling as t; t.strip_state_to_file({str(path)!r}, {n}, **{kw!r})")
+    proc = _mpirun(2, code)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    with np.load(path) as f:
+        state = {k: f[k] for k in f.files}
+    assert np.all(state.pop("band_owned") > 0)
+    want = strip_model(CoupledModel, **kw)
+    for k in range(2 * n):
+        want.step(record_energy=k % 10 == 0)
+    got = strip_model(CoupledModel, **kw)
+    got.load_state(state)
+    for k in range(n, 2 * n):
+        got.step(record_energy=k % 10 == 0)
+    a, b = strip_records_after(want), strip_records_after(got)
+    for key in ("u", "v"):
+        assert _rel(a[key], b[key]) < 1e-10, key
+    assert float(np.max(np.abs(a["energy"][:, 1:] - b["energy"][:, 1:])) / np.max(np.abs(a["energy"][:, 1:5]))) < 1e-10
+
+
 def test_unsupported_options_raise():
-    with pytest.raises(NotImplementedError, match="substeps"):
-        _column(1, False, substeps=2)
-    with pytest.raises(NotImplementedError, match="between interface nodes"):
-        _column(2, False)
+    with pytest.raises(NotImplementedError, match="subcycling"):
+        _column(1, False, substeps=2, subcycling="respa")
     with pytest.raises(ValueError, match="pinned"):
         _column(1, False, mca_options={"pinned": ([0], [0])})
     model = _column(1, False)
