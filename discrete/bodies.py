@@ -31,7 +31,8 @@ def combine(*packings: Packing, bodies: Sequence[int] | None = None) -> Packing:
 
 
 def body_ids(sim) -> list[int]:
-    return sorted(int(b) for b in np.unique(sim.aut.body))
+    """The body ids of the model (of its packing: every automaton, on any engine)."""
+    return sorted(int(b) for b in np.unique(sim.packing.body))
 
 
 def check_body(sim, body: int, what: str) -> int:
@@ -67,13 +68,14 @@ def define_group(sim, name: str, indices) -> np.ndarray:
 
 def automata_of(sim, body: int | None = None, group: str | None = None, automata=None,
                 what: str = "drive") -> tuple[np.ndarray, str]:
-    """Indices and a label of exactly one of a body, a named group or an automata set."""
+    """Global indices (the packing's order) and a label of exactly one of a body, a named group or
+    an automata set."""
     given = [x is not None for x in (body, group, automata)]
     if sum(given) != 1:
         raise ValueError(f"{what}: give exactly one of body, group, automata")
     if body is not None:
         b = check_body(sim, body, what)
-        return np.flatnonzero(sim.aut.body == b).astype(np.int64), f"body {b}"
+        return np.flatnonzero(sim.packing.body == b).astype(np.int64), f"body {b}"
     if group is not None:
         if group not in sim.groups:
             raise ValueError(f"{what}: group {group!r} does not exist; the groups are {sorted(sim.groups)}")

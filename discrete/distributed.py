@@ -36,6 +36,8 @@ from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
 from .dashpots import dashpot_power
+from .drives import ForceDrive, SpringDrive, VelocityDrive
+from .exact import partials, total
 from .friction import ContactLaw, assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
                         verlet_displacement, wall_forces)
@@ -43,10 +45,12 @@ from .packing import Packing
 from .periodic import minimum_image
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .plasticity import return_centres
+from .rigid import RigidSurface
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
 
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
 PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
+SUPPORTED_INTERACTIONS = (RigidSurface, ForceDrive, SpringDrive, VelocityDrive)
 SETUP_RINGS = 6
 """Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
 clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
@@ -184,6 +188,9 @@ class DistributedSimulation:
         self.mass_damping = float(mass_damping)
         self.interface_laws: dict = {}
         self.interactions: list = []
+        self.groups: dict = {}
+        self.extra_wall_stiffness = 0.0
+        self.layout = 0
         d = packing.sizes
         self.skin_abs = skin * float(d.min())
         self.halo = float(d.max()) + self.skin_abs
@@ -299,7 +306,7 @@ class DistributedSimulation:
         """The serial ``Simulation.stable_time_step`` from the set-up rows: maxima over owned
         automata, then over the ranks."""
         rows, c_row, mass = self._rows_setup
-        wall_k = float(self.walls[:, 4].sum()) if len(self.walls) else 0.0
+        wall_k = (float(self.walls[:, 4].sum()) if len(self.walls) else 0.0) + self.extra_wall_stiffness
         w2 = D.allmax(self.comm, float((rows + wall_k / mass).max()) if len(rows) else 0.0)
         cmax = D.allmax(self.comm, float(c_row.max()) if len(c_row) else 0.0)
         omega = math.sqrt(w2)
@@ -326,6 +333,7 @@ class DistributedSimulation:
         self.owned = np.asarray(owned, bool)
         self.own_rows = np.flatnonzero(self.owned)
         self.ghost_owner = np.where(self.owned, self.rank, ghost_owner).astype(np.int64)
+        self.layout += 1
         p = self.pairs
         self.canonical = self.owned[p.pi]
         self.n_canonical = int(self.canonical.sum())
@@ -481,6 +489,15 @@ class DistributedSimulation:
             raise ValueError("wall stiffness must be > 0 and damping >= 0")
         nrm = nrm / np.hypot(*nrm)
         self.walls = np.vstack([self.walls, [[point[0], point[1], nrm[0], nrm[1], stiffness, damping]]])
+        self.stiffness_changed()
+
+    def stiffness_changed(self):
+        """Collective: recompute the stable step after a stiffness was added (walls, rigid surfaces,
+        ``extra_wall_stiffness``) as ``Simulation.stiffness_changed``; only before the first contact
+        rebuild (the step is taken from the set-up rows)."""
+        if self.rebuilds:
+            raise NotImplementedError("DistributedSimulation: adding a wall or rigid-surface stiffness after a "
+                                      "contact rebuild is not supported yet")
         self.dt_stable = self._stable_step()
         if self._dt_auto:
             self.dt = self._cfl * self.dt_stable
@@ -506,8 +523,61 @@ class DistributedSimulation:
         self._collective(lambda: assign_interface_laws(self), "set_contact_law")
 
     def add_interaction(self, item):
-        raise NotImplementedError(f"DistributedSimulation: interactions (rigid surfaces, drives, wear: "
-                                  f"{type(item).__name__}) are not supported yet")
+        """Collective: add a rigid surface (``discrete.rigid``) or a drive (``discrete.drives``), as
+        ``Simulation.add_interaction``, built alike on every rank. Each rank computes the contacts and
+        drive forces of the automata it owns; the surface's resultant is the sum of all ranks'
+        contacts in global-index order, the drives' sums over their automata are summed in rank
+        order, so the surface motion and the drive quantities are equal on every rank (THEORY.md
+        T-mpi, interactions)."""
+        if not isinstance(item, SUPPORTED_INTERACTIONS):
+            raise NotImplementedError(f"DistributedSimulation: interactions of type {type(item).__name__} are not "
+                                      f"supported (supported: "
+                                      f"{', '.join(t.__name__ for t in SUPPORTED_INTERACTIONS)})")
+        item.attach(self)
+        self.interactions.append(item)
+        self.interactions.sort(key=lambda it: it.order)
+        return item
+
+    # ---------------------------------------------------------------- rank hooks of the interactions
+    def _indices(self, indices, what: str) -> np.ndarray:
+        """Global automaton indices, checked (the name ``discrete.bodies`` uses on either engine)."""
+        return self._global_indices(indices, what)
+
+    def global_ids(self, rows) -> np.ndarray:
+        """Global automaton indices of local rows."""
+        return self.gid[np.asarray(rows, dtype=np.int64)]
+
+    def owned_rows(self, indices) -> tuple[np.ndarray, np.ndarray]:
+        """``(mask, rows)``: which of the global automaton indices this rank owns and their local rows
+        (meaningful where the mask is set)."""
+        g = np.asarray(indices, dtype=np.int64).ravel()
+        if len(self.gid) == 0:
+            return np.zeros(len(g), bool), np.zeros(len(g), np.int64)
+        rows = np.minimum(np.searchsorted(self.gid, g), len(self.gid) - 1)
+        return (self.gid[rows] == g) & self.owned[rows], rows.astype(np.int64)
+
+    def reduce(self, values, op: str = "sum") -> np.ndarray:
+        """Collective: sum (``op="sum"``, added in rank order) or maximum (``"max"``) of per-rank
+        values over the ranks, the same on every rank."""
+        if op == "sum":
+            return D.sum_in_rank_order(self.comm, values)
+        if op == "max":
+            return np.max(np.stack(self.comm.allgather(np.asarray(values, dtype=np.float64))), axis=0)
+        raise ValueError(f"reduce: op = {op!r} must be 'sum' or 'max'")
+
+    def exact_sum(self, values) -> np.ndarray:
+        """Collective: correctly rounded sum over the rows of ``values`` ((m,) or (m, k)) of all ranks
+        (``discrete.exact``: the ranks' exact expansions gathered and rounded once), bitwise that of
+        ``Simulation.exact_sum`` over all rows; shape ``values.shape[1:]``."""
+        return total(self.comm.allgather(partials(values))).reshape(np.shape(values)[1:])
+
+    def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
+        """Collective: the rows of all ranks sorted by ``keys`` (global automaton indices, each on one
+        rank), ``(keys, *arrays)`` on every rank (small sets: a surface's contact candidates)."""
+        parts = self.comm.allgather((np.asarray(keys, dtype=np.int64), [np.asarray(a) for a in arrays]))
+        k = np.concatenate([q[0] for q in parts])
+        order = np.argsort(k, kind="stable")
+        return (k[order], *(np.concatenate([q[1][m] for q in parts])[order] for m in range(len(arrays))))
 
     def set_coupled(self, indices):
         """Mark automata (global indices) as coupled: not integrated, positions and velocities set
@@ -630,6 +700,7 @@ class DistributedSimulation:
         local = np.concatenate([self.ledger, self.ke, [self.energy_vol, self.energy_wall]])
         tot = D.sum_in_rank_order(self.comm, local)
         pending = D.allmax(self.comm, self._dashpot_pending)
+        inter = self._interaction_state()
         parts = self.comm.gather((mine, pmine), root=root)
         if parts is None:
             return None
@@ -652,6 +723,15 @@ class DistributedSimulation:
                     "sim/rebuilds": np.int64(self.rebuilds), "sim/migrated": np.int64(self.migrated),
                     "sim/repartitions": np.int64(self.repartitions), "sim/boxes": self.partition.boxes.copy(),
                     "sim/walls": self.walls.copy()})
+        out.update(inter)
+        return out
+
+    def _interaction_state(self) -> dict:
+        """``sim/interactions`` (type names) and ``interaction/<k>/<name>``: the ``checkpoint_state``
+        of every interaction, rank-independent, as ``Simulation.state`` stores them (collective)."""
+        out = {"sim/interactions": np.array([type(it).__name__ for it in self.interactions], dtype="S")}
+        for k, item in enumerate(self.interactions):
+            out.update({f"interaction/{k}/{name}": v for name, v in item.checkpoint_state().items()})
         return out
 
     def load_state(self, state: dict) -> None:
@@ -661,6 +741,11 @@ class DistributedSimulation:
         x = np.asarray(state["aut/x"])
         if len(x) != self.n_total:
             raise ValueError(f"load_state: the state has {len(x)} automata, this simulation {self.n_total}")
+        names = [t.decode() if isinstance(t, bytes) else str(t)
+                 for t in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
+        have = [type(it).__name__ for it in self.interactions]
+        if names != have:
+            raise ValueError(f"load_state: the state has interactions {names}, this simulation {have}")
         boxes = np.asarray(state["sim/boxes"])
         if len(boxes) == self.size:
             self.partition = D.Partition(boxes)
@@ -691,6 +776,9 @@ class DistributedSimulation:
         self.step_count, self.rebuilds = int(state["sim/step_count"]), int(state["sim/rebuilds"])
         self.migrated, self.repartitions = int(state["sim/migrated"]), int(state["sim/repartitions"])
         self.walls = np.array(state["sim/walls"], np.float64).reshape(-1, 6)
+        for k, item in enumerate(self.interactions):
+            prefix = f"interaction/{k}/"
+            item.load_checkpoint_state({key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)})
 
     # ---------------------------------------------------------------- rebuild and migration
     def _collective(self, fn, what: str):
@@ -925,6 +1013,8 @@ class DistributedSimulation:
             f = a.force[o]
             self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)
             a.force[o] = f
+        for item in self.interactions:
+            item.add_forces(self)
         t2 = _time.perf_counter()
         self.timing["exchange"] += te0 + te
         self.timing["contact_search"] += t1 - t0 - te0 - td
@@ -969,6 +1059,8 @@ class DistributedSimulation:
             raise NonFiniteStateError(self.step_count + 1, int(worst), self.time + self.dt)
         leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
                  a.cons, a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
+        for item in self.interactions:
+            item.advance(self)
         self.time += self.dt
         self.step_count += 1
         self.timing["integration"] += _time.perf_counter() - t0
@@ -997,9 +1089,18 @@ class DistributedSimulation:
                 "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
                 "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
         work = float(L[K.L_WORK] - L[K.L_WORK_PENDING])
+        drive_work = 0.0
+        for item in self.interactions:   # their energies are global (equal on every rank)
+            e = item.energy()
+            kin += e.get("kinetic", 0.0)
+            el += e.get("elastic", 0.0)
+            for name, value in e.get("dissipated", {}).items():
+                diss[name] = diss.get(name, 0.0) + value
+            work += e.get("work", 0.0)
+            drive_work += e.get("drive_work", 0.0)
         total_d = sum(diss.values())
         return {"kinetic": kin, "kinetic_translational": float(ke[0]), "kinetic_rotational": float(ke[1]),
-                "elastic": el, "dissipated": diss, "external_work": work, "drive_work": 0.0,
+                "elastic": el, "dissipated": diss, "external_work": work, "drive_work": drive_work,
                 "total": kin + el + total_d - work}
 
     def gather(self, names: Sequence[str] = ("x", "v", "omg", "rot"), root: int | None = 0) -> dict | None:
@@ -1062,7 +1163,7 @@ def serial_state(state: dict) -> tuple[dict, dict]:
             out[key] = value
     out["sim/_dashpot_wrap"] = np.float64(0.0)
     out["sim/break_log_enabled"] = np.int8(0)
-    out["sim/interactions"] = np.zeros(0, dtype="S1")
+    out.setdefault("sim/interactions", np.zeros(0, dtype="S1"))
     return out, part
 
 

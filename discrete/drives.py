@@ -37,7 +37,10 @@ def _fn(value, what):
 
 
 class _Target:
-    """The automata set or rigid surface a drive acts on."""
+    """The automata set or rigid surface a drive acts on. Automata by global index; on a distributed
+    engine every rank acts on the ones it owns; the sums over the set (mass, momentum) are
+    correctly rounded (``sim.exact_sum``), so the drive's quantities are bitwise equal on every rank
+    and for any rank count."""
 
     def __init__(self, body, group, automata, surface):
         self.spec = (body, group, automata, surface)
@@ -57,20 +60,35 @@ class _Target:
             self.label = f"surface {surface.name}"
             return
         self.idx, self.label = automata_of(sim, body, group, automata, what)
-        m = sim.aut.mass[self.idx]
-        self.share = m / m.sum()
-        self.mass = float(m.sum())
+        self._layout = None
+        self.mass = float(sim.exact_sum(sim.aut.mass[self.rows(sim)]))
+
+    def rows(self, sim) -> np.ndarray:
+        """Local rows of the target automata owned here (the order of ``idx`` on one rank)."""
+        if self._layout != sim.layout:
+            keep, rows = sim.owned_rows(self.idx)
+            self._rows = rows[keep]
+            self._layout = sim.layout
+        return self._rows
+
+    def share(self, sim) -> np.ndarray:
+        """``m_i / M`` of the owned target automata."""
+        rows = self.rows(sim)
+        if getattr(self, "_share_layout", None) != sim.layout:
+            self._share = sim.aut.mass[rows] / self.mass
+            self._share_layout = sim.layout
+        return self._share
 
     def velocity(self, sim) -> np.ndarray:
         if self.surface is not None:
             return self.surface.vel.copy()
-        return self.share @ sim.aut.v[self.idx]
+        return sim.exact_sum(self.share(sim)[:, None] * sim.aut.v[self.rows(sim)])
 
     def push(self, sim, force):
         if self.surface is not None:
             self.surface.apply(force)
         else:
-            sim.aut.force[self.idx] += np.outer(self.share, force)
+            sim.aut.force[self.rows(sim)] += np.outer(self.share(sim), force)
 
 
 class _Stateful:
@@ -131,10 +149,12 @@ class ForceDrive(_ForceLike):
             if sim.period_x > 0:
                 self.length = sim.period_x
             elif self.target.surface is None:
-                x = sim.aut.x[self.target.idx]
+                rows = self.target.rows(sim)
                 across = np.array([-self.direction[1], self.direction[0]])
-                s = x @ across
-                self.length = float(np.ptp(s) + sim.aut.size[self.target.idx].mean())
+                s = sim.aut.x[rows] @ across
+                hi, neg_lo = sim.reduce(np.array([s.max(), -s.min()]) if len(s) else np.full(2, -np.inf), op="max")
+                size_sum, count = sim.exact_sum(np.column_stack([sim.aut.size[rows], np.ones(len(rows))]))
+                self.length = float((hi - (-neg_lo)) + size_sum / count)
             else:
                 raise ValueError(f"{self.name}: a pressure on a rigid surface needs length")
 
@@ -253,18 +273,23 @@ class VelocityDrive(_Stateful):
         sim.prescribe_velocity(self.target.idx, vx=vx, vy=vy)
         self.mask = np.array([vx is not None, vy is not None], dtype=float)
 
+    STATE_SKIP = _Stateful.STATE_SKIP + ("_v_old", "_f")
+
     def add_forces(self, sim):
-        self._v_old = sim.aut.v[self.target.idx].copy()
-        self._f = sim.aut.force[self.target.idx].copy()
+        rows = self.target.rows(sim)
+        self._v_old = sim.aut.v[rows].copy()
+        self._f = sim.aut.force[rows].copy()
 
     def advance(self, sim):
-        idx = self.target.idx
-        v_new = sim.aut.v[idx]
-        m = sim.aut.mass[idx][:, None]
+        rows = self.target.rows(sim)
+        v_new = sim.aut.v[rows]
+        m = sim.aut.mass[rows][:, None]
         r = (m * (v_new - self._v_old) / sim.dt - self._f) * self.mask
-        self.reaction = r.sum(axis=0)
-        self.work += float(np.sum(r * 0.5 * (self._v_old + v_new))) * sim.dt
-        self.work_pending = float(np.sum(r * 0.5 * v_new)) * sim.dt
+        tot = sim.exact_sum(np.column_stack([r, np.sum(r * 0.5 * (self._v_old + v_new), axis=1),
+                                             np.sum(r * 0.5 * v_new, axis=1)]))
+        self.reaction = tot[:2].copy()
+        self.work += float(tot[2]) * sim.dt
+        self.work_pending = float(tot[3]) * sim.dt
 
     def energy(self) -> dict:
         return {"drive_work": self.work - self.work_pending}

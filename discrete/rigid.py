@@ -108,10 +108,11 @@ def penetrations(kind, geom, ox, oy, x, d, period_x):
 @njit(cache=True)
 def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v, omg, d, kn, kt,
                          mus, muk, vw, eta, eta_t, ut, slip, f, trq, fn_out, ft_out, gap_out, nrm_out,
-                         vt_out, ledger, arm, rs, theta, vs_out, fd_out):
+                         vt_out, ledger, arm, rs, theta, vs_out, fd_out, res_out):
     """Contact forces of the candidate automata ``cand`` (eqs C4-C5) added to ``f``/``trq``;
     returns (Fx, Fy, elastic energy): the force of the automata on the surface and the
-    contact energy ``sum k_n g^2/2 + k_t u_t^2/2``. ``arm``: contact arm r_c / d; ``rs``: the
+    contact energy ``sum k_n g^2/2 + k_t u_t^2/2`` of these candidates; ``res_out`` (m, 3) gets each
+    candidate's terms of these sums (force on the surface, energy). ``arm``: contact arm r_c / d; ``rs``: the
     rate-and-state row of ``ContactLaw.friction_params`` (rs[0] = 0: Coulomb), ``theta`` the
     state of every candidate (reset to rs[6] when its contact opens), ``vs_out`` its slip rate.
     Dashpot work: the first half ``-(f_dn v_n + f_dt v_t) dt / 2`` at the velocities of the
@@ -140,6 +141,9 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
             vt_out[c] = 0.0
             fd_out[c, 0] = 0.0
             fd_out[c, 1] = 0.0
+            res_out[c, 0] = 0.0
+            res_out[c, 1] = 0.0
+            res_out[c, 2] = 0.0
             continue
         tx = -ny
         ty = nx
@@ -174,9 +178,12 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
         f[i, 0] += fx
         f[i, 1] += fy
         trq[i] -= arm * d[i] * ftan
-        fsx -= fx
-        fsy -= fy
-        energy += 0.5 * kn[c] * g * g + 0.5 * kt[c] * u1 * u1
+        res_out[c, 0] = -fx
+        res_out[c, 1] = -fy
+        res_out[c, 2] = 0.5 * kn[c] * g * g + 0.5 * kt[c] * u1 * u1
+        fsx += res_out[c, 0]
+        fsy += res_out[c, 1]
+        energy += res_out[c, 2]
         fn_out[c] = fn
         ft_out[c] = ftan
         vt_out[c] = vt
@@ -308,32 +315,61 @@ class RigidSurface:
 
     # ---------------------------------------------------------------- engine hooks
     def attach(self, sim):
+        """Join ``sim`` (collective on a distributed engine): the initial penetration check over all
+        automata, the stable-step row ``(k_n + 3 k_t)/m`` (T11), the damping check, the candidates."""
         self.sim = sim
         a = sim.aut
-        self.kn_all = 2.0 * self.stiffness_scale * sim.table[a.material, KMOD]
-        self.kt_all = 4.0 * self.stiffness_scale * sim.table[a.material, G]
-        pen = penetrations(self.kind, self.geom, 0.0, 0.0, a.x, a.size, sim.period_x)
-        limit = self.overlap_tolerance * a.size
-        bad = np.flatnonzero(pen > limit)
-        if len(bad):
-            i = bad[np.argmax(pen[bad] / a.size[bad])]
-            raise ValueError(f"rigid surface {self.name!r} starts inside the packing: {len(bad)} automata "
-                             f"penetrate it beyond {self.overlap_tolerance:g} d, the deepest automaton {i} "
-                             f"(body {a.body[i]}) by {pen[i]:.6g} m (size {a.size[i]:.6g} m)")
-        sim.extra_wall_stiffness = max(sim.extra_wall_stiffness, float(np.max(self.kn_all + 3.0 * self.kt_all)))
+        own = sim.own_rows
+        kn = 2.0 * self.stiffness_scale * sim.table[a.material[own], KMOD]
+        kt = 4.0 * self.stiffness_scale * sim.table[a.material[own], G]
+        pen = penetrations(self.kind, self.geom, 0.0, 0.0, a.x[own], a.size[own], sim.period_x)
+        size = a.size[own]
+        bad = np.flatnonzero(pen > self.overlap_tolerance * size)
+        g, ratio, body, depth, d = sim.gather_sorted(sim.global_ids(own[bad]), pen[bad] / size[bad],
+                                                     a.body[own[bad]], pen[bad], size[bad])
+        if len(g):
+            k = int(np.argmax(ratio))
+            raise ValueError(f"rigid surface {self.name!r} starts inside the packing: {len(g)} automata "
+                             f"penetrate it beyond {self.overlap_tolerance:g} d, the deepest automaton {g[k]} "
+                             f"(body {body[k]}) by {depth[k]:.6g} m (size {d[k]:.6g} m)")
+        row = float(sim.reduce(np.max(kn + 3.0 * kt) if len(own) else 0.0, op="max"))
+        sim.extra_wall_stiffness = max(sim.extra_wall_stiffness, row)
         sim.stiffness_changed()
         self._check_damping(self.law)
         self.cand = np.zeros(0, np.int64)
+        self.cand_gid = np.zeros(0, np.int64)
         self.dashpot_pending, self.dashpot_dt = 0, 0.0
         self.ut = np.zeros(0)
         self.slip = np.zeros(0, np.int8)
         self.state = np.zeros(0)
+        self._layout = sim.layout
         self._rebuild()
+
+    CANDIDATE_ARRAYS = ("ut", "slip", "state", "kn", "kt", "fn", "ft", "gap", "vt", "slip_rate", "normal",
+                        "dashpot_force", "resultant_rows")
+    """Per-candidate arrays (besides ``cand``): they follow their automaton to its owner."""
+
+    def _take_owned(self, sim, gids, values: dict):
+        """Keep the candidates ``gids`` (global, increasing) owned by this rank, with their rows."""
+        keep, rows = sim.owned_rows(gids)
+        self.cand = np.asarray(rows, np.int64)[keep]
+        self.cand_gid = np.asarray(gids, np.int64)[keep]
+        for name, v in values.items():
+            setattr(self, name, np.ascontiguousarray(np.asarray(v)[keep]))
+        self._layout = sim.layout
+
+    def _follow_layout(self, sim):
+        """After the engine renumbered its rows (a distributed rebuild: automata migrate), every
+        candidate's history goes to the rank owning its automaton (collective)."""
+        names = self.CANDIDATE_ARRAYS
+        g, *vals = sim.gather_sorted(self.cand_gid, *(getattr(self, k) for k in names))
+        self._take_owned(sim, g, dict(zip(names, vals)))
 
     def _rebuild(self):
         sim, a = self.sim, self.sim.aut
-        pen = penetrations(self.kind, self.geom, self.offset[0], self.offset[1], a.x, a.size, sim.period_x)
-        new = np.flatnonzero(pen > -sim.skin_abs).astype(np.int64)
+        own = sim.own_rows
+        pen = penetrations(self.kind, self.geom, self.offset[0], self.offset[1], a.x[own], a.size[own], sim.period_x)
+        new = own[pen > -sim.skin_abs].astype(np.int64)
         ut = np.zeros(len(new))
         slip = np.zeros(len(new), np.int8)
         state = np.full(len(new), self._rs[6])
@@ -346,25 +382,31 @@ class RigidSurface:
             lost = np.setdiff1d(np.arange(len(self.cand)), pos[found])
             sim.ledger[L_FRICTION] += float(np.sum(0.5 * self.kt[lost] * self.ut[lost] ** 2)) if len(lost) else 0.0
         self.cand, self.ut, self.slip, self.state = new, ut, slip, state
-        self.kn = self.kn_all[new]
-        self.kt = self.kt_all[new]
+        self.cand_gid = sim.global_ids(new)
+        self.kn = 2.0 * self.stiffness_scale * sim.table[a.material[new], KMOD]
+        self.kt = 4.0 * self.stiffness_scale * sim.table[a.material[new], G]
         m = len(new)
         self.fn, self.ft, self.gap, self.vt = np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m)
         self.slip_rate = np.zeros(m)
         self.normal = np.zeros((m, 2))
         self.dashpot_force = np.zeros((m, 2))
+        self.resultant_rows = np.zeros((m, 3))
         self._offset_build = self.offset.copy()
         self._rebuilds_seen = sim.rebuilds
-        if self.mass is not None and m:
-            c_sum = max(self.law.damping_normal, self.law.damping_tangential) * float(np.sum(sim.aut.size[new]))
+        if self.mass is None:
+            return
+        m, size_sum, k_sum = sim.reduce(np.array([m, float(np.sum(sim.aut.size[new])), float(np.sum(self.kn + self.kt))]))
+        m = int(m)
+        if m:
+            c_sum = max(self.law.damping_normal, self.law.damping_tangential) * size_sum
             if c_sum * sim.dt / self.mass > 1.0:
                 raise ValueError(f"rigid surface {self.name!r}: mass {self.mass:g} kg/m is too small for its contact "
                                  f"damping with {m} candidates (needs mass >= {c_sum * sim.dt:.6g} kg/m)")
-            omega = math.sqrt(float(np.sum(self.kn + self.kt)) / self.mass)
+            omega = math.sqrt(k_sum / self.mass)
             if sim.dt > 2.0 / omega:
                 raise ValueError(f"rigid surface {self.name!r}: mass {self.mass:g} kg/m is too small for the "
                                  f"time step {sim.dt:.6g} s with {m} contact candidates (stable needs mass >= "
-                                 f"{float(np.sum(self.kn + self.kt)) * sim.dt ** 2 / 4.0:.6g} kg/m)")
+                                 f"{k_sum * sim.dt ** 2 / 4.0:.6g} kg/m)")
 
     @property
     def candidates(self) -> np.ndarray:
@@ -383,23 +425,26 @@ class RigidSurface:
         return self.gap < 0.0
 
     def add_forces(self, sim):
+        if sim.layout != self._layout:
+            self._follow_layout(sim)
         self._book_dashpot_half(sim)
         moved = float(np.hypot(*(self.offset - self._offset_build)))
         if sim.rebuilds != self._rebuilds_seen or 2.0 * moved >= sim.skin_abs:
             self._rebuild()
         a, law = sim.aut, self.law
-        fx, fy, e = rigid_contact_forces(self.kind, self.geom, self.offset[0], self.offset[1], self.vel[0],
+        rigid_contact_forces(self.kind, self.geom, self.offset[0], self.offset[1], self.vel[0],
                                          self.vel[1], sim.period_x, sim.dt, self.cand, a.x, a.v, a.omg, a.size,
                                          self.kn, self.kt, law.mu_static, law.mu_kinetic,
                                          law.weakening_velocity, law.damping_normal, law.damping_tangential,
                                          self.ut, self.slip,
                                          a.force, a.torque, self.fn, self.ft, self.gap, self.normal, self.vt,
                                          sim.ledger, self.contact_arm, self._rs, self.state, self.slip_rate,
-                                         self.dashpot_force)
+                                         self.dashpot_force, self.resultant_rows)
         self.dashpot_pending = int(law.damping_normal > 0.0 or law.damping_tangential > 0.0)
         self.dashpot_dt = sim.dt
+        fx, fy, e = sim.exact_sum(self.resultant_rows)
         self.contact_force[:] = (fx, fy)
-        self.e_contact = e
+        self.e_contact = float(e)
         self.applied_force[:] = 0.0
 
     def _book_dashpot_half(self, sim):
@@ -414,7 +459,9 @@ class RigidSurface:
 
     def _check_damping(self, law):
         sim, a = self.sim, self.sim.aut
-        ratio = float(np.max(max(law.damping_normal, law.damping_tangential) * a.size / a.mass)) * sim.dt
+        own = sim.own_rows
+        local = np.max(max(law.damping_normal, law.damping_tangential) * a.size[own] / a.mass[own]) if len(own) else 0.0
+        ratio = float(sim.reduce(local, op="max")) * sim.dt
         if ratio > 1.0:
             raise ValueError(f"rigid surface {self.name!r}: contact damping_normal = {law.damping_normal:g} "
                              f"Pa s/m is too large for the explicit step (eta d dt / m = {ratio:.3g} > 1); use "
@@ -472,17 +519,40 @@ class RigidSurface:
         w = self.work - self.work_pending
         return {"kinetic": self.kinetic, "elastic": self.e_contact, "work": w, "drive_work": w}
 
-    STATE_SKIP = ("kind", "geom", "kn_all", "kt_all", "_rs", "mass", "stiffness_scale", "contact_arm",
-                  "overlap_tolerance")
+    STATE_SKIP = ("kind", "geom", "_rs", "mass", "stiffness_scale", "contact_arm", "overlap_tolerance", "cand_gid",
+                  "_layout")
 
     def checkpoint_state(self) -> dict[str, np.ndarray]:
         """Motion (offset, velocity), forces, work, and the contact list with its tangential history
-        (candidates, u_t, stick/slip, rate-and-state theta ``state``, Verlet reference offset), as arrays."""
-        return attribute_state(self, self.STATE_SKIP)
+        (candidates, u_t, stick/slip, rate-and-state theta ``state``, Verlet reference offset), as arrays;
+        the candidates of all ranks in global-index order, ``cand`` their global indices (the serial
+        engine's rows), so that the state does not depend on the rank count (collective)."""
+        names = self.CANDIDATE_ARRAYS
+        out = attribute_state(self, self.STATE_SKIP + ("cand",) + names)
+        g, *vals = self.sim.gather_sorted(self.cand_gid, *(getattr(self, k) for k in names))
+        out["cand"] = g
+        out.update({k: np.array(v) for k, v in zip(names, vals)})
+        return out
 
     def load_checkpoint_state(self, state: dict) -> None:
-        """Restore a :meth:`checkpoint_state` (the surface built and attached identically)."""
-        load_attribute_state(self, state, f"rigid surface {self.name!r}")
+        """Restore a :meth:`checkpoint_state` (the surface built and attached identically; collective):
+        every rank keeps the candidates it owns."""
+        what = f"rigid surface {self.name!r}"
+        state = {k: v for k, v in state.items() if k not in ("cand_gid", "_layout")}
+        if "cand" not in state:
+            raise ValueError(f"{what}: the state has no contact candidates 'cand'")
+        g = np.asarray(state.pop("cand"), np.int64)
+        values = {}
+        for name in self.CANDIDATE_ARRAYS:
+            old = getattr(self, name)
+            if name in state:
+                values[name] = np.asarray(state.pop(name)).astype(old.dtype)
+            else:
+                values[name] = np.zeros((len(g),) + old.shape[1:], old.dtype)
+            if len(values[name]) != len(g):
+                raise ValueError(f"{what}: the state has {len(values[name])} rows of {name!r} for {len(g)} candidates")
+        load_attribute_state(self, state, what)
+        self._take_owned(self.sim, g, values)
 
     def describe(self) -> dict:
         return {"name": self.name, "kind": KIND_NAMES[self.kind], "geometry": self.geom.tolist(),

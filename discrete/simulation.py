@@ -17,6 +17,7 @@ from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
 from .dashpots import dashpot_power
+from .exact import partials, total
 from .friction import assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
                         verlet_displacement, wall_forces)
@@ -224,6 +225,45 @@ class Simulation:
         self.interactions.append(item)
         self.interactions.sort(key=lambda it: it.order)
         return item
+
+    # ---------------------------------------------------------------- rank hooks of the interactions
+    # Interactions (rigid surfaces, drives) are written once for this engine and for
+    # ``discrete.distributed.DistributedSimulation``: they act on ``own_rows``, name automata by
+    # global index and sum over ranks with ``reduce`` / ``gather_sorted`` (THEORY.md T-mpi). Here
+    # every row is owned, a row is its global index and the rows never move (``layout`` 0).
+    layout = 0
+    """Version of the local row layout (the distributed engine renumbers its rows at rebuilds)."""
+
+    @property
+    def own_rows(self) -> np.ndarray:
+        """Rows of the automata this engine integrates: all of them."""
+        return np.arange(len(self.aut), dtype=np.int64)
+
+    def global_ids(self, rows) -> np.ndarray:
+        """Global automaton indices of local rows (here the rows themselves)."""
+        return np.asarray(rows, dtype=np.int64)
+
+    def owned_rows(self, indices) -> tuple[np.ndarray, np.ndarray]:
+        """``(mask, rows)``: which global automaton indices are owned here (all) and their rows."""
+        idx = np.asarray(indices, dtype=np.int64)
+        return np.ones(len(idx), bool), idx
+
+    def reduce(self, values, op: str = "sum") -> np.ndarray:
+        """Sum (``op="sum"``) or maximum (``"max"``) of per-rank values over the ranks: one rank here."""
+        if op not in ("sum", "max"):
+            raise ValueError(f"reduce: op = {op!r} must be 'sum' or 'max'")
+        return np.array(values, dtype=np.float64)
+
+    def exact_sum(self, values) -> np.ndarray:
+        """Correctly rounded sum over the rows of ``values`` ((m,) or (m, k)) of all ranks
+        (``discrete.exact``): the same bits for any rank count; shape ``values.shape[1:]``."""
+        return total([partials(values)]).reshape(np.shape(values)[1:])
+
+    def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
+        """Rows of all ranks sorted by ``keys`` (global indices): ``(keys, *arrays)``."""
+        keys = np.asarray(keys, dtype=np.int64)
+        order = np.argsort(keys, kind="stable")
+        return (keys[order], *(np.asarray(a)[order] for a in arrays))
 
     # ---------------------------------------------------------------- boundaries
     def _indices(self, indices, what: str) -> np.ndarray:

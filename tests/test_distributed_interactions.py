@@ -1,0 +1,163 @@
+"""Rigid surfaces and drives in the distributed MCA (discrete/THEORY.md T-mpi, interactions): a block
+sliding on a rigid floor across the 2-rank cut under a driven rigid lid, on 1 and 2 ranks against
+the serial ``Simulation``; checkpoints across rank counts; wrong use raises the serial engine's
+errors. The drivers below run inside mpirun; the tests run them and compare."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from discrete import packing as P
+from discrete.bodies import define_group
+from discrete.drives import ForceDrive, SpringDrive, VelocityDrive
+from discrete.friction import ContactLaw
+from discrete.materials import Material
+from discrete.rigid import RigidSurface
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+D = 1e-3
+V_BLOCK = 100.0
+"""Velocity of the sliding block (m/s): it crosses the whole 2-rank cut in the run."""
+
+
+def mpirun(n: int, call: str, timeout: float = 150.0) -> subprocess.CompletedProcess:
+    """``python -c`` of ``call`` (a driver of this file) under ``mpirun -n n`` in a clean environment."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_", "PRTE_"))}
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    code = f"import sys; sys.path.insert(0, {str(HERE)!r}); import test_distributed_interactions as t; t.{call}"
+    return subprocess.run(["mpirun", "-n", str(n), "--oversubscribe", sys.executable, "-c", code], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+# ------------------------------------------------------------------ the model (built alike on every rank)
+def slide_model(distributed: bool):
+    """A 20 x 8 hexagonal block (160 automata) on a fixed rigid floor (mu_s 0.5, mu_k 0.4, contact
+    dashpot), moving at 100 m/s along x: its left column is driven at that velocity
+    (``VelocityDrive``), its right column pulled by a spring moving alike (``SpringDrive`` on
+    automata), a group in its middle pushed down by 10 kN/m (``ForceDrive`` on a group). A rigid lid
+    of 0.05 kg/m (mu 0.3) is pressed on it by 30 MPa ramped over 20 us (``ForceDrive`` pressure on
+    the surface) and dragged at 20 m/s by a spring (``SpringDrive`` on the surface). Returns the
+    engine, the interactions and the global indices used."""
+    pk = P.box(20 * D, 8 * D * 0.866, D)
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0)]
+    if distributed:
+        from discrete.distributed import DistributedSimulation
+        sim = DistributedSimulation(pk, mats, rebalance=None)
+    else:
+        from discrete.simulation import Simulation
+        sim = Simulation(pk, mats)
+    x, y = pk.centres[:, 0], pk.centres[:, 1]
+    left = np.flatnonzero(x < x.min() + 0.6 * D)
+    right = np.flatnonzero(x > x.max() - 0.6 * D)
+    middle = np.flatnonzero(np.abs(x - x.mean()) < 2 * D)
+    floor = sim.add_interaction(RigidSurface.line((0.0, y.min() - 0.5 * D), (0.0, 1.0),
+                                                  ContactLaw(0.5, 0.4, damping_normal=2e6), name="floor"))
+    lid = sim.add_interaction(RigidSurface.line((0.0, y.max() + 0.5 * D), (0.0, -1.0),
+                                                ContactLaw(0.3, damping_normal=2e6), mass=0.05, name="lid"))
+    if distributed:
+        sim.set_velocity(np.arange(len(pk)), np.array([V_BLOCK, 0.0]))
+    else:
+        sim.aut.v[:] = (V_BLOCK, 0.0)
+    define_group(sim, "middle", middle)
+    drives = [sim.add_interaction(ForceDrive(pressure=lambda t: 30e6 * min(1.0, t / 2e-5), length=20 * D,
+                                             surface=lid, name="press")),
+              sim.add_interaction(SpringDrive(1e9, 20.0, direction=(1.0, 0.0), surface=lid, name="drag")),
+              sim.add_interaction(VelocityDrive(vx=V_BLOCK, automata=left, name="tail")),
+              sim.add_interaction(SpringDrive(1e7, V_BLOCK, direction=(1.0, 0.0), automata=right, name="pull")),
+              sim.add_interaction(ForceDrive(force=(0.0, -1e4), group="middle", name="weight"))]
+    return sim, floor, lid, drives
+
+
+def _record(sim, floor, lid, drives) -> np.ndarray:
+    """One history row: the floor and lid reactions, the lid position and velocity, the drives'
+    reactions and works (equal on every rank)."""
+    press, drag, tail, pull, weight = drives
+    return np.concatenate([floor.contact_force, lid.contact_force, lid.displacement, lid.velocity, [drag.reaction],
+                           tail.reaction, [pull.reaction, pull.extension, press.work, drag.work, tail.work,
+                                           pull.work, weight.work]])
+
+
+def _ledger(sim) -> np.ndarray:
+    e = sim.energy()
+    return np.array([e["kinetic"], e["elastic"], e["external_work"], e["drive_work"], e["total"]]
+                    + [e["dissipated"][k] for k in sorted(e["dissipated"])])
+
+
+def _final(sim, distributed: bool, history) -> dict | None:
+    led = _ledger(sim)
+    if distributed:
+        g = sim.gather(("x", "v", "omg"))
+        if sim.rank != 0:
+            return None
+        out = dict(g, migrated=sim.migrated, rebuilds=sim.rebuilds)
+    else:
+        a = sim.aut
+        out = dict(x=a.x.copy(), v=a.v.copy(), omg=a.omg.copy(), migrated=0, rebuilds=sim.rebuilds)
+    out.update(history=np.array(history), ledger=led, x0=sim.packing.centres)
+    return out
+
+
+def run_slide(distributed: bool, steps: int, path: str | None = None, every: int = 10) -> dict | None:
+    """Driver: the slide model for ``steps`` steps, a history row every ``every`` steps; the result
+    on rank 0 (also saved to ``path``)."""
+    sim, floor, lid, drives = slide_model(distributed)
+    history = []
+    sim.run(steps, every, lambda s: history.append(_record(s, floor, lid, drives)))
+    out = _final(sim, distributed, history)
+    if out is not None and path:
+        np.savez(path, **out)
+    return out
+
+
+# ------------------------------------------------------------------ tests
+def _load(path) -> dict:
+    with np.load(path) as d:
+        return {k: d[k] for k in d.files}
+
+
+def _differences(serial: dict, par: dict) -> dict:
+    """Largest differences relative to the serial amplitudes: positions (to the displacement),
+    velocities, rotation rates, history columns, ledger entries."""
+    u = np.abs(serial["x"] - serial["x0"]).max()
+    h_s, h_p = serial["history"], par["history"]
+    col = np.maximum(np.abs(h_s).max(axis=0), 1e-300)
+    led = np.abs(serial["ledger"]).max()
+    return {"x": float(np.abs(par["x"] - serial["x"]).max() / u),
+            "v": float(np.abs(par["v"] - serial["v"]).max() / np.abs(serial["v"]).max()),
+            "omg": float(np.abs(par["omg"] - serial["omg"]).max() / np.abs(serial["omg"]).max()),
+            "history": float((np.abs(h_p - h_s) / col).max()),
+            "ledger": float(np.abs(par["ledger"] - serial["ledger"]).max() / led)}
+
+
+STEPS = 2500
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks):
+    """The slide model (rigid floor and driven lid with friction, stick and slip, contact dashpots;
+    force, spring and velocity drives on automata sets and on the lid) on 1 and 2 ranks equals the
+    serial run: positions, velocities, rotation rates, the history of the floor and lid reactions,
+    lid motion and drive reactions and works, and the energy ledger within 1e-10 relative, while
+    the block crosses the rank cut (its automata migrate with their contact history)."""
+    path = tmp_path / "par.npz"
+    proc = mpirun(ranks, f"run_slide(True, {STEPS}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_slide(False, STEPS)
+    h = serial["history"]
+    assert np.abs(h[:, 1]).max() > 1e5 and np.abs(h[:, 3]).max() > 1e5   # floor and lid in contact (N/m)
+    assert serial["ledger"][9] > 0.1 * serial["ledger"][0]               # friction vs kinetic energy
+    assert int(serial["rebuilds"]) > 10 and int(par["rebuilds"]) == int(serial["rebuilds"])
+    if ranks > 1:
+        assert int(par["migrated"]) >= 0.3 * len(serial["x"])
+    diff = _differences(serial, par)
+    print(ranks, diff)
+    assert all(v <= 1e-10 for v in diff.values()), diff
