@@ -116,6 +116,62 @@ def run_slide(distributed: bool, steps: int, path: str | None = None, every: int
     return out
 
 
+def run_restart(phase: int, steps: int, checkpoint: str, path: str | None = None, every: int = 10):
+    """Driver: the slide model for ``steps`` steps, then (phase 1) its checkpoint written by rank 0,
+    or (phase 2) restored from the checkpoint before the steps and the result written."""
+    sim, floor, lid, drives = slide_model(True)
+    if phase == 1:
+        sim.run(steps)
+        st = sim.state()
+        if st is not None:
+            np.savez(checkpoint, **st)
+        return
+    with np.load(checkpoint) as d:
+        sim.load_state({k: d[k] for k in d.files})
+    history = []
+    sim.run(steps, every, lambda s: history.append(_record(s, floor, lid, drives)))
+    out = _final(sim, True, history)
+    if out is not None and path:
+        np.savez(path, **out)
+
+
+def _error(fn) -> str:
+    try:
+        fn()
+    except (ValueError, NotImplementedError) as err:
+        return f"{type(err).__name__}: {err}"
+    return "no error"
+
+
+def wrong_uses(distributed: bool, path: str | None = None) -> list[str] | None:
+    """Driver: the error of every wrong use below (the same on every rank: rank 0 writes them)."""
+    from discrete.simulation import Simulation
+    sim, floor, lid, drives = slide_model(distributed)
+    y = sim.packing.centres[:, 1]
+    other = Simulation(P.box(4 * D, 2 * D, D), [Material(young=70e9, poisson=0.25, density=2700.0)])
+    stray = RigidSurface.line((0.0, -1.0), (0.0, 1.0), ContactLaw(0.3), name="stray")
+    other.add_interaction(stray)
+    cases = [lambda: sim.add_interaction(ForceDrive(force=(0.0, -1.0), automata=[], name="empty")),
+             lambda: sim.add_interaction(SpringDrive(1e7, 1.0, body=3)),
+             lambda: sim.add_interaction(VelocityDrive(vx=1.0, group="nowhere")),
+             lambda: sim.add_interaction(ForceDrive(force=(0.0, -1.0), surface=stray)),
+             lambda: sim.add_interaction(ForceDrive(force=(0.0, -1.0), automata=[0, len(y)])),
+             lambda: sim.add_interaction(RigidSurface.line((0.0, float(y.max()) - 0.2 * D), (0.0, -1.0),
+                                                           ContactLaw(0.3), name="deep")),
+             lambda: sim.add_interaction(RigidSurface.line((0.0, float(y.max()) + 0.5 * D), (0.0, -1.0),
+                                                           ContactLaw(0.3, damping_normal=1e12), name="stiff"))]
+    messages = [_error(c) for c in cases]
+    if distributed:
+        everyone = sim.comm.allgather(messages)
+        if sim.rank != 0:
+            return None
+        assert all(m == messages for m in everyone), everyone
+        messages.append(_error(lambda: sim.add_interaction(object())))
+    if path:
+        Path(path).write_text("\n".join(messages))
+    return messages
+
+
 # ------------------------------------------------------------------ tests
 def _load(path) -> dict:
     with np.load(path) as d:
@@ -161,3 +217,53 @@ def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks):
     diff = _differences(serial, par)
     print(ranks, diff)
     assert all(v <= 1e-10 for v in diff.values()), diff
+
+
+@pytest.mark.mpi
+def test_checkpoint_with_interactions_on_another_rank_count(tmp_path):
+    """1250 steps on 2 ranks, checkpoint (rigid surfaces with their contact lists and histories,
+    drives), 1250 more on 3 ranks from it, and on the serial engine from its serial layout
+    (``serial_state``): both equal the uninterrupted serial run of 2500 steps (state, the histories
+    of the second half, ledger) within 1e-10."""
+    half = STEPS // 2
+    ck, path = tmp_path / "ck.npz", tmp_path / "restart.npz"
+    proc = mpirun(2, f"run_restart(1, {half}, {str(ck)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = mpirun(3, f"run_restart(2, {half}, {str(ck)!r}, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    serial = run_slide(False, STEPS)
+    second = dict(serial, history=serial["history"][half // 10:])
+    par = _load(path)
+    diff = _differences(second, par)
+    print("3 ranks from a 2-rank checkpoint", diff)
+    assert all(v <= 1e-10 for v in diff.values()), diff
+
+    from discrete.distributed import serial_state
+    state, _ = serial_state(_load(ck))
+    assert [s.decode() for s in state["sim/interactions"]] == ["RigidSurface", "RigidSurface", "ForceDrive",
+                                                               "SpringDrive", "SpringDrive", "ForceDrive",
+                                                               "VelocityDrive"]
+    sim, floor, lid, drives = slide_model(False)
+    sim.load_state(state)
+    history = []
+    sim.run(half, 10, lambda s: history.append(_record(s, floor, lid, drives)))
+    diff = _differences(second, _final(sim, False, history))
+    print("serial from the 2-rank checkpoint", diff)
+    assert all(v <= 1e-10 for v in diff.values()), diff
+
+
+@pytest.mark.mpi
+def test_wrong_uses_raise_the_serial_errors(tmp_path):
+    """A drive naming no automata, a missing body or group, a surface of another simulation, an
+    index out of range, a surface starting inside the packing (naming the deepest automaton by its
+    global index) and too much contact damping raise on every one of 2 ranks the serial engine's
+    error; an interaction the distributed engine does not support raises NotImplementedError."""
+    path = tmp_path / "errors.txt"
+    proc = mpirun(2, f"wrong_uses(True, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = path.read_text().split("\n")
+    serial = wrong_uses(False)
+    assert par[:-1] == serial
+    assert "the automaton set is empty" in serial[0] and "deepest automaton" in serial[5], serial
+    assert all(m.startswith("ValueError") for m in serial), serial
+    assert par[-1].startswith("NotImplementedError") and "interactions of type object" in par[-1]
