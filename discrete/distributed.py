@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import fields
+from dataclasses import dataclass, fields
+from types import SimpleNamespace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -51,6 +52,27 @@ from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_ce
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
 PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
 SUPPORTED_INTERACTIONS = (RigidSurface, ForceDrive, SpringDrive, VelocityDrive)
+VIEW_FIELDS = ("x", "v", "mass", "area", "size", "body", "flag")
+"""Automaton arrays of :meth:`DistributedSimulation.output_view`."""
+
+
+class GatheredAutomata(SimpleNamespace):
+    """Automaton arrays of all ranks in global order (an output gather)."""
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+
+@dataclass
+class GatheredModel:
+    """:meth:`DistributedSimulation.output_view`: the model in the serial engine's layout."""
+
+    aut: GatheredAutomata
+    pairs: SimpleNamespace
+    groups: dict
+    packing: Packing
+    period_x: float
+    time: float
 SETUP_RINGS = 6
 """Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
 clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
@@ -570,6 +592,16 @@ class DistributedSimulation:
         (``discrete.exact``: the ranks' exact expansions gathered and rounded once), bitwise that of
         ``Simulation.exact_sum`` over all rows; shape ``values.shape[1:]``."""
         return total(self.comm.allgather(partials(values))).reshape(np.shape(values)[1:])
+
+    def output_view(self) -> "GatheredModel":
+        """Collective output gather: the automata (:data:`VIEW_FIELDS`) and the canonical pairs (ends,
+        ``linked``) of all ranks in the serial engine's layout on every rank, with ``groups``,
+        ``packing``, ``period_x`` and ``time``: what the outputs of ``discrete.wear`` read. O(n)
+        memory and traffic per call: for records, not for every step."""
+        g = self.gather(VIEW_FIELDS, root=None)
+        gp = self.gather_pairs(("linked",), root=None)
+        pairs = SimpleNamespace(pi=gp["i"], pj=gp["j"], linked=gp["linked"])
+        return GatheredModel(GatheredAutomata(**g), pairs, self.groups, self.packing, self.period_x, self.time)
 
     def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
         """Collective: the rows of all ranks sorted by ``keys`` (global automaton indices, each on one

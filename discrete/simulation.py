@@ -259,6 +259,11 @@ class Simulation:
         (``discrete.exact``): the same bits for any rank count; shape ``values.shape[1:]``."""
         return total([partials(values)]).reshape(np.shape(values)[1:])
 
+    def output_view(self) -> "Simulation":
+        """The model as outputs read it (``aut``, ``pairs``, ``groups``, ``packing``, ``period_x``,
+        ``time``): this engine itself (the distributed engine gathers its ranks' parts)."""
+        return self
+
     def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
         """Rows of all ranks sorted by ``keys`` (global indices): ``(keys, *arrays)``."""
         keys = np.asarray(keys, dtype=np.int64)

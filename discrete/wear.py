@@ -9,7 +9,10 @@ particle is a connected component of linked automata that holds no anchor of any
     layer thickness t_3 = V_worn / L (L the interface length, the period of a periodic model),
     layer extent = max(y + d/2) - min(y - d/2) over the debris automata.
 
-The interface runs along x; profiles are heights along y.
+The interface runs along x; profiles are heights along y. Every output reads the model through
+``sim.output_view()``: the serial engine itself, or the automata and canonical pairs of all ranks
+of a ``DistributedSimulation`` gathered in the serial layout (collective, an output gather), so
+the outputs are those of the serial engine for any rank count.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ def anchors(sim, body: int | None = None, flag: str = "constrained") -> np.ndarr
     (any of the three)."""
     if flag not in FLAGS:
         raise ValueError(f"anchors: flag {flag!r} is not one of {sorted(FLAGS)}")
+    sim = sim.output_view()
     sel = np.isin(sim.aut.flag, FLAGS[flag])
     if body is not None:
         if int(body) not in set(np.unique(sim.aut.body).tolist()):
@@ -50,7 +54,7 @@ def anchors(sim, body: int | None = None, flag: str = "constrained") -> np.ndarr
 
 def linked_components(sim) -> tuple[int, np.ndarray]:
     """Number and labels (n,) of the connected components of the automata over the linked pairs
-    (scipy.sparse.csgraph)."""
+    (scipy.sparse.csgraph); ``sim``: an engine's ``output_view()``."""
     n = len(sim.aut)
     p = sim.pairs
     lk = p.linked == 1
@@ -120,7 +124,8 @@ class WearMonitor:
     def __init__(self, sim, bulks, *, hardness: float | None = None, interface_length: float | None = None,
                  min_automata: int = 1, name: str = "wear", writer=None):
         self.sim = sim
-        n = len(sim.aut)
+        view = sim.output_view()
+        n = len(view.aut)
         items = list(bulks.items()) if isinstance(bulks, dict) else [(str(k), b) for k, b in enumerate(bulks)]
         if not items:
             raise ValueError("WearMonitor: give at least one bulk anchor set")
@@ -150,27 +155,27 @@ class WearMonitor:
         if int(min_automata) < 1:
             raise ValueError(f"WearMonitor: min_automata {min_automata!r} must be >= 1")
         if interface_length is None and sim.period_x <= 0.0:
-            interface_length = float(np.ptp(sim.packing.centres[:, 0]) + sim.aut.size.mean())
+            interface_length = float(np.ptp(sim.packing.centres[:, 0]) + view.aut.size.mean())
         elif interface_length is not None and not (math.isfinite(interface_length) and interface_length > 0.0):
             raise ValueError(f"WearMonitor: interface_length {interface_length!r} must be > 0 (m)")
         self.interface_length = interface_length
         self.hardness = hardness
         self.min_automata = int(min_automata)
         self.name = name
-        self.bodies = sorted(int(b) for b in np.unique(sim.aut.body))
+        self.bodies = sorted(int(b) for b in np.unique(view.aut.body))
         self.x_origin = float(sim.packing.centres[:, 0].min())
         self.columns = (BASE_SERIES + tuple(f"bulk_mass:{k}" for k in self.anchors)
                         + tuple(f"debris_mass:body{b}" for b in self.bodies))
         self.snapshots: list[dict] = []
         self.writer = as_writer(writer, self.columns, "WearMonitor")
         self.rows = RecordedSeries(self.columns, self.writer)
-        self.initial_bulk_mass = {k: float(m) for k, m in zip(self.anchors, self._classify()[2])}
+        self.initial_bulk_mass = {k: float(m) for k, m in zip(self.anchors, self._classify(view)[2])}
 
     # ---------------------------------------------------------------- classification
-    def _classify(self):
-        """Component labels, bulk membership (nb, n), bulk masses, debris mask."""
-        a = self.sim.aut
-        ncomp, labels = linked_components(self.sim)
+    def _classify(self, view):
+        """Component labels, bulk membership (nb, n), bulk masses, debris mask of ``view``."""
+        a = view.aut
+        ncomp, labels = linked_components(view)
         member = np.zeros((len(self.anchors), ncomp), bool)
         for r, idx in enumerate(self.anchors.values()):
             member[r, labels[idx]] = True
@@ -191,9 +196,11 @@ class WearMonitor:
         per particle ``count``, ``mass`` (kg/m), ``area`` (m^2/m), ``diameter`` = 2 sqrt(area/pi) (m),
         ``centre`` (m, 2; mass centre, minimum image along a periodic x), ``velocity`` (m/s, 2),
         ``automata_by_body`` (particles, bodies) counts of automata of every body."""
-        sim = self.sim
+        return self._debris(self.sim.output_view())
+
+    def _debris(self, sim) -> dict:
         a = sim.aut
-        labels, _, _, deb = self._classify()
+        labels, _, _, deb = self._classify(sim)
         idx = np.flatnonzero(deb)
         uniq, pid = np.unique(labels[idx], return_inverse=True)
         m = len(uniq)
@@ -244,16 +251,18 @@ class WearMonitor:
         centres (m, uniform), ``height`` centre y of that automaton (m; the body surface of T12),
         ``automaton`` its index, ``empty`` bins without a bulk automaton, filled by linear
         interpolation (periodic if the model is)."""
+        return self._profile(self.sim.output_view(), bulk, side, spacing)
+
+    def _profile(self, sim, bulk: str, side: str, spacing: float | None) -> dict:
         if bulk not in self.anchors:
             raise ValueError(f"profile: bulk {bulk!r} does not exist; the bulks are {list(self.anchors)}")
         if side not in ("top", "bottom"):
             raise ValueError(f"profile: side {side!r} must be 'top' or 'bottom'")
-        sim = self.sim
         a = sim.aut
         w = float(a.size.mean()) if spacing is None else float(spacing)
         if not (math.isfinite(w) and w > 0.0):
             raise ValueError(f"profile: spacing {spacing!r} must be > 0 (m)")
-        _, in_bulk, _, _ = self._classify()
+        _, in_bulk, _, _ = self._classify(sim)
         idx = np.flatnonzero(in_bulk[list(self.anchors).index(bulk)])
         if len(idx) == 0:
             raise ValueError(f"profile: bulk {bulk!r} holds no automata")
@@ -287,9 +296,11 @@ class WearMonitor:
     # ---------------------------------------------------------------- series
     def current(self, sliding_distance: float, normal_force: float = math.nan) -> dict:
         """One row of the series as a dict (columns in the class doc)."""
-        sim = self.sim
+        return self._current(self.sim.output_view(), sliding_distance, normal_force)
+
+    def _current(self, sim, sliding_distance: float, normal_force: float) -> dict:
         a = sim.aut
-        labels, _, bulk_mass, deb = self._classify()
+        labels, _, bulk_mass, deb = self._classify(sim)
         idx = np.flatnonzero(deb)
         area = float(a.area[idx].sum())
         mass = float(a.mass[idx].sum())
@@ -314,13 +325,14 @@ class WearMonitor:
         with ``snapshot`` also keep ``debris()`` and the top and bottom profiles of every bulk."""
         if not math.isfinite(sliding_distance):
             raise ValueError(f"record: sliding distance {sliding_distance!r} must be finite (m)")
-        row = self.current(sliding_distance, normal_force)
+        view = self.sim.output_view()
+        row = self._current(view, sliding_distance, normal_force)
         self.rows.append(tuple(row[k] for k in self.columns))
         if snapshot:
-            snap = {"sliding_distance": float(sliding_distance), "debris": self.debris()}
+            snap = {"sliding_distance": float(sliding_distance), "debris": self._debris(view)}
             for k in self.anchors:
                 for side in ("top", "bottom"):
-                    snap[f"profile:{k}:{side}"] = self.profile(k, side)
+                    snap[f"profile:{k}:{side}"] = self._profile(view, k, side, None)
             self.snapshots.append(snap)
         return row
 

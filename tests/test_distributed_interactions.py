@@ -172,6 +172,35 @@ def wrong_uses(distributed: bool, path: str | None = None) -> list[str] | None:
     return messages
 
 
+def run_wear(distributed: bool, steps: int, path: str | None = None, every: int = 50) -> dict | None:
+    """Driver: the oblique impact of tests/test_mca_mpi.py (bonds breaking into debris) watched by a
+    ``WearMonitor`` (bulks: the block's fixed row, the projectile's top row), a row every ``every``
+    steps and a snapshot at the end; series and snapshot on rank 0 (None elsewhere)."""
+    from discrete.wear import WearMonitor, anchors
+    from test_mca_mpi import _engine, _set_velocity, impact_model
+    pk, mats, fixed, moving, v = impact_model()
+    sim = _engine(distributed, pk, mats)
+    sim.fix(fixed)
+    _set_velocity(sim, moving, v)
+    y = pk.centres[:, 1]
+    top = moving[y[moving] > y[moving].max() - 0.1 * D]
+    mon = WearMonitor(sim, {"block": anchors(sim, body=0, flag="fixed"), "projectile": top}, hardness=1e9)
+    for k in range(steps // every):
+        sim.run(every)
+        mon.record(k * 1e-4, normal_force=1e5, snapshot=(k == steps // every - 1))
+    out = {f"series/{k}": v for k, v in mon.series().items()}
+    snap = mon.snapshots[-1]
+    for part, fields in snap.items():
+        if isinstance(fields, dict):
+            out.update({f"snap/{part}/{f}": np.asarray(val) for f, val in fields.items()})
+    out["initial_block"] = mon.initial_bulk_mass["block"]
+    if distributed and sim.rank != 0:
+        return None
+    if path:
+        np.savez(path, **out)
+    return out
+
+
 # ------------------------------------------------------------------ tests
 def _load(path) -> dict:
     with np.load(path) as d:
@@ -267,3 +296,19 @@ def test_wrong_uses_raise_the_serial_errors(tmp_path):
     assert "the automaton set is empty" in serial[0] and "deepest automaton" in serial[5], serial
     assert all(m.startswith("ValueError") for m in serial), serial
     assert par[-1].startswith("NotImplementedError") and "interactions of type object" in par[-1]
+
+
+@pytest.mark.mpi
+def test_wear_monitor_equals_serial(tmp_path):
+    """A ``WearMonitor`` on the 2-rank impact (its view of the model gathered from the ranks) records
+    the serial series (particles, debris automata, worn mass and volume, layer, bulk and debris masses
+    by body) and the serial snapshot (debris particles, profiles) exactly."""
+    path = tmp_path / "wear.npz"
+    proc = mpirun(2, f"run_wear(True, 300, {str(path)!r})")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = _load(path)
+    serial = run_wear(False, 300)
+    assert serial["series/particles"][-1] >= 1 and serial["series/worn_mass"][-1] > 0
+    assert set(par) == set(serial)
+    for key, value in serial.items():
+        assert np.array_equal(par[key], value, equal_nan=True), key
