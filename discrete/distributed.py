@@ -17,7 +17,8 @@ Exchanges per step (forward, owner -> ghosts, ``domain.refresh``):
      side (``_PairPlan``) after the refresh;
   3. with plastic or degrading materials, after the trial pass and the owned automata's return:
      return factor, mean stress, stress intensity, damage.
-Plus three scalar Allreduce (Verlet check, switch count, non-finite check). At a contact rebuild
+Plus three scalar Allreduce (Verlet check, switch count, non-finite check), and per rigid surface
+and drive one allgather of exact partial sums (``discrete.exact``). At a contact rebuild
 automata outside their box migrate with all their arrays, pairs go to the new owners of their ends,
 the halo within ``d_max + skin`` of every box is sent to its rank and the Verlet list is rebuilt
 locally (``contacts.candidate_pairs``, ``state.merge_pairs``).
@@ -161,18 +162,28 @@ class DistributedSimulation:
     friction, pair dashpots, mass damping, walls, fixed / prescribed-velocity / prescribed-force
     sets, coupled automata (per rank: ``coupled_indices``, ``set_coupled_state``, ``coupled_force``),
     the break log, a periodic x (constant period; partition and halo in the wrapped coordinate),
-    interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``).
-    Not supported (NotImplementedError): a changing period (``set_period_x``), rigid surfaces,
-    drives and other interactions (wear monitors). Checkpoints: ``state`` / ``load_state`` (any
-    rank count on reload; not the serial engine's format). ``allow_disconnected`` is accepted but the
-    packing's connectivity is not checked (that needs a global connected-components pass).
+    interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``), named groups
+    (``bodies.define_group``, global indices), rigid surfaces (``discrete.rigid``) and drives
+    (``discrete.drives``: force, spring and velocity drives on a body, group, automata set or
+    surface) by ``add_interaction``, wear monitors (``discrete.wear``, through the collective
+    ``output_view``). An interaction acts on the owned automata; its sums over automata (surface
+    resultant and contact energy, drive mass, momentum, reaction, work) are correctly rounded over
+    all ranks (``exact_sum``), so the run stays bitwise the serial one and the interaction's
+    attributes (motion, forces, histories) are equal on every rank; its per-contact arrays
+    (``cand``, ``fn``, ...) hold the rank's owned candidates. Not supported (NotImplementedError):
+    a changing period (``set_period_x``), interactions of other types, walls or rigid surfaces added
+    after a contact rebuild. Checkpoints: ``state`` / ``load_state`` (any rank count on reload; the
+    serial layout by :func:`serial_state`, interactions included). ``allow_disconnected`` is
+    accepted but the packing's connectivity is not checked (that needs a global connected-components
+    pass).
 
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the
     imbalance (max/mean - 1 of the owned counts) exceeds it (``None``: the boxes are kept).
     ``partition``: boxes given by the caller, kept for the whole run. ``pinned``: ``(indices,
     ranks)``, automata owned by the given ranks wherever they are (those on FE interface nodes, by
     the node's owner); they never migrate. ``energy``, ``gather``, ``gather_pairs``, ``pair_counts``,
-    ``break_log``, ``imbalance``, ``step`` and ``rebuild_contacts`` are collective.
+    ``break_log``, ``imbalance``, ``step``, ``rebuild_contacts``, ``add_interaction``,
+    ``output_view``, ``reduce``, ``exact_sum`` and ``gather_sorted`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -719,9 +730,12 @@ class DistributedSimulation:
         """Collective checkpoint in a rank-count-free form, on ``root`` (``None`` elsewhere):
         ``aut/<field>`` in global order, the canonical pairs ``pairs/<field>`` (``pi``, ``pj`` global
         ids, key order), ``sim/<name>`` (Verlet reference positions, the pending dashpot half-step,
-        the global ledger and energies, time, step, dt, counters, partition boxes, walls). Boundary
-        sets, interface laws and the break log are not in it: rebuild them as for the run (the break
-        log: :meth:`break_log` / :meth:`load_break_log`; the serial layout: :func:`serial_state`)."""
+        the global ledger and energies, time, step, dt, counters, partition boxes, walls),
+        ``sim/interactions`` and ``interaction/<k>/<name>`` (every interaction's checkpoint state,
+        rank-independent: a rigid surface's candidates of all ranks by global index, as the serial
+        engine stores them). Boundary sets, interface laws and the break log are not in it: rebuild
+        them as for the run (the break log: :meth:`break_log` / :meth:`load_break_log`; the serial
+        layout: :func:`serial_state`)."""
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
@@ -768,7 +782,8 @@ class DistributedSimulation:
 
     def load_state(self, state: dict) -> None:
         """Collective: restore a :meth:`state` (every rank passes the same dict; any rank count) into
-        a simulation built identically (same packing, materials, boundary sets); the partition is the
+        a simulation built identically (same packing, materials, boundary sets, interactions; a
+        different interaction list is refused before anything changes); the partition is the
         checkpoint's if it has as many boxes as ranks, else a new RCB."""
         x = np.asarray(state["aut/x"])
         if len(x) != self.n_total:
@@ -1180,7 +1195,8 @@ PARTITION_KEYS = ("boxes", "migrated", "repartitions")
 def serial_state(state: dict) -> tuple[dict, dict]:
     """A :meth:`DistributedSimulation.state` in the layout of ``Simulation.state`` (loadable by
     ``Simulation.load_state`` of an identically built serial engine: ``aut/*``, ``pairs/*`` with
-    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, no interactions, the break log off)
+    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, the interactions as they are, the
+    break log off)
     and the partition part (``boxes``, ``migrated``, ``repartitions``) that has no serial meaning."""
     out, part = {}, {}
     for key, value in state.items():
@@ -1203,12 +1219,13 @@ def distributed_state(state: dict, partition: dict | None = None) -> dict:
     """Inverse of :func:`serial_state`: a ``Simulation.state`` (or a :func:`serial_state`) as
     :meth:`DistributedSimulation.load_state` takes it; ``partition`` (``boxes``, ``migrated``,
     ``repartitions``) default: no boxes (a new RCB on loading), counters 0. ValueError if the
-    serial state holds interactions (rigid surfaces, drives: not supported here). The serial
+    serial state holds interactions (not converted here; a :meth:`DistributedSimulation.state`
+    holds them). The serial
     engine's build constants (dt_stable, skin, ...) and its break log are not carried."""
     names = [s.decode() if isinstance(s, bytes) else str(s)
              for s in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
     if names:
-        raise ValueError(f"the MCA state holds interactions {names}; DistributedSimulation supports none")
+        raise ValueError(f"the MCA state holds interactions {names}; distributed_state converts none")
     back = {v: k for k, v in SERIAL_SIM_KEYS.items()}
     out = {k: v for k, v in state.items() if k.startswith(("aut/", "pairs/"))}
     needed = ("ledger", "ke", "energy_vol", "energy_wall", "time", "step_count", "dt", "rebuilds", "walls",
