@@ -15,6 +15,10 @@ belongs after t_n (pending).
   ``k (s_p - s_G)^2 / 2`` is elastic, ``c (V - v_G.e)^2 dt`` goes to ``drive_damping``, the
   work of the point ``F^n (V^{n-1/2} + V^{n+1/2}) dt / 2`` is drive work. Output
   ``reaction``: the force of the spring and dashpot on the target (N/m, along e).
+
+Targets are global automaton indices (the packing's order); on a ``DistributedSimulation`` each
+rank drives the target automata it owns and every sum over the target is correctly rounded over
+the ranks (``exact_sum``): the drive's force, reaction and work are equal on every rank.
 """
 from __future__ import annotations
 
@@ -61,22 +65,24 @@ class _Target:
             return
         self.idx, self.label = automata_of(sim, body, group, automata, what)
         self._layout = None
-        self.mass = float(sim.exact_sum(sim.aut.mass[self.rows(sim)]))
+        keep, rows = sim.owned_rows(self.idx)
+        self.mass = float(sim.exact_sum(sim.aut.mass[rows[keep]]))
 
-    def rows(self, sim) -> np.ndarray:
-        """Local rows of the target automata owned here (the order of ``idx`` on one rank)."""
+    def _map(self, sim):
+        """Owned rows of the target (the order of ``idx`` on one rank) and their ``m_i / M``,
+        remapped after the engine renumbered its rows (``sim.layout``)."""
         if self._layout != sim.layout:
             keep, rows = sim.owned_rows(self.idx)
             self._rows = rows[keep]
+            self._share = sim.aut.mass[self._rows] / self.mass
             self._layout = sim.layout
+
+    def rows(self, sim) -> np.ndarray:
+        self._map(sim)
         return self._rows
 
     def share(self, sim) -> np.ndarray:
-        """``m_i / M`` of the owned target automata."""
-        rows = self.rows(sim)
-        if getattr(self, "_share_layout", None) != sim.layout:
-            self._share = sim.aut.mass[rows] / self.mass
-            self._share_layout = sim.layout
+        self._map(sim)
         return self._share
 
     def velocity(self, sim) -> np.ndarray:
@@ -154,7 +160,7 @@ class ForceDrive(_ForceLike):
                 s = sim.aut.x[rows] @ across
                 hi, neg_lo = sim.reduce(np.array([s.max(), -s.min()]) if len(s) else np.full(2, -np.inf), op="max")
                 size_sum, count = sim.exact_sum(np.column_stack([sim.aut.size[rows], np.ones(len(rows))]))
-                self.length = float((hi - (-neg_lo)) + size_sum / count)
+                self.length = float((hi + neg_lo) + size_sum / count)
             else:
                 raise ValueError(f"{self.name}: a pressure on a rigid surface needs length")
 

@@ -15,7 +15,10 @@ and ``kn`` of a pair, T1 with q0 = d/2):
     ``friction.rate_state_slip``, eq. C10) - eta_t S_r v_t while the contact sticks,
     u_t += [(v_i - V_s).t - omega_i r_c] dt,  torque on i: -r_c F_t  (contact arm r_c = d/2, or 0).
 
-The surface's reaction (force of the automata on it) is ``contact_force``.
+The surface's reaction (force of the automata on it) is ``contact_force``. On a
+``DistributedSimulation`` each rank handles the contacts of the automata it owns (the engine's
+``own_rows``); the reaction and the contact energy are correctly rounded sums over all ranks
+(``exact_sum``), so the surface moves alike on every rank (THEORY.md T-mpi, interactions).
 """
 from __future__ import annotations
 
@@ -111,8 +114,9 @@ def rigid_contact_forces(kind, geom, ox, oy, vsx, vsy, period_x, dt, cand, x, v,
                          vt_out, ledger, arm, rs, theta, vs_out, fd_out, res_out):
     """Contact forces of the candidate automata ``cand`` (eqs C4-C5) added to ``f``/``trq``;
     returns (Fx, Fy, elastic energy): the force of the automata on the surface and the
-    contact energy ``sum k_n g^2/2 + k_t u_t^2/2`` of these candidates; ``res_out`` (m, 3) gets each
-    candidate's terms of these sums (force on the surface, energy). ``arm``: contact arm r_c / d; ``rs``: the
+    contact energy ``sum k_n g^2/2 + k_t u_t^2/2`` of these candidates, summed in candidate order;
+    ``res_out`` (m, 3) gets each candidate's terms (force on the surface, energy), which
+    ``RigidSurface`` sums over all ranks with ``exact_sum``. ``arm``: contact arm r_c / d; ``rs``: the
     rate-and-state row of ``ContactLaw.friction_params`` (rs[0] = 0: Coulomb), ``theta`` the
     state of every candidate (reset to rs[6] when its contact opens), ``vs_out`` its slip rate.
     Dashpot work: the first half ``-(f_dn v_n + f_dt v_t) dt / 2`` at the velocities of the
@@ -432,14 +436,12 @@ class RigidSurface:
         if sim.rebuilds != self._rebuilds_seen or 2.0 * moved >= sim.skin_abs:
             self._rebuild()
         a, law = sim.aut, self.law
-        rigid_contact_forces(self.kind, self.geom, self.offset[0], self.offset[1], self.vel[0],
-                                         self.vel[1], sim.period_x, sim.dt, self.cand, a.x, a.v, a.omg, a.size,
-                                         self.kn, self.kt, law.mu_static, law.mu_kinetic,
-                                         law.weakening_velocity, law.damping_normal, law.damping_tangential,
-                                         self.ut, self.slip,
-                                         a.force, a.torque, self.fn, self.ft, self.gap, self.normal, self.vt,
-                                         sim.ledger, self.contact_arm, self._rs, self.state, self.slip_rate,
-                                         self.dashpot_force, self.resultant_rows)
+        rigid_contact_forces(self.kind, self.geom, self.offset[0], self.offset[1], self.vel[0], self.vel[1],
+                             sim.period_x, sim.dt, self.cand, a.x, a.v, a.omg, a.size, self.kn, self.kt,
+                             law.mu_static, law.mu_kinetic, law.weakening_velocity, law.damping_normal,
+                             law.damping_tangential, self.ut, self.slip, a.force, a.torque, self.fn, self.ft,
+                             self.gap, self.normal, self.vt, sim.ledger, self.contact_arm, self._rs, self.state,
+                             self.slip_rate, self.dashpot_force, self.resultant_rows)
         self.dashpot_pending = int(law.damping_normal > 0.0 or law.damping_tangential > 0.0)
         self.dashpot_dt = sim.dt
         fx, fy, e = sim.exact_sum(self.resultant_rows)
@@ -535,8 +537,8 @@ class RigidSurface:
         return out
 
     def load_checkpoint_state(self, state: dict) -> None:
-        """Restore a :meth:`checkpoint_state` (the surface built and attached identically; collective):
-        every rank keeps the candidates it owns."""
+        """Restore a :meth:`checkpoint_state` (the surface built and attached identically): every
+        rank keeps the candidates it owns."""
         what = f"rigid surface {self.name!r}"
         state = {k: v for k, v in state.items() if k not in ("cand_gid", "_layout")}
         if "cand" not in state:
