@@ -224,6 +224,24 @@ def _differences(serial: dict, par: dict) -> dict:
 STEPS = 2500
 
 
+def test_exact_sums_do_not_depend_on_the_split():
+    """``discrete.exact``: the expansions of any split of the terms, rounded once, give the correctly
+    rounded sum (``math.fsum`` of all terms), where a sum of partial sums depends on the split."""
+    import math
+    from discrete.exact import partials, total
+    rng = np.random.default_rng(3)
+    terms = rng.standard_normal((4000, 2)) * 10.0 ** rng.integers(-12, 12, (4000, 2))
+    exact = np.array([math.fsum(terms[:, c]) for c in range(2)])
+    naive = set()
+    for cuts in ([], [1000], [7, 2500, 3999], list(range(100, 4000, 100))):
+        parts = np.split(terms, cuts)
+        assert np.array_equal(total([partials(q) for q in parts]), exact), cuts
+        naive.add(tuple(sum(q.sum(axis=0) for q in parts)))
+    assert len(naive) > 1   # the split changes a sum of partial sums
+    assert np.array_equal(total([partials(terms[:0])]), [0.0, 0.0])
+    assert total([partials(np.array([1e300, 1.0, -1e300]))])[0] == 1.0
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("ranks", [1, 2])
 def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks):
