@@ -75,13 +75,46 @@ def slide_model(distributed: bool):
     return sim, floor, lid, drives
 
 
+def cylinder_model(distributed: bool):
+    """A periodic layer (period 20 d, 6 rows, bottom row fixed) under a rigid cylinder (radius 8 d,
+    0.05 kg/m, mu_s 0.4, mu_k 0.3, rate-free Coulomb with tangential damping) pressed by 5 kN/m
+    (``ForceDrive`` on the surface) and dragged along x at 60 m/s by a spring (``SpringDrive``): the
+    contact patch slides across the rank cut and the period seam. Returns the engine, the
+    interactions and None (the slide model's last item)."""
+    pk = P.box(20 * D, 6 * D * 0.866, D, periodic_x=True)
+    mats = [Material(young=70e9, poisson=0.25, density=2700.0)]
+    if distributed:
+        from discrete.distributed import DistributedSimulation
+        sim = DistributedSimulation(pk, mats)
+    else:
+        from discrete.simulation import Simulation
+        sim = Simulation(pk, mats)
+    y = pk.centres[:, 1]
+    sim.fix(np.flatnonzero(y < y.min() + 0.1 * D))
+    radius = 8 * D
+    cyl = sim.add_interaction(RigidSurface.circle((9 * D, y.max() + 0.5 * D + radius), radius,
+                                                  ContactLaw(0.4, 0.3, damping_normal=2e7, damping_tangential=1e6),
+                                                  mass=0.05, name="cylinder"))
+    drives = [sim.add_interaction(ForceDrive(force=(0.0, lambda t: -2e5 * min(1.0, t / 2e-5)), surface=cyl)),
+              sim.add_interaction(SpringDrive(1e8, 20.0, direction=(1.0, 0.0), surface=cyl))]
+    return sim, cyl, None, drives
+
+
+MODELS = {"slide": slide_model, "cylinder": cylinder_model}
+
+
 def _record(sim, floor, lid, drives) -> np.ndarray:
-    """One history row: the floor and lid reactions, the lid position and velocity, the drives'
-    reactions and works (equal on every rank)."""
-    press, drag, tail, pull, weight = drives
-    return np.concatenate([floor.contact_force, lid.contact_force, lid.displacement, lid.velocity, [drag.reaction],
-                           tail.reaction, [pull.reaction, pull.extension, press.work, drag.work, tail.work,
-                                           pull.work, weight.work]])
+    """One history row: the surfaces' reactions, positions and velocities, the drives' reactions
+    and works (equal on every rank)."""
+    row = []
+    for s in (floor, lid):
+        if s is not None:
+            row += [s.contact_force, s.displacement, s.velocity, s.drive_force, [s.e_contact, s.kinetic, s.work]]
+    for d in drives:
+        row += [np.ravel(d.reaction), [d.work]]
+        if isinstance(d, SpringDrive):
+            row.append([d.extension])
+    return np.concatenate(row)
 
 
 def _ledger(sim) -> np.ndarray:
@@ -104,10 +137,11 @@ def _final(sim, distributed: bool, history) -> dict | None:
     return out
 
 
-def run_slide(distributed: bool, steps: int, path: str | None = None, every: int = 10) -> dict | None:
-    """Driver: the slide model for ``steps`` steps, a history row every ``every`` steps; the result
-    on rank 0 (also saved to ``path``)."""
-    sim, floor, lid, drives = slide_model(distributed)
+def run_slide(distributed: bool, steps: int, path: str | None = None, every: int = 10,
+              model: str = "slide") -> dict | None:
+    """Driver: the ``model`` (slide, cylinder) for ``steps`` steps, a history row every ``every``
+    steps; the result on rank 0 (also saved to ``path``)."""
+    sim, floor, lid, drives = MODELS[model](distributed)
     history = []
     sim.run(steps, every, lambda s: history.append(_record(s, floor, lid, drives)))
     out = _final(sim, distributed, history)
@@ -243,26 +277,32 @@ def test_exact_sums_do_not_depend_on_the_split():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks", [1, 2])
-def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks):
+@pytest.mark.parametrize("ranks, model", [(1, "slide"), (2, "slide"), (2, "cylinder")])
+def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     """The slide model (rigid floor and driven lid with friction, stick and slip, contact dashpots;
-    force, spring and velocity drives on automata sets and on the lid) on 1 and 2 ranks equals the
-    serial run: positions, velocities, rotation rates, the history of the floor and lid reactions,
-    lid motion and drive reactions and works, and the energy ledger within 1e-10 relative, while
-    the block crosses the rank cut (its automata migrate with their contact history)."""
+    force, spring and velocity drives on automata sets and on the lid; the block crosses the rank
+    cut, its automata migrate with their contact history) on 1 and 2 ranks, and the cylinder model
+    (a pressed, spring-dragged cylinder sticking, then sliding across the rank cut of a periodic
+    layer) on 2 ranks equal the serial run: positions, velocities, rotation rates, the history of
+    the surfaces' reactions, motion, energies and the drives' reactions and works, and the energy
+    ledger within 1e-10 relative (measured: bitwise but the ledger, 1e-15)."""
     path = tmp_path / "par.npz"
-    proc = mpirun(ranks, f"run_slide(True, {STEPS}, {str(path)!r})")
+    proc = mpirun(ranks, f"run_slide(True, {STEPS}, {str(path)!r}, model={model!r})")
     assert proc.returncode == 0, proc.stderr[-3000:]
     par = _load(path)
-    serial = run_slide(False, STEPS)
+    serial = run_slide(False, STEPS, model=model)
     h = serial["history"]
-    assert np.abs(h[:, 1]).max() > 1e5 and np.abs(h[:, 3]).max() > 1e5   # floor and lid in contact (N/m)
     assert serial["ledger"][9] > 0.1 * serial["ledger"][0]               # friction vs kinetic energy
-    assert int(serial["rebuilds"]) > 10 and int(par["rebuilds"]) == int(serial["rebuilds"])
-    if ranks > 1:
-        assert int(par["migrated"]) >= 0.3 * len(serial["x"])
+    if model == "slide":
+        assert np.abs(h[:, 1]).max() > 1e5 and np.abs(h[:, 12]).max() > 1e5   # floor and lid in contact (N/m)
+        assert int(serial["rebuilds"]) > 10 and int(par["rebuilds"]) == int(serial["rebuilds"])
+        if ranks > 1:
+            assert int(par["migrated"]) >= 0.3 * len(serial["x"])
+    else:
+        assert np.mean(h[:, 1] > 5e4) > 0.9                               # the cylinder stays in contact
+        assert h[-1, 2] > 1.5 * D and h[:30, 2].max() < 0.01 * D           # sticks, then slides 1.5 d
     diff = _differences(serial, par)
-    print(ranks, diff)
+    print(ranks, model, diff)
     assert all(v <= 1e-10 for v in diff.values()), diff
 
 
