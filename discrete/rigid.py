@@ -399,7 +399,8 @@ class RigidSurface:
         self._rebuilds_seen = sim.rebuilds
         if self.mass is None:
             return
-        m, size_sum, k_sum = sim.reduce(np.array([m, float(np.sum(sim.aut.size[new])), float(np.sum(self.kn + self.kt))]))
+        m, size_sum, k_sum = sim.reduce(np.array([m, float(np.sum(sim.aut.size[new])),
+                                                  float(np.sum(self.kn + self.kt))]))
         m = int(m)
         if m:
             c_sum = max(self.law.damping_normal, self.law.damping_tangential) * size_sum

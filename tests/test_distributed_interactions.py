@@ -277,15 +277,15 @@ def test_exact_sums_do_not_depend_on_the_split():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks, model", [(1, "slide"), (2, "slide"), (2, "cylinder")])
+@pytest.mark.parametrize("ranks, model", [(1, "slide"), (2, "slide"), (4, "slide"), (2, "cylinder")])
 def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     """The slide model (rigid floor and driven lid with friction, stick and slip, contact dashpots;
     force, spring and velocity drives on automata sets and on the lid; the block crosses the rank
-    cut, its automata migrate with their contact history) on 1 and 2 ranks, and the cylinder model
-    (a pressed, spring-dragged cylinder sticking, then sliding across the rank cut of a periodic
-    layer) on 2 ranks equal the serial run: positions, velocities, rotation rates, the history of
-    the surfaces' reactions, motion, energies and the drives' reactions and works, and the energy
-    ledger within 1e-10 relative (measured: bitwise but the ledger, 1e-15)."""
+    cut, its automata migrate with their contact history) on 1, 2 and 4 (oversubscribed) ranks,
+    and the cylinder model (a pressed, spring-dragged cylinder sticking, then sliding across the
+    rank cut of a periodic layer) on 2 ranks equal the serial run: positions, velocities, rotation
+    rates, the history of the surfaces' reactions, motion, energies and the drives' reactions and
+    works, and the energy ledger within 1e-10 relative (measured: bitwise but the ledger, 4e-15)."""
     path = tmp_path / "par.npz"
     proc = mpirun(ranks, f"run_slide(True, {STEPS}, {str(path)!r}, model={model!r})")
     assert proc.returncode == 0, proc.stderr[-3000:]
