@@ -558,10 +558,10 @@ class DistributedSimulation:
     def add_interaction(self, item):
         """Collective: add a rigid surface (``discrete.rigid``) or a drive (``discrete.drives``), as
         ``Simulation.add_interaction``, built alike on every rank. Each rank computes the contacts and
-        drive forces of the automata it owns; the surface's resultant is the sum of all ranks'
-        contacts in global-index order, the drives' sums over their automata are summed in rank
-        order, so the surface motion and the drive quantities are equal on every rank (THEORY.md
-        T-mpi, interactions)."""
+        drive forces of the automata it owns; the surface's resultant and the drives' sums over their
+        automata are correctly rounded over all ranks (``exact_sum``), so the surface motion and the
+        drive quantities are equal on every rank and to the serial run (THEORY.md T-mpi,
+        interactions). NotImplementedError for other types."""
         if not isinstance(item, SUPPORTED_INTERACTIONS):
             raise NotImplementedError(f"DistributedSimulation: interactions of type {type(item).__name__} are not "
                                       f"supported (supported: "
