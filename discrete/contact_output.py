@@ -10,7 +10,9 @@ forces on the automata):
 
 contact spots = connected clusters of contacting automata (joined by contacting inter-body
 pairs and by the bonds between contacting automata of one body), slipping fraction = share of
-the contacts in slip, mean slip velocity = mean |v_t| over the slipping contacts.
+the contacts in slip, mean slip velocity = mean |v_t| over the slipping contacts. The monitor
+reads the model through ``sim.output_view()`` and a surface's ``contacts()`` (on a
+``DistributedSimulation``: the arrays of all ranks gathered in the serial layout, collective).
 """
 from __future__ import annotations
 
@@ -25,6 +27,8 @@ from .state import connected_components
 
 SERIES = ("time", "N", "F_t", "mu", "drive_reaction", "A_r", "spots", "contacts", "slip_fraction",
           "slip_velocity")
+AUT_FIELDS = ("x", "v", "omg", "size", "body")
+PAIR_FIELDS = ("S", "sig", "tau", "nx", "ny", "h", "hp", "linked", "slip", "wrap", "qi", "qj")
 
 
 def _spots(n, contact_pi, contact_pj, bond_pi, bond_pj, touching) -> int:
@@ -82,8 +86,10 @@ class InterfaceMonitor:
             return float(r)
         return float(np.asarray(r) @ self.e_t)
 
-    def _pair_contacts(self):
-        sim = self.sim
+    def _view(self):
+        return self.sim.output_view(AUT_FIELDS, PAIR_FIELDS)
+
+    def _pair_contacts(self, sim):
         p, body = sim.pairs, sim.aut.body
         bi, bj = body[p.pi], body[p.pj]
         sel = ((bi == self.a) & (bj == self.b)) | ((bi == self.b) & (bj == self.a))
@@ -93,12 +99,12 @@ class InterfaceMonitor:
 
     def current(self) -> dict:
         """The interface quantities now (one row of the series as a dict)."""
-        sim = self.sim
+        sim = self._view()
         a = sim.aut
         n = len(a)
         if self.surface is None:
             p = sim.pairs
-            k, sign = self._pair_contacts()
+            k, sign = self._pair_contacts(sim)
             fx = sign * p.S[k] * (p.sig[k] * p.nx[k] - p.tau[k] * p.ny[k])
             fy = sign * p.S[k] * (p.sig[k] * p.ny[k] + p.tau[k] * p.nx[k])
             width = p.S[k]
@@ -112,15 +118,15 @@ class InterfaceMonitor:
             lk = (p.linked == 1) & touching[p.pi] & touching[p.pj]
             spots = _spots(n, p.pi[k], p.pj[k], p.pi[lk], p.pj[lk], touching)
         else:
-            s = self.surface
-            c = np.flatnonzero(s.in_contact())
-            idx = s.cand[c]
-            nrm = s.normal[c]
-            fx = s.fn[c] * nrm[:, 0] - s.ft[c] * nrm[:, 1]
-            fy = s.fn[c] * nrm[:, 1] + s.ft[c] * nrm[:, 0]
+            s = self.surface.contacts()
+            c = np.flatnonzero(s["gap"] < 0.0)
+            idx = s["cand"][c]
+            nrm = s["normal"][c]
+            fx = s["fn"][c] * nrm[:, 0] - s["ft"][c] * nrm[:, 1]
+            fy = s["fn"][c] * nrm[:, 1] + s["ft"][c] * nrm[:, 0]
             width = a.size[idx]
-            slipping = s.slip[c] == 1
-            vt = s.vt[c]
+            slipping = s["slip"][c] == 1
+            vt = s["vt"][c]
             touching = np.zeros(n, bool)
             touching[idx] = True
             p = sim.pairs
@@ -157,11 +163,11 @@ class InterfaceMonitor:
     def snapshot(self) -> dict:
         """Per contact: contact point x (m), normal stress sigma_n (Pa, compression positive),
         tangential stress tau (Pa, along e_t on b), stick (0) / slip (1), automata ends."""
-        sim = self.sim
+        sim = self._view()
         a = sim.aut
         if self.surface is None:
             p = sim.pairs
-            k, sign = self._pair_contacts()
+            k, sign = self._pair_contacts(sim)
             ex, ey = p.nx[k], p.ny[k]
             point = a.x[p.pi[k]] + p.qi[k][:, None] * np.column_stack([ex, ey])
             tx = sign * (p.sig[k] * ex - p.tau[k] * ey)
@@ -169,16 +175,16 @@ class InterfaceMonitor:
             ends = np.column_stack([p.pi[k], p.pj[k]])
             slip = p.slip[k].astype(np.int8)
         else:
-            s = self.surface
-            c = np.flatnonzero(s.in_contact())
-            idx = s.cand[c]
-            nrm = s.normal[c]
+            s = self.surface.contacts()
+            c = np.flatnonzero(s["gap"] < 0.0)
+            idx = s["cand"][c]
+            nrm = s["normal"][c]
             point = a.x[idx] - 0.5 * a.size[idx][:, None] * nrm
             w = a.size[idx]
-            tx = (s.fn[c] * nrm[:, 0] - s.ft[c] * nrm[:, 1]) / w
-            ty = (s.fn[c] * nrm[:, 1] + s.ft[c] * nrm[:, 0]) / w
+            tx = (s["fn"][c] * nrm[:, 0] - s["ft"][c] * nrm[:, 1]) / w
+            ty = (s["fn"][c] * nrm[:, 1] + s["ft"][c] * nrm[:, 0]) / w
             ends = np.column_stack([idx, np.full(len(idx), -1)])
-            slip = s.slip[c].astype(np.int8)
+            slip = s["slip"][c].astype(np.int8)
         traction = np.column_stack([tx, ty]) if len(tx) else np.zeros((0, 2))
         return {"time": sim.time, "x": point, "sigma_n": traction @ self.e_n, "tau": traction @ self.e_t,
                 "slip": slip, "automata": ends}

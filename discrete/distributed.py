@@ -74,6 +74,8 @@ class GatheredModel:
     packing: Packing
     period_x: float
     time: float
+    period_rate: float
+    interactions: list
 SETUP_RINGS = 6
 """Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
 clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
@@ -604,15 +606,18 @@ class DistributedSimulation:
         ``Simulation.exact_sum`` over all rows; shape ``values.shape[1:]``."""
         return total(self.comm.allgather(partials(values))).reshape(np.shape(values)[1:])
 
-    def output_view(self) -> "GatheredModel":
-        """Collective output gather: the automata (:data:`VIEW_FIELDS`) and the canonical pairs (ends,
-        ``linked``) of all ranks in the serial engine's layout on every rank, with ``groups``,
-        ``packing``, ``period_x`` and ``time``: what the outputs of ``discrete.wear`` read. O(n)
-        memory and traffic per call: for records, not for every step."""
-        g = self.gather(VIEW_FIELDS, root=None)
-        gp = self.gather_pairs(("linked",), root=None)
-        pairs = SimpleNamespace(pi=gp["i"], pj=gp["j"], linked=gp["linked"])
-        return GatheredModel(GatheredAutomata(**g), pairs, self.groups, self.packing, self.period_x, self.time)
+    def output_view(self, aut_fields: Sequence[str] = VIEW_FIELDS,
+                    pair_fields: Sequence[str] = ("linked",)) -> "GatheredModel":
+        """Collective output gather: the automaton arrays ``aut_fields`` and the canonical pairs (ends
+        ``pi``, ``pj`` and ``pair_fields``) of all ranks in the serial engine's layout on every rank,
+        with ``groups``, ``packing``, ``period_x``, ``period_rate``, ``interactions`` and ``time``:
+        what the outputs (``discrete.wear``, ``discrete.contact_output``) read. O(n) memory and
+        traffic per call: for records, not for every step."""
+        g = self.gather(tuple(aut_fields), root=None)
+        gp = self.gather_pairs(tuple(pair_fields), root=None)
+        pairs = SimpleNamespace(pi=gp["i"], pj=gp["j"], **{k: gp[k] for k in pair_fields})
+        return GatheredModel(GatheredAutomata(**g), pairs, self.groups, self.packing, self.period_x, self.time,
+                             self.period_rate, self.interactions)
 
     def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
         """Collective: the rows of all ranks sorted by ``keys`` (global automaton indices, each on one

@@ -429,6 +429,14 @@ class RigidSurface:
         """Mask of the candidates in contact (penetration > 0)."""
         return self.gap < 0.0
 
+    OUTPUT_ARRAYS = ("fn", "ft", "gap", "normal", "slip", "vt", "slip_rate", "state", "ut")
+
+    def contacts(self) -> dict[str, np.ndarray]:
+        """The candidates of all ranks in global-index order (collective on a distributed engine):
+        ``cand`` (global automaton indices, the serial rows) and :data:`OUTPUT_ARRAYS`."""
+        g, *vals = self.sim.gather_sorted(self.cand_gid, *(getattr(self, k) for k in self.OUTPUT_ARRAYS))
+        return {"cand": g, **dict(zip(self.OUTPUT_ARRAYS, vals))}
+
     def add_forces(self, sim):
         if sim.layout != self._layout:
             self._follow_layout(sim)

@@ -259,9 +259,10 @@ class Simulation:
         (``discrete.exact``): the same bits for any rank count; shape ``values.shape[1:]``."""
         return total([partials(values)]).reshape(np.shape(values)[1:])
 
-    def output_view(self) -> "Simulation":
+    def output_view(self, aut_fields=None, pair_fields=None) -> "Simulation":
         """The model as outputs read it (``aut``, ``pairs``, ``groups``, ``packing``, ``period_x``,
-        ``time``): this engine itself (the distributed engine gathers its ranks' parts)."""
+        ``period_rate``, ``interactions``, ``time``): this engine itself (the distributed engine
+        gathers the named arrays of its ranks)."""
         return self
 
     def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:

@@ -141,11 +141,25 @@ def run_slide(distributed: bool, steps: int, path: str | None = None, every: int
               model: str = "slide") -> dict | None:
     """Driver: the ``model`` (slide, cylinder) for ``steps`` steps, a history row every ``every``
     steps; the result on rank 0 (also saved to ``path``)."""
+    from discrete.contact_output import InterfaceMonitor
     sim, floor, lid, drives = MODELS[model](distributed)
+    monitors = [InterfaceMonitor(sim, 0, s, drive=s) for s in (floor, lid) if s is not None]
     history = []
-    sim.run(steps, every, lambda s: history.append(_record(s, floor, lid, drives)))
+
+    def watch(s):
+        history.append(_record(s, floor, lid, drives))
+        if s.step_count % (5 * every) == 0:
+            for m in monitors:
+                m.record()
+    sim.run(steps, every, watch)
+    snaps = [m.snapshot() for m in monitors]
     out = _final(sim, distributed, history)
-    if out is not None and path:
+    if out is None:
+        return None
+    for k, (m, snap) in enumerate(zip(monitors, snaps)):
+        out.update({f"monitor{k}/{c}": v for c, v in m.series().items()})
+        out.update({f"snapshot{k}/{c}": np.asarray(v) for c, v in snap.items()})
+    if path:
         np.savez(path, **out)
     return out
 
@@ -285,7 +299,8 @@ def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     and the cylinder model (a pressed, spring-dragged cylinder sticking, then sliding across the
     rank cut of a periodic layer) on 2 ranks equal the serial run: positions, velocities, rotation
     rates, the history of the surfaces' reactions, motion, energies and the drives' reactions and
-    works, and the energy ledger within 1e-10 relative (measured: bitwise but the ledger, 4e-15)."""
+    works, and the energy ledger within 1e-10 relative (measured: bitwise but the ledger, 4e-15);
+    the ``InterfaceMonitor`` series and snapshots of the surfaces equal the serial ones exactly."""
     path = tmp_path / "par.npz"
     proc = mpirun(ranks, f"run_slide(True, {STEPS}, {str(path)!r}, model={model!r})")
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -304,6 +319,10 @@ def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     diff = _differences(serial, par)
     print(ranks, model, diff)
     assert all(v <= 1e-10 for v in diff.values()), diff
+    monitored = [k for k in serial if k.startswith(("monitor", "snapshot"))]
+    assert len(monitored) > 10 and serial["monitor0/contacts"].max() > 0
+    for key in monitored:   # the interface outputs (C7) read the gathered model: the serial values
+        assert np.array_equal(par[key], serial[key], equal_nan=True), key
 
 
 @pytest.mark.mpi
