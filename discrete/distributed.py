@@ -167,8 +167,8 @@ class DistributedSimulation:
     interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``), named groups
     (``bodies.define_group``, global indices), rigid surfaces (``discrete.rigid``) and drives
     (``discrete.drives``: force, spring and velocity drives on a body, group, automata set or
-    surface) by ``add_interaction``, wear monitors (``discrete.wear``, through the collective
-    ``output_view``). An interaction acts on the owned automata; its sums over automata (surface
+    surface) by ``add_interaction``, wear and interface monitors (``discrete.wear``,
+    ``discrete.contact_output``, through the collective ``output_view`` and ``RigidSurface.contacts``). An interaction acts on the owned automata; its sums over automata (surface
     resultant and contact energy, drive mass, momentum, reaction, work) are correctly rounded over
     all ranks (``exact_sum``), so the run stays bitwise the serial one and the interaction's
     attributes (motion, forces, histories) are equal on every rank; its per-contact arrays
