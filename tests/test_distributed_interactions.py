@@ -15,7 +15,7 @@ import pytest
 from discrete import packing as P
 from discrete.bodies import define_group
 from discrete.drives import ForceDrive, SpringDrive, VelocityDrive
-from discrete.friction import ContactLaw
+from discrete.friction import ContactLaw, RateState
 from discrete.materials import Material
 from discrete.rigid import RigidSurface
 
@@ -37,14 +37,15 @@ def mpirun(n: int, call: str, timeout: float = 150.0) -> subprocess.CompletedPro
 
 
 # ------------------------------------------------------------------ the model (built alike on every rank)
-def slide_model(distributed: bool):
+def slide_model(distributed: bool, rate_state: bool = False):
     """A 20 x 8 hexagonal block (160 automata) on a fixed rigid floor (mu_s 0.5, mu_k 0.4, contact
     dashpot), moving at 100 m/s along x: its left column is driven at that velocity
     (``VelocityDrive``), its right column pulled by a spring moving alike (``SpringDrive`` on
     automata), a group in its middle pushed down by 10 kN/m (``ForceDrive`` on a group). A rigid lid
     of 0.05 kg/m (mu 0.3) is pressed on it by 30 MPa ramped over 20 us (``ForceDrive`` pressure on
-    the surface) and dragged at 20 m/s by a spring (``SpringDrive`` on the surface). Returns the
-    engine, the interactions and the global indices used."""
+    the surface) and dragged at 20 m/s by a spring (``SpringDrive`` on the surface). ``rate_state``:
+    the floor's friction is rate-and-state (mu0 0.5 at 1 m/s, a 0.01, b 0.015, D_c 10 um; C10).
+    Returns the engine, the floor, the lid and the drives."""
     pk = P.box(20 * D, 8 * D * 0.866, D)
     mats = [Material(young=70e9, poisson=0.25, density=2700.0)]
     if distributed:
@@ -57,8 +58,9 @@ def slide_model(distributed: bool):
     left = np.flatnonzero(x < x.min() + 0.6 * D)
     right = np.flatnonzero(x > x.max() - 0.6 * D)
     middle = np.flatnonzero(np.abs(x - x.mean()) < 2 * D)
-    floor = sim.add_interaction(RigidSurface.line((0.0, y.min() - 0.5 * D), (0.0, 1.0),
-                                                  ContactLaw(0.5, 0.4, damping_normal=2e6), name="floor"))
+    floor_law = (ContactLaw(rate_state=RateState(mu0=0.5, a=0.01, b=0.015, d_c=1e-5, v0=1.0), damping_normal=2e6)
+                 if rate_state else ContactLaw(0.5, 0.4, damping_normal=2e6))
+    floor = sim.add_interaction(RigidSurface.line((0.0, y.min() - 0.5 * D), (0.0, 1.0), floor_law, name="floor"))
     lid = sim.add_interaction(RigidSurface.line((0.0, y.max() + 0.5 * D), (0.0, -1.0),
                                                 ContactLaw(0.3, damping_normal=2e6), mass=0.05, name="lid"))
     if distributed:
@@ -100,7 +102,8 @@ def cylinder_model(distributed: bool):
     return sim, cyl, None, drives
 
 
-MODELS = {"slide": slide_model, "cylinder": cylinder_model}
+MODELS = {"slide": slide_model, "slide-rate-state": lambda d: slide_model(d, rate_state=True),
+          "cylinder": cylinder_model}
 
 
 def _record(sim, floor, lid, drives) -> np.ndarray:
@@ -291,13 +294,15 @@ def test_exact_sums_do_not_depend_on_the_split():
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("ranks, model", [(1, "slide"), (2, "slide"), (4, "slide"), (2, "cylinder")])
+@pytest.mark.parametrize("ranks, model", [(1, "slide"), (2, "slide"), (4, "slide"), (2, "slide-rate-state"),
+                                          (2, "cylinder")])
 def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     """The slide model (rigid floor and driven lid with friction, stick and slip, contact dashpots;
     force, spring and velocity drives on automata sets and on the lid; the block crosses the rank
     cut, its automata migrate with their contact history) on 1, 2 and 4 (oversubscribed) ranks,
     and the cylinder model (a pressed, spring-dragged cylinder sticking, then sliding across the
-    rank cut of a periodic layer) on 2 ranks equal the serial run: positions, velocities, rotation
+    rank cut of a periodic layer) on 2 ranks, and the slide with rate-and-state friction on the floor
+    (the state theta migrates with its automaton) on 2 ranks equal the serial run: positions, velocities, rotation
     rates, the history of the surfaces' reactions, motion, energies and the drives' reactions and
     works, and the energy ledger within 1e-10 relative (measured: bitwise but the ledger, 4e-15);
     the ``InterfaceMonitor`` series and snapshots of the surfaces equal the serial ones exactly."""
@@ -308,7 +313,7 @@ def test_rigid_surfaces_and_drives_equal_serial(tmp_path, ranks, model):
     serial = run_slide(False, STEPS, model=model)
     h = serial["history"]
     assert serial["ledger"][9] > 0.1 * serial["ledger"][0]               # friction vs kinetic energy
-    if model == "slide":
+    if model.startswith("slide"):
         assert np.abs(h[:, 1]).max() > 1e5 and np.abs(h[:, 12]).max() > 1e5   # floor and lid in contact (N/m)
         assert int(serial["rebuilds"]) > 10 and int(par["rebuilds"]) == int(serial["rebuilds"])
         if ranks > 1:
