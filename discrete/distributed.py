@@ -17,7 +17,8 @@ Exchanges per step (forward, owner -> ghosts, ``domain.refresh``):
      side (``_PairPlan``) after the refresh;
   3. with plastic or degrading materials, after the trial pass and the owned automata's return:
      return factor, mean stress, stress intensity, damage.
-Plus three scalar Allreduce (Verlet check, switch count, non-finite check). At a contact rebuild
+Plus three scalar Allreduce (Verlet check, switch count, non-finite check), and per rigid surface
+and drive one allgather of exact partial sums (``discrete.exact``). At a contact rebuild
 automata outside their box migrate with all their arrays, pairs go to the new owners of their ends,
 the halo within ``d_max + skin`` of every box is sent to its rank and the Verlet list is rebuilt
 locally (``contacts.candidate_pairs``, ``state.merge_pairs``).
@@ -26,7 +27,8 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import fields
+from dataclasses import dataclass, fields
+from types import SimpleNamespace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -36,6 +38,8 @@ from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
 from .dashpots import dashpot_power
+from .drives import ForceDrive, SpringDrive, VelocityDrive
+from .exact import partials, total
 from .friction import ContactLaw, assign_interface_laws
 from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
                         verlet_displacement, wall_forces)
@@ -44,10 +48,35 @@ from .periodic import minimum_image
 from .simulation import FABRIC_TOL, NonFiniteStateError
 from .plasticity import return_centres
 from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
+from .rigid import RigidSurface
 from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
 
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
 PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
+SUPPORTED_INTERACTIONS = (RigidSurface, ForceDrive, SpringDrive, VelocityDrive)
+VIEW_FIELDS = ("x", "v", "mass", "area", "size", "body", "flag")
+"""Automaton arrays of :meth:`DistributedSimulation.output_view`."""
+
+
+class GatheredAutomata(SimpleNamespace):
+    """Automaton arrays of all ranks in global order (an output gather)."""
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+
+@dataclass
+class GatheredModel:
+    """:meth:`DistributedSimulation.output_view`: the model in the serial engine's layout."""
+
+    aut: GatheredAutomata
+    pairs: SimpleNamespace
+    groups: dict
+    packing: Packing
+    period_x: float
+    time: float
+    period_rate: float
+    interactions: list
 SETUP_RINGS = 6
 """Width of the set-up region around a rank's box, in neighbour spacings: enough for the cell
 clipping, many-body weights and stable-step rows of the owned automata to equal the serial ones."""
@@ -136,18 +165,28 @@ class DistributedSimulation:
     friction, pair dashpots, mass damping, walls, fixed / prescribed-velocity / prescribed-force
     sets, coupled automata (per rank: ``coupled_indices``, ``set_coupled_state``, ``coupled_force``),
     the break log, a periodic x (constant period; partition and halo in the wrapped coordinate),
-    interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``).
-    Not supported (NotImplementedError): a changing period (``set_period_x``), rigid surfaces,
-    drives and other interactions (wear monitors). Checkpoints: ``state`` / ``load_state`` (any
-    rank count on reload; not the serial engine's format). ``allow_disconnected`` is accepted but the
-    packing's connectivity is not checked (that needs a global connected-components pass).
+    interface laws between bodies (``set_contact_law``, not ``bodies.set_contact_law``), named groups
+    (``bodies.define_group``, global indices), rigid surfaces (``discrete.rigid``) and drives
+    (``discrete.drives``: force, spring and velocity drives on a body, group, automata set or
+    surface) by ``add_interaction``, wear and interface monitors (``discrete.wear``,
+    ``discrete.contact_output``, through the collective ``output_view`` and ``RigidSurface.contacts``). An interaction acts on the owned automata; its sums over automata (surface
+    resultant and contact energy, drive mass, momentum, reaction, work) are correctly rounded over
+    all ranks (``exact_sum``), so the run stays bitwise the serial one and the interaction's
+    attributes (motion, forces, histories) are equal on every rank; its per-contact arrays
+    (``cand``, ``fn``, ...) hold the rank's owned candidates. Not supported (NotImplementedError):
+    a changing period (``set_period_x``), interactions of other types, walls or rigid surfaces added
+    after a contact rebuild. Checkpoints: ``state`` / ``load_state`` (any rank count on reload; the
+    serial layout by :func:`serial_state`, interactions included). ``allow_disconnected`` is
+    accepted but the packing's connectivity is not checked (that needs a global connected-components
+    pass).
 
     ``rebalance``: at a contact rebuild the RCB is redone from the current centres when the
     imbalance (max/mean - 1 of the owned counts) exceeds it (``None``: the boxes are kept).
     ``partition``: boxes given by the caller, kept for the whole run. ``pinned``: ``(indices,
     ranks)``, automata owned by the given ranks wherever they are (those on FE interface nodes, by
     the node's owner); they never migrate. ``energy``, ``gather``, ``gather_pairs``, ``pair_counts``,
-    ``break_log``, ``imbalance``, ``step`` and ``rebuild_contacts`` are collective.
+    ``break_log``, ``imbalance``, ``step``, ``rebuild_contacts``, ``add_interaction``,
+    ``output_view``, ``reduce``, ``exact_sum`` and ``gather_sorted`` are collective.
     """
 
     def __init__(self, packing: Packing, materials: Sequence[M.Material], comm=None, *, dt: float | None = None,
@@ -185,6 +224,9 @@ class DistributedSimulation:
         self.mass_damping = float(mass_damping)
         self.interface_laws: dict = {}
         self.interactions: list = []
+        self.groups: dict = {}
+        self.extra_wall_stiffness = 0.0
+        self.layout = 0
         d = packing.sizes
         self.skin_abs = skin * float(d.min())
         self.halo = float(d.max()) + self.skin_abs
@@ -299,7 +341,7 @@ class DistributedSimulation:
         """The serial ``Simulation.stable_time_step`` from the set-up rows: maxima over owned
         automata, then over the ranks."""
         rows, c_row, mass = self._rows_setup
-        wall_k = float(self.walls[:, 4].sum()) if len(self.walls) else 0.0
+        wall_k = (float(self.walls[:, 4].sum()) if len(self.walls) else 0.0) + self.extra_wall_stiffness
         w2 = D.allmax(self.comm, float((rows + wall_k / mass).max()) if len(rows) else 0.0)
         cmax = D.allmax(self.comm, float(c_row.max()) if len(c_row) else 0.0)
         omega = math.sqrt(w2)
@@ -326,6 +368,7 @@ class DistributedSimulation:
         self.owned = np.asarray(owned, bool)
         self.own_rows = np.flatnonzero(self.owned)
         self.ghost_owner = np.where(self.owned, self.rank, ghost_owner).astype(np.int64)
+        self.layout += 1
         p = self.pairs
         self.canonical = self.owned[p.pi]
         self.n_canonical = int(self.canonical.sum())
@@ -481,6 +524,15 @@ class DistributedSimulation:
             raise ValueError("wall stiffness must be > 0 and damping >= 0")
         nrm = nrm / np.hypot(*nrm)
         self.walls = np.vstack([self.walls, [[point[0], point[1], nrm[0], nrm[1], stiffness, damping]]])
+        self.stiffness_changed()
+
+    def stiffness_changed(self):
+        """Collective: recompute the stable step after a stiffness was added (walls, rigid surfaces,
+        ``extra_wall_stiffness``) as ``Simulation.stiffness_changed``; only before the first contact
+        rebuild (the step is taken from the set-up rows)."""
+        if self.rebuilds:
+            raise NotImplementedError("DistributedSimulation: adding a wall or rigid-surface stiffness after a "
+                                      "contact rebuild is not supported yet")
         self.dt_stable = self._stable_step()
         if self._dt_auto:
             self.dt = self._cfl * self.dt_stable
@@ -506,8 +558,74 @@ class DistributedSimulation:
         self._collective(lambda: assign_interface_laws(self), "set_contact_law")
 
     def add_interaction(self, item):
-        raise NotImplementedError(f"DistributedSimulation: interactions (rigid surfaces, drives, wear: "
-                                  f"{type(item).__name__}) are not supported yet")
+        """Collective: add a rigid surface (``discrete.rigid``) or a drive (``discrete.drives``), as
+        ``Simulation.add_interaction``, built alike on every rank. Each rank computes the contacts and
+        drive forces of the automata it owns; the surface's resultant and the drives' sums over their
+        automata are correctly rounded over all ranks (``exact_sum``), so the surface motion and the
+        drive quantities are equal on every rank and to the serial run (THEORY.md T-mpi,
+        interactions). NotImplementedError for other types."""
+        if not isinstance(item, SUPPORTED_INTERACTIONS):
+            raise NotImplementedError(f"DistributedSimulation: interactions of type {type(item).__name__} are not "
+                                      f"supported (supported: "
+                                      f"{', '.join(t.__name__ for t in SUPPORTED_INTERACTIONS)})")
+        item.attach(self)
+        self.interactions.append(item)
+        self.interactions.sort(key=lambda it: it.order)
+        return item
+
+    # ---------------------------------------------------------------- rank hooks of the interactions
+    def _indices(self, indices, what: str) -> np.ndarray:
+        """Global automaton indices, checked (the name ``discrete.bodies`` uses on either engine)."""
+        return self._global_indices(indices, what)
+
+    def global_ids(self, rows) -> np.ndarray:
+        """Global automaton indices of local rows."""
+        return self.gid[np.asarray(rows, dtype=np.int64)]
+
+    def owned_rows(self, indices) -> tuple[np.ndarray, np.ndarray]:
+        """``(mask, rows)``: which of the global automaton indices this rank owns and their local rows
+        (meaningful where the mask is set)."""
+        g = np.asarray(indices, dtype=np.int64).ravel()
+        if len(self.gid) == 0:
+            return np.zeros(len(g), bool), np.zeros(len(g), np.int64)
+        rows = np.minimum(np.searchsorted(self.gid, g), len(self.gid) - 1)
+        return (self.gid[rows] == g) & self.owned[rows], rows.astype(np.int64)
+
+    def reduce(self, values, op: str = "sum") -> np.ndarray:
+        """Collective: sum (``op="sum"``, added in rank order) or maximum (``"max"``) of per-rank
+        values over the ranks, the same on every rank."""
+        if op == "sum":
+            return D.sum_in_rank_order(self.comm, values)
+        if op == "max":
+            return np.max(np.stack(self.comm.allgather(np.asarray(values, dtype=np.float64))), axis=0)
+        raise ValueError(f"reduce: op = {op!r} must be 'sum' or 'max'")
+
+    def exact_sum(self, values) -> np.ndarray:
+        """Collective: correctly rounded sum over the rows of ``values`` ((m,) or (m, k)) of all ranks
+        (``discrete.exact``: the ranks' exact expansions gathered and rounded once), bitwise that of
+        ``Simulation.exact_sum`` over all rows; shape ``values.shape[1:]``."""
+        return total(self.comm.allgather(partials(values))).reshape(np.shape(values)[1:])
+
+    def output_view(self, aut_fields: Sequence[str] = VIEW_FIELDS,
+                    pair_fields: Sequence[str] = ("linked",)) -> "GatheredModel":
+        """Collective output gather: the automaton arrays ``aut_fields`` and the canonical pairs (ends
+        ``pi``, ``pj`` and ``pair_fields``) of all ranks in the serial engine's layout on every rank,
+        with ``groups``, ``packing``, ``period_x``, ``period_rate``, ``interactions`` and ``time``:
+        what the outputs (``discrete.wear``, ``discrete.contact_output``) read. O(n) memory and
+        traffic per call: for records, not for every step."""
+        g = self.gather(tuple(aut_fields), root=None)
+        gp = self.gather_pairs(tuple(pair_fields), root=None)
+        pairs = SimpleNamespace(pi=gp["i"], pj=gp["j"], **{k: gp[k] for k in pair_fields})
+        return GatheredModel(GatheredAutomata(**g), pairs, self.groups, self.packing, self.period_x, self.time,
+                             self.period_rate, self.interactions)
+
+    def gather_sorted(self, keys, *arrays) -> tuple[np.ndarray, ...]:
+        """Collective: the rows of all ranks sorted by ``keys`` (global automaton indices, each on one
+        rank), ``(keys, *arrays)`` on every rank (small sets: a surface's contact candidates)."""
+        parts = self.comm.allgather((np.asarray(keys, dtype=np.int64), [np.asarray(a) for a in arrays]))
+        k = np.concatenate([q[0] for q in parts])
+        order = np.argsort(k, kind="stable")
+        return (k[order], *(np.concatenate([q[1][m] for q in parts])[order] for m in range(len(arrays))))
 
     def set_coupled(self, indices):
         """Mark automata (global indices) as coupled: not integrated, positions and velocities set
@@ -629,9 +747,12 @@ class DistributedSimulation:
         """Collective checkpoint in a rank-count-free form, on ``root`` (``None`` elsewhere):
         ``aut/<field>`` in global order, the canonical pairs ``pairs/<field>`` (``pi``, ``pj`` global
         ids, key order), ``sim/<name>`` (Verlet reference positions, the pending dashpot half-step,
-        the global ledger and energies, time, step, dt, counters, partition boxes, walls). Boundary
-        sets, interface laws and the break log are not in it: rebuild them as for the run (the break
-        log: :meth:`break_log` / :meth:`load_break_log`; the serial layout: :func:`serial_state`)."""
+        the global ledger and energies, time, step, dt, counters, partition boxes, walls),
+        ``sim/interactions`` and ``interaction/<k>/<name>`` (every interaction's checkpoint state,
+        rank-independent: a rigid surface's candidates of all ranks by global index, as the serial
+        engine stores them). Boundary sets, interface laws and the break log are not in it: rebuild
+        them as for the run (the break log: :meth:`break_log` / :meth:`load_break_log`; the serial
+        layout: :func:`serial_state`)."""
         fields_a = {"gid": None, **{k: None for k in AUT_FIELDS}}
         o = self.own_rows
         mine = {k: (self.gid[o] if k == "gid" else getattr(self.aut, k)[o]) for k in fields_a}
@@ -642,6 +763,7 @@ class DistributedSimulation:
         local = np.concatenate([self.ledger, self.ke, [self.energy_vol, self.energy_wall]])
         tot = D.sum_in_rank_order(self.comm, local)
         pending = D.allmax(self.comm, self._dashpot_pending)
+        inter = self._interaction_state()
         parts = self.comm.gather((mine, pmine), root=root)
         if parts is None:
             return None
@@ -664,15 +786,30 @@ class DistributedSimulation:
                     "sim/rebuilds": np.int64(self.rebuilds), "sim/migrated": np.int64(self.migrated),
                     "sim/repartitions": np.int64(self.repartitions), "sim/boxes": self.partition.boxes.copy(),
                     "sim/walls": self.walls.copy()})
+        out.update(inter)
+        return out
+
+    def _interaction_state(self) -> dict:
+        """``sim/interactions`` (type names) and ``interaction/<k>/<name>``: the ``checkpoint_state``
+        of every interaction, rank-independent, as ``Simulation.state`` stores them (collective)."""
+        out = {"sim/interactions": np.array([type(it).__name__ for it in self.interactions], dtype="S")}
+        for k, item in enumerate(self.interactions):
+            out.update({f"interaction/{k}/{name}": v for name, v in item.checkpoint_state().items()})
         return out
 
     def load_state(self, state: dict) -> None:
         """Collective: restore a :meth:`state` (every rank passes the same dict; any rank count) into
-        a simulation built identically (same packing, materials, boundary sets); the partition is the
+        a simulation built identically (same packing, materials, boundary sets, interactions; a
+        different interaction list is refused before anything changes); the partition is the
         checkpoint's if it has as many boxes as ranks, else a new RCB."""
         x = np.asarray(state["aut/x"])
         if len(x) != self.n_total:
             raise ValueError(f"load_state: the state has {len(x)} automata, this simulation {self.n_total}")
+        names = [t.decode() if isinstance(t, bytes) else str(t)
+                 for t in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
+        have = [type(it).__name__ for it in self.interactions]
+        if names != have:
+            raise ValueError(f"load_state: the state has interactions {names}, this simulation {have}")
         boxes = np.asarray(state["sim/boxes"])
         if len(boxes) == self.size:
             self.partition = D.Partition(boxes)
@@ -703,6 +840,9 @@ class DistributedSimulation:
         self.step_count, self.rebuilds = int(state["sim/step_count"]), int(state["sim/rebuilds"])
         self.migrated, self.repartitions = int(state["sim/migrated"]), int(state["sim/repartitions"])
         self.walls = np.array(state["sim/walls"], np.float64).reshape(-1, 6)
+        for k, item in enumerate(self.interactions):
+            prefix = f"interaction/{k}/"
+            item.load_checkpoint_state({key[len(prefix):]: v for key, v in state.items() if key.startswith(prefix)})
 
     # ---------------------------------------------------------------- rebuild and migration
     def _collective(self, fn, what: str):
@@ -931,6 +1071,8 @@ class DistributedSimulation:
             f = a.force[o]
             self.energy_wall = wall_forces(self.walls, a.x[o], a.v[o], a.size[o], f, self.dt, self.ledger)
             a.force[o] = f
+        for item in self.interactions:
+            item.add_forces(self)
         t2 = _time.perf_counter()
         self.timing["exchange"] += te0 + te
         self.timing["contact_search"] += t1 - t0 - te0 - td
@@ -975,6 +1117,8 @@ class DistributedSimulation:
             raise NonFiniteStateError(self.step_count + 1, int(worst), self.time + self.dt)
         leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
                  a.cons, a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
+        for item in self.interactions:
+            item.advance(self)
         self.time += self.dt
         self.step_count += 1
         self.timing["integration"] += _time.perf_counter() - t0
@@ -1003,9 +1147,18 @@ class DistributedSimulation:
                 "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
                 "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
         work = float(L[K.L_WORK] - L[K.L_WORK_PENDING])
+        drive_work = 0.0
+        for item in self.interactions:   # their energies are global (equal on every rank)
+            e = item.energy()
+            kin += e.get("kinetic", 0.0)
+            el += e.get("elastic", 0.0)
+            for name, value in e.get("dissipated", {}).items():
+                diss[name] = diss.get(name, 0.0) + value
+            work += e.get("work", 0.0)
+            drive_work += e.get("drive_work", 0.0)
         total_d = sum(diss.values())
         return {"kinetic": kin, "kinetic_translational": float(ke[0]), "kinetic_rotational": float(ke[1]),
-                "elastic": el, "dissipated": diss, "external_work": work, "drive_work": 0.0,
+                "elastic": el, "dissipated": diss, "external_work": work, "drive_work": drive_work,
                 "total": kin + el + total_d - work}
 
     def gather(self, names: Sequence[str] = ("x", "v", "omg", "rot"), root: int | None = 0) -> dict | None:
@@ -1053,7 +1206,8 @@ PARTITION_KEYS = ("boxes", "migrated", "repartitions")
 def serial_state(state: dict) -> tuple[dict, dict]:
     """A :meth:`DistributedSimulation.state` in the layout of ``Simulation.state`` (loadable by
     ``Simulation.load_state`` of an identically built serial engine: ``aut/*``, ``pairs/*`` with
-    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, no interactions, the break log off)
+    int32 ends, ``sim/*`` renamed by :data:`SERIAL_SIM_KEYS`, the interactions as they are, the
+    break log off)
     and the partition part (``boxes``, ``migrated``, ``repartitions``) that has no serial meaning."""
     out, part = {}, {}
     for key, value in state.items():
@@ -1068,7 +1222,7 @@ def serial_state(state: dict) -> tuple[dict, dict]:
             out[key] = value
     out["sim/_dashpot_wrap"] = np.float64(0.0)
     out["sim/break_log_enabled"] = np.int8(0)
-    out["sim/interactions"] = np.zeros(0, dtype="S1")
+    out.setdefault("sim/interactions", np.zeros(0, dtype="S1"))
     return out, part
 
 
@@ -1076,12 +1230,13 @@ def distributed_state(state: dict, partition: dict | None = None) -> dict:
     """Inverse of :func:`serial_state`: a ``Simulation.state`` (or a :func:`serial_state`) as
     :meth:`DistributedSimulation.load_state` takes it; ``partition`` (``boxes``, ``migrated``,
     ``repartitions``) default: no boxes (a new RCB on loading), counters 0. ValueError if the
-    serial state holds interactions (rigid surfaces, drives: not supported here). The serial
+    serial state holds interactions (not converted here; a :meth:`DistributedSimulation.state`
+    holds them). The serial
     engine's build constants (dt_stable, skin, ...) and its break log are not carried."""
     names = [s.decode() if isinstance(s, bytes) else str(s)
              for s in np.asarray(state.get("sim/interactions", np.zeros(0, "S1"))).tolist()]
     if names:
-        raise ValueError(f"the MCA state holds interactions {names}; DistributedSimulation supports none")
+        raise ValueError(f"the MCA state holds interactions {names}; distributed_state converts none")
     back = {v: k for k, v in SERIAL_SIM_KEYS.items()}
     out = {k: v for k, v in state.items() if k.startswith(("aut/", "pairs/"))}
     needed = ("ledger", "ke", "energy_vol", "energy_wall", "time", "step_count", "dt", "rebuilds", "walls",
