@@ -41,7 +41,7 @@ from .dashpots import dashpot_power
 from .drives import ForceDrive, SpringDrive, VelocityDrive
 from .exact import partials, total
 from .friction import ContactLaw, assign_interface_laws
-from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_rows,
+from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_nonfinite, leapfrog, stiffness_rows,
                         verlet_displacement, wall_forces)
 from .packing import Packing
 from .periodic import minimum_image
@@ -647,6 +647,22 @@ class DistributedSimulation:
             raise ValueError(f"{what}: automaton {int(g[~ok][0])} is not owned by rank {self.rank}")
         return rows
 
+    def set_displacement(self, indices, u):
+        """Displacements ``u`` (k, 2) of the automata with the global ``indices`` (every rank passes the
+        same arrays; each sets its owned and ghost copies): positions ``x_ref + u`` (THEORY.md T17), as
+        ``Simulation.set_displacement``. Call ``rebuild_contacts`` (collective) after moving automata far."""
+        g = np.asarray(indices)
+        g = np.flatnonzero(g) if g.dtype == bool else g.astype(np.int64).ravel()
+        self._global_indices(g, "set_displacement")
+        u = np.broadcast_to(np.asarray(u, dtype=np.float64), (len(g), 2))
+        a = self.aut
+        if len(self.gid):
+            rows = np.minimum(np.searchsorted(self.gid, g), len(self.gid) - 1)
+            here = self.gid[rows] == g
+            rows = rows[here]
+            a.u[rows] = u[here]
+            a.x[rows] = a.x_ref[rows] + a.u[rows]
+
     def set_coupled_state(self, x=None, v=None, indices=None, u=None):
         """Positions ``x`` or displacements ``u`` (the more precise form, THEORY.md T17) and / or
         velocities (k, 2) of owned coupled automata (global ``indices``, default
@@ -1092,24 +1108,12 @@ class DistributedSimulation:
         for k, v in out.items():
             getattr(a, k)[o] = v
 
-    def _boundary_values(self):
-        a = self.aut
-        th = self.time + 0.5 * self.dt
-        for rows, comps in self._vsets_local:
-            for c, fn in comps:
-                a.vpres[rows, c] = fn(th)
-        if self._force_sets:
-            a.force_ext[:] = 0.0
-            for rows, comps, share in self._fsets_local:
-                for c, fn in comps:
-                    a.force_ext[rows, c] += fn(self.time) * share
-
     def step(self):
         """Advance one time step (collective)."""
         self.compute_forces()
         t0 = _time.perf_counter()
         a = self.aut
-        self._boundary_values()
+        boundary_values(a, self._vsets_local, self._fsets_local, self.time, self.dt, bool(self._force_sets))
         bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
         bad_g = int(self.gid[bad]) if bad >= 0 else -1
         worst = D.allmax(self.comm, bad_g)

@@ -21,6 +21,24 @@ FREE, FIXED, VELOCITY, FORCE, COUPLED = 0, 1, 2, 3, 4
 FLAG_NAMES = {"free": FREE, "fixed": FIXED, "velocity": VELOCITY, "force": FORCE, "coupled": COUPLED}
 
 
+def boundary_values(aut, velocity_sets, force_sets, time: float, dt: float, has_force_sets: bool) -> None:
+    """Prescribed values of one step: ``vpres`` of the velocity sets at the mid-step time
+    ``t + dt/2`` (the leapfrog velocity v^(n+1/2) they hold), ``force_ext`` of the force sets at t
+    (each component's total spread by the set's ``share``). ``velocity_sets``: (rows, [(component,
+    fn)]); ``force_sets``: (rows, [(component, fn)], share), rows into ``aut``'s arrays;
+    ``has_force_sets``: the engine has force sets (anywhere: a rank whose share is empty still
+    clears its ``force_ext``)."""
+    th = time + 0.5 * dt
+    for rows, comps in velocity_sets:
+        for c, fn in comps:
+            aut.vpres[rows, c] = fn(th)
+    if has_force_sets:
+        aut.force_ext[:] = 0.0
+        for rows, comps, share in force_sets:
+            for c, fn in comps:
+                aut.force_ext[rows, c] += fn(time) * share
+
+
 @njit(nogil=True, cache=True)
 def first_nonfinite_range(i0, i1, f, fext, trq, v, omg, m, J, dt):
     """``first_nonfinite`` over the automata i0 <= i < i1."""

@@ -19,7 +19,7 @@ from .contacts import candidate_pairs
 from .dashpots import dashpot_power
 from .exact import partials, total
 from .friction import assign_interface_laws
-from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, first_nonfinite, leapfrog, stiffness_bound,
+from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_nonfinite, leapfrog, stiffness_bound,
                         verlet_displacement, wall_forces)
 from .packing import Packing
 from .periodic import minimum_image
@@ -535,18 +535,6 @@ class Simulation:
                 "step_index": col(1, np.int64), "step_many_body": col(2, np.float64),
                 "step_breaks": col(3, np.int64), "step_links": col(4, np.int64)}
 
-    def _boundary_values(self):
-        a = self.aut
-        th = self.time + 0.5 * self.dt
-        for idx, comps in self._velocity_sets:
-            for c, fn in comps:
-                a.vpres[idx, c] = fn(th)
-        if self._force_sets:
-            a.force_ext[:] = 0.0
-            for idx, comps, share in self._force_sets:
-                for c, fn in comps:
-                    a.force_ext[idx, c] += fn(self.time) * share
-
     def step(self):
         """Advance one time step."""
         import time as _time
@@ -554,7 +542,7 @@ class Simulation:
         self.compute_forces()
         t0 = _time.perf_counter()
         a = self.aut
-        self._boundary_values()
+        boundary_values(a, self._velocity_sets, self._force_sets, self.time, self.dt, bool(self._force_sets))
         bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
         if bad >= 0:
             raise NonFiniteStateError(self.step_count + 1, int(bad), self.time + self.dt)

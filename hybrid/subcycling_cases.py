@@ -6,6 +6,10 @@ slowest mode); the energy record must stay within 1% of its initial value and sh
 Waves: a plane P or S packet crossing the interface from the FE side, at normal incidence and
 at 30 degrees, against the same run with the MCA region replaced by FE cells (all-FE
 reference, same time step): reflected at most 1% of the incident, transmitted within 2%.
+
+``hybrid-subcycling-mpi``: the small-column vibration with the rank-0 ``CoupledModel`` on one rank
+and the ``DistributedCoupledModel`` (rank-local band, MULTISTEP.md M3) on two ranks, 100 000 FE
+steps (quick: 10 000): the same energy bounds for both, and ledgers equal to round-off.
 """
 from __future__ import annotations
 
@@ -38,9 +42,11 @@ def _material(mat: LinearElastic) -> Material:
     return Material(density=mat.rho, young=mat.E, poisson=mat.nu)
 
 
-def layered_model(mat: LinearElastic, k: int, geometry: str | dict, d: float = 1.0, **options) -> CoupledModel:
+def layered_model(mat: LinearElastic, k: int, geometry: str | dict, d: float = 1.0, model_class=CoupledModel,
+                  **options) -> CoupledModel:
     """FE block [0, W] x [-H, 0] under a periodic MCA layer [0, W) x [0, H_mca], mesh step k d;
-    ``geometry`` a name of :data:`GEOMETRIES` or a dict of the same keys."""
+    ``geometry`` a name of :data:`GEOMETRIES` or a dict of the same keys; ``model_class``
+    ``CoupledModel`` or ``hybrid.distributed_coupling.DistributedCoupledModel``."""
     g = GEOMETRIES[geometry] if isinstance(geometry, str) else geometry
     h = k * d
     width = g["n_columns"] * h
@@ -48,7 +54,7 @@ def layered_model(mat: LinearElastic, k: int, geometry: str | dict, d: float = 1
     tm = rectangle(width, fe_h, h, origin=(0.0, -fe_h), names={"top": "interface"}, structured=True)
     solid = ExplicitSolid(tm, mat, bcs=[Fixed("bottom"), Fixed("left", 0), Fixed("right", 0)])
     packing = Packing(lattice_points("hex", d, 0.0, width - 0.5 * d, 0.0, mca_h), d, 0, "hex", period_x=width)
-    return CoupledModel(solid, packing, [_material(mat)], "interface", **options)
+    return model_class(solid, packing, [_material(mat)], "interface", **options)
 
 
 def vibration_record(mat: LinearElastic, k: int, geometry: str, n_steps: int, every: int = 50,
@@ -67,7 +73,7 @@ def vibration_record(mat: LinearElastic, k: int, geometry: str, n_steps: int, ev
     s.set_initial_displacement(field(s.node_xy))
     if model.mca is not None:
         free = np.setdiff1d(np.arange(len(model.packing)), model.map.automata)
-        model.mca.aut.x[free] = model.packing.centres[free] + field(model.packing.centres[free])
+        model.mca.set_displacement(free, field(model.packing.centres[free]))
         model.mca.rebuild_contacts()
     slowest = 4.0 * total / mat.c_p
     n_steps = max(n_steps, int(math.ceil(50 * slowest / model.dt)))
@@ -254,7 +260,69 @@ def hybrid_subcycling(quick: bool = False, out: Path | None = None) -> dict:
     return _report("hybrid-subcycling", params, metrics, tol, within(metrics, tol), REASONS)
 
 
-CASES = {"hybrid-subcycling": hybrid_subcycling}
+MPI_STEPS = {"full": VIBRATION_STEPS, "quick": 10_000}
+MPI_TOLERANCES = {"max_energy_deviation": 0.01, "max_secular_drift": 5e-4, "total_energy_rel_diff": 1e-12,
+                  "kinetic_energy_rel_diff": 1e-8}
+MPI_REASONS = {
+    "max_energy_deviation": "hybrid-subcycling's bound, for both runs",
+    "max_secular_drift": "hybrid-subcycling's bound, for both runs",
+    "total_energy_rel_diff": "the two models are the same scheme with the band forces summed in another order: "
+                             "round-off only; measured 2.3e-14 over 1e5 steps (MULTISTEP.md M3)",
+    "kinetic_energy_rel_diff": "round-off that grows as a phase error of the vibration (kinetic and elastic "
+                               "exchange energy); measured 1.4e-11 over 1e5 steps",
+}
+
+
+def vibration_energy_to_file(path: str, kind: str, n_steps: int) -> None:
+    """``vibration_record`` of the small column, k = 2, substeps "auto", with the rank-0 model
+    (``kind`` "rank0") or the distributed one ("distributed"), ledger and metrics saved on rank 0."""
+    from continuum.verification import ROCK
+    from hybrid.distributed_coupling import DistributedCoupledModel
+    cls = {"rank0": CoupledModel, "distributed": DistributedCoupledModel}[kind]
+    r = vibration_record(ROCK, 2, "small", n_steps, every=500, substeps="auto", model_class=cls)
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, ledger=r["ledger"], deviation=r["energy_max_deviation"], drift=r["secular_drift"],
+                 substeps=r["scheme"]["substeps"], steps=r["steps"])
+
+
+def hybrid_subcycling_mpi(quick: bool = False, out: Path | None = None) -> dict:
+    """The sub-cycled small-column vibration, rank-0 model on 1 rank against the distributed model
+    on 2 ranks (module docstring)."""
+    import os
+    import tempfile
+    from continuum.verification import mpirun
+    from hybrid.verification import _report, within
+    n_steps = MPI_STEPS["quick" if quick else "full"]
+    runs = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind, ranks in (("rank0", 1), ("distributed", 2)):
+            path = os.path.join(tmp, f"{kind}.npz")
+            proc = mpirun(ranks, f"from hybrid.subcycling_cases import vibration_energy_to_file as f; "
+                                 f"f({path!r}, {kind!r}, {n_steps})", timeout=7200.0)
+            if proc.returncode != 0:
+                raise RuntimeError(f"mpirun -n {ranks} ({kind}) failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+            with np.load(path) as d:
+                runs[kind] = {k: d[k] for k in d.files}
+    a, b = runs["rank0"], runs["distributed"]
+    scale = float(np.max(a["ledger"][:, 1] + a["ledger"][:, 2]))
+    same_shape = a["ledger"].shape == b["ledger"].shape
+    diff = np.abs(a["ledger"] - b["ledger"]) / scale if same_shape else np.full((1, 6), np.inf)
+    metrics = {"max_energy_deviation": max(float(a["deviation"]), float(b["deviation"])),
+               "max_secular_drift": max(float(a["drift"]), float(b["drift"])),
+               "total_energy_rel_diff": float(np.max(diff[:, 5])), "kinetic_energy_rel_diff": float(np.max(diff[:, 1])),
+               "rank0_energy_max_deviation": float(a["deviation"]), "distributed_energy_max_deviation": float(b["deviation"]),
+               "steps": int(a["steps"]), "substeps": [int(a["substeps"]), int(b["substeps"])]}
+    params = {"model": "small column, k = 2, substeps auto", "steps": n_steps, "ranks": {"rank0": 1, "distributed": 2}}
+    passed = within(metrics, MPI_TOLERANCES) and same_shape and metrics["substeps"][0] == metrics["substeps"][1] > 1
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        for kind, r in runs.items():
+            np.savetxt(out / f"energy_{kind}.csv", r["ledger"], delimiter=",",
+                       header="t,kinetic,elastic,dissipated,external_work,total", comments="")
+    return _report("hybrid-subcycling-mpi", params, metrics, dict(MPI_TOLERANCES), passed, MPI_REASONS)
+
+
+CASES = {"hybrid-subcycling": hybrid_subcycling, "hybrid-subcycling-mpi": hybrid_subcycling_mpi}
 
 
 def subcycled_seismogram_to_file(path: str, k: int = 2, steps: int = 300) -> None:

@@ -129,3 +129,15 @@ def test_subcycling_one_vs_two_ranks(tmp_path):
     assert np.max(np.abs(out[1]["u"])) > 1e-5
     assert np.max(np.abs(out[1]["u"] - out[2]["u"])) <= 8 * np.spacing(extent)
     assert np.max(np.abs(out[1]["ledger"] - out[2]["ledger"])) <= 1e-9 * np.max(np.abs(out[1]["ledger"]))
+
+
+def test_distributed_band_over_a_long_run_equals_the_rank0_model():
+    """hybrid-subcycling-mpi --quick: 10 000 sub-cycled steps of the small column, the distributed
+    model on 2 ranks against the rank-0 model on 1: both within the energy bounds, ledgers equal to
+    round-off (the quick variant of the 100 000-step case, same bounds)."""
+    rep = sc.hybrid_subcycling_mpi(quick=True)
+    m, tol = rep["metrics"], rep["tolerances"]
+    assert m["substeps"][0] == m["substeps"][1] >= 2 and m["steps"] >= 10_000
+    for key in tol:
+        assert m[key] <= tol[key], (key, m[key], tol[key])
+    assert rep["passed"]
