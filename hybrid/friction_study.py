@@ -36,8 +36,9 @@ steel; H is the reference hardness of the steel of the verification cases, state
 here.
 
 Sweep: ``python -m hybrid.friction_study --parameter pressure --values 10e6 20e6 40e6 --size tiny
---out DIR`` (also ``--parameter velocity``; under ``mpirun -n 2`` the MCA runs on rank 0 and only
-rank 0 writes): ``sweep.csv`` (one row per run) and ``sweep.png`` (mu and wear rate against the
+--out DIR`` (also ``--parameter velocity``; under ``mpirun -n 2`` the MCA runs on rank 0, with
+``--mca-parallel distributed`` over all ranks (hybrid.distributed_coupling, node automata on their FE
+node's rank); only rank 0 writes): ``sweep.csv`` (one row per run) and ``sweep.png`` (mu and wear rate against the
 parameter), every run's outputs in ``DIR/<parameter>_<value>/``.
 """
 from __future__ import annotations
@@ -60,6 +61,7 @@ from discrete.series import SeriesWriter
 from discrete.wear import archard_coefficient
 from hybrid.progress import Progress
 from hybrid.rough_sliding import SIZES, rough_metrics, rough_run
+from hybrid.sliding import MCA_PARALLEL, check_mca_parallel
 
 PARAMETERS = {"pressure": "pressure (Pa)", "velocity": "sliding velocity (m/s)"}
 STEADY = 0.4
@@ -78,13 +80,37 @@ def _comm():
     return MPI.COMM_WORLD
 
 
-def automaton_state(sim, wear_monitor) -> np.ndarray:
-    """Per automaton: 2 debris (WearMonitor.debris), 1 broken (not debris, at least one broken
-    bond), 0 linked."""
+def automaton_state(sim, wear_monitor, debris: np.ndarray | None = None) -> np.ndarray:
+    """Per automaton of the serial ``sim``: 2 debris (``debris``, default WearMonitor.debris), 1
+    broken (not debris, at least one broken bond), 0 linked."""
     fields = automaton_fields(sim)
     state = np.where(fields["broken_pairs"] > 0, BROKEN, LINKED).astype(np.int32)
-    state[wear_monitor.debris()["automata"]] = DEBRIS
+    state[wear_monitor.debris()["automata"] if debris is None else debris] = DEBRIS
     return state
+
+
+def serial_copy(sim, cache: dict, root: int = 0):
+    """The MCA as a serial ``discrete.simulation.Simulation`` for output (fields, XDMF frames):
+    ``sim`` itself if it is one; of a ``DistributedSimulation`` (collective) a serial replica on
+    ``root`` loaded with its state in the serial layout (``discrete.distributed.serial_state``) and
+    its interface laws, None on the other ranks; the replica is built once and kept in ``cache``."""
+    from discrete.distributed import DistributedSimulation, serial_state
+    if not isinstance(sim, DistributedSimulation):
+        return sim
+    state = sim.state(root=root)
+    if sim.comm.rank != root:
+        return None
+    replica = cache.get("replica")
+    if replica is None:
+        from discrete.friction import assign_interface_laws
+        from discrete.simulation import Simulation
+        replica = Simulation(sim.packing, sim.materials, dt=sim.dt, mean_stress=sim.mean_stress_mode,
+                             mass_damping=sim.mass_damping, surface_cells=sim.surface_cells)
+        replica.interface_laws = dict(sim.interface_laws)
+        assign_interface_laws(replica)
+        cache["replica"] = replica
+    replica.load_state(serial_state(state)[0])
+    return replica
 
 
 def restore_sigint() -> None:
@@ -110,7 +136,7 @@ def _profiles(wear_monitor) -> dict:
 def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float | None = None,
         progress: bool | None = None, force_progress: bool = False, frames: int = 3, paraview: bool = True,
         flush_every: int = 1, callback=None, every: int = 10, wear_every: int | None = None,
-        stream_every: int = 100) -> dict:
+        stream_every: int = 100, mca_parallel: str = "rank0") -> dict:
     """One rough-sliding run with the study's outputs streamed into ``out`` (module docstring).
 
     progress: a :class:`hybrid.progress.Progress` on stderr (default: when stderr is a TTY);
@@ -118,7 +144,11 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
     end); callback(state): also called with ``rough_run``'s state (after the study's own hook);
     stream_every: steps between writes of the streamed histories (with ``out``; the memory bound).
     A KeyboardInterrupt stops the run; the result then has ``interrupted`` True and holds what
-    was computed. Collective under MPI; the series live on rank 0."""
+    was computed. mca_parallel (hybrid.sliding.MCA_PARALLEL): "rank0" the MCA serial on rank 0,
+    "distributed" over all ranks (``rough_run``; the outputs read the gathered automata, the XDMF
+    frames and the wavefield a serial copy on rank 0, :func:`serial_copy`). Collective under MPI;
+    the series live on rank 0 (with "distributed" also on the other ranks), only rank 0 writes."""
+    check_mca_parallel(mca_parallel, "run")
     if size not in SIZES:
         raise ValueError(f"run: size {size!r} is not one of {sorted(SIZES)}")
     if not (math.isfinite(pressure) and pressure > 0.0):
@@ -141,7 +171,8 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
         writers = {"interface": SeriesWriter(out / "interface.csv", INTERFACE_SERIES, flush_every=flush_every),
                    "contact": SeriesWriter(out / "contact.csv", CONTACT_SERIES, flush_every=flush_every)}
     field_writer = automata_writer = None
-    keep: dict = {"profiles_before": None, "frames_at": None, "bar": None, "best_area": 0.0, "spots": None}
+    keep: dict = {"profiles_before": None, "frames_at": None, "bar": None, "best_area": 0.0, "spots": None,
+                  "serial": {}}
 
     def write_frame(state) -> None:
         nonlocal field_writer, automata_writer
@@ -152,11 +183,15 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
         field_writer.write(model.t)
         sim = model.mca
         if sim is not None:
-            if automata_writer is None:
-                wear = state["wear_monitor"]
-                automata_writer = XDMFSeries(out, "mca", fields=lambda s: {**xdmf_fields(s),
-                                                                           "state": automaton_state(s, wear)})
-            automata_writer.write(sim)
+            wear = state["wear_monitor"]
+            debris = wear.debris()["automata"]
+            serial = serial_copy(sim, keep["serial"])
+            if serial is not None:
+                if automata_writer is None:
+                    automata_writer = XDMFSeries(out, "mca", fields=lambda s: {
+                        **xdmf_fields(s), "state": automaton_state(s, wear, keep["debris"])})
+                keep["debris"] = debris
+                automata_writer.write(serial)
 
     def hook(state) -> None:
         model = state["model"]
@@ -171,16 +206,17 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
             if state["wear_monitor"] is not None:
                 keep["profiles_before"] = _profiles(state["wear_monitor"])
         row = state["interface"]
-        if row is not None and state["phase"] == "slide" and writers:
+        if row is not None and state["phase"] == "slide" and out is not None:
             snap = state["interface_monitor"].snapshot()
             p_max = float(np.max(snap["sigma_n"])) if len(snap["sigma_n"]) else 0.0
             p_mean = row["N"] / row["A_r"] if row["A_r"] > 0.0 else 0.0
-            writers["contact"].write((row["time"], state["sliding_distance"], p_mean, p_max))
+            if writers:
+                writers["contact"].write((row["time"], state["sliding_distance"], p_mean, p_max))
             if row["A_r"] > keep["best_area"]:
-                sim = model.mca
+                a = model.mca.output_view(("x", "size", "body"), ()).aut
                 keep["best_area"] = row["A_r"]
-                keep["spots"] = {**snap, "automata_x": sim.aut.x.copy(), "automata_size": sim.aut.size.copy(),
-                                 "automata_body": sim.aut.body.copy(), "A_r": row["A_r"], "spots": row["spots"]}
+                keep["spots"] = {**snap, "automata_x": a.x.copy(), "automata_size": a.size.copy(),
+                                 "automata_body": a.body.copy(), "A_r": row["A_r"], "spots": row["spots"]}
         if paraview and out is not None and keep["frames_at"] and model.t >= keep["frames_at"][0] - 0.5 * model.dt:
             keep["frames_at"].pop(0)
             write_frame(state)
@@ -193,7 +229,7 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
     res = rough_run(size, every=every, wear_every=wear_every, callback=hook,
                     interface_writer=writers.get("interface"), wear_writer=wear_path,
                     receivers=receiver_points, interruptible=True, all_ranks=True, pressure=pressure,
-                    stream_to=out, stream_every=stream_every, **overrides)
+                    stream_to=out, stream_every=stream_every, mca_parallel=mca_parallel, **overrides)
     for w in writers.values():
         w.close()
     timings["run"] = time.perf_counter() - t_wall - timings.get("build", 0.0)
@@ -208,7 +244,7 @@ def run(size: str = "tiny", out=None, *, pressure: float = 20e6, velocity: float
         ser = res["interface"]
         keep["bar"].close(res["model"].t, res["model"].solid.drives[0].position(res["model"].t),
                           float(ser["mu"][-1]) if ser is not None and len(ser["mu"]) else math.nan)
-    res["wavefield"] = wavefield_snapshot(res["model"], res["wear_monitor"])
+    res["wavefield"] = wavefield_snapshot(res["model"], res["wear_monitor"], keep["serial"])
     if res["wear_monitor"] is not None:
         res["profiles_before"] = keep["profiles_before"]
         res["profiles_after"] = _profiles(res["wear_monitor"])
@@ -225,22 +261,26 @@ def _mpi_max():
     return MPI.MAX
 
 
-def wavefield_snapshot(model, wear_monitor) -> dict:
+def wavefield_snapshot(model, wear_monitor, cache: dict | None = None) -> dict:
     """FE v_y over the owned cells of all ranks (triangles, continuum.output.gather_cells, reference
     positions) and the automata (position, x wrapped into the period, size, v_y, body, state), on
-    rank 0 (collective)."""
+    rank 0 (collective; a distributed MCA through :func:`serial_copy`, ``cache`` its replica)."""
     from continuum.output import gather_cells
 
     g = gather_cells(model.solid, model.solid.v.x.array[1::2])
     snap = {"t": model.t}
     sim = model.mca
+    debris = None
+    if sim is not None:
+        debris = wear_monitor.debris()["automata"]
+        sim = serial_copy(sim, {} if cache is None else cache)
     if sim is not None and g is not None:
         x = sim.aut.x.copy()
         if sim.period_x > 0.0:
             x[:, 0] = np.mod(x[:, 0], sim.period_x)
         snap.update(cells=g[0], v_cells=g[1], automata=x, size=sim.aut.size.copy(),
                     v_automata=sim.aut.v[:, 1].copy(), body=sim.aut.body.copy(),
-                    state=automaton_state(sim, wear_monitor))
+                    state=automaton_state(sim, wear_monitor, debris))
     return snap
 
 
@@ -614,13 +654,15 @@ SWEEP_COLUMNS = ("value", "mu_mean", "mu_std", "mu_interface_mean", "mu_interfac
 
 
 def run_sweep(parameter: str, values, size: str = "tiny", out="results/friction_sweep", *, callback=None,
-              progress: bool | None = None, paraview: bool = False) -> dict:
+              progress: bool | None = None, paraview: bool = False, mca_parallel: str = "rank0") -> dict:
     """Runs of :func:`study` at every value of ``parameter`` ("pressure", Pa, or "velocity", m/s),
     each into ``out/<parameter>_<value>``; ``out/sweep.csv`` (SWEEP_COLUMNS, one row per run) and
     ``out/sweep.png`` (mu and wear rate against the parameter). Returns {"parameter", "values",
-    "rows" (dicts), "summaries", "csv", "plot"} on every rank; only rank 0 writes."""
+    "rows" (dicts), "summaries", "csv", "plot"} on every rank; only rank 0 writes. ``mca_parallel``:
+    :func:`run`'s."""
     if parameter not in PARAMETERS:
         raise ValueError(f"run_sweep: parameter {parameter!r} is not one of {sorted(PARAMETERS)}")
+    check_mca_parallel(mca_parallel, "run_sweep")
     vals = [float(v) for v in values]
     if not vals or not all(math.isfinite(v) and v > 0.0 for v in vals):
         raise ValueError(f"run_sweep: values {list(values)!r} must be a non-empty list of positive numbers")
@@ -630,7 +672,8 @@ def run_sweep(parameter: str, values, size: str = "tiny", out="results/friction_
     for v in vals:
         t = time.perf_counter()
         kw = {"pressure": v} if parameter == "pressure" else {"velocity": v}
-        s = study(size, out / f"{parameter}_{v:g}", callback=callback, progress=progress, paraview=paraview, **kw)
+        s = study(size, out / f"{parameter}_{v:g}", callback=callback, progress=progress, paraview=paraview,
+                  mca_parallel=mca_parallel, **kw)
         wall = time.perf_counter() - t
         summaries.append(s)
         rows.append({"value": v, **{k: s.get(k, math.nan) for k in SWEEP_COLUMNS[1:-1]}, "wall_time": wall})
@@ -668,8 +711,11 @@ def main(argv=None) -> int:
     parser.add_argument("--size", choices=sorted(SIZES), default="tiny")
     parser.add_argument("--out", default="results/friction_sweep")
     parser.add_argument("--paraview", action="store_true", help="also XDMF / VTU of every run")
+    parser.add_argument("--mca-parallel", choices=MCA_PARALLEL, default="rank0",
+                        help="under mpirun: the MCA serial on rank 0 (rank0) or over all ranks (distributed)")
     args = parser.parse_args(argv)
-    res = run_sweep(args.parameter, args.values, args.size, args.out, paraview=args.paraview)
+    res = run_sweep(args.parameter, args.values, args.size, args.out, paraview=args.paraview,
+                    mca_parallel=args.mca_parallel)
     if _comm().rank == 0:
         for r in res["rows"]:
             print(f"{args.parameter} = {r['value']:g}: mu = {r['mu_mean']:.4f} +- {r['mu_std']:.4f}, "

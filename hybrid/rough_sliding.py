@@ -27,7 +27,7 @@ from discrete.output import save_plot
 from discrete.roughness import self_affine_profile
 from discrete.wear import WearMonitor, anchors
 from hybrid.report import report, within
-from hybrid.sliding import sliding_model
+from hybrid.sliding import MCA_PARALLEL, check_mca_parallel, sliding_model
 from hybrid.streams import LEDGER as LEDGER_FILE, RunStreams, file_stem
 
 LEDGER_COLUMNS = ("t", "kinetic", "elastic", "dissipated", "external_work", "total")
@@ -69,9 +69,12 @@ def rough_profiles(width: float, d: float, rms_slope: float = RMS_SLOPE, hurst: 
 
 
 def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3, press_transits: float | None = None,
-                **overrides):
+                mca_parallel: str = "rank0", **overrides):
     """The two rough bodies on their FE blocks (module docstring); returns model, geometry, profiles.
-    ``press_transits`` default: the size's, else 20."""
+    ``press_transits`` default: the size's, else 20. ``mca_parallel`` (hybrid.sliding.MCA_PARALLEL):
+    ``"rank0"`` a CoupledModel (MCA serial on rank 0), ``"distributed"`` a DistributedCoupledModel
+    (MCA over all ranks, discrete/THEORY.md T-mpi)."""
+    check_mca_parallel(mca_parallel, "rough_model")
     if size not in SIZES:
         raise ValueError(f"rough_model: size {size!r} is not one of {sorted(SIZES)}")
     cfg = {**SIZES[size], **overrides}
@@ -86,7 +89,7 @@ def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3,
     model, geom = sliding_model(cfg["columns"], cfg["layer_rows"], cfg["slider_rows"], cfg["fe_d"],
                                 pressure=pressure, speed=cfg["speed"], material=wear_material(),
                                 lower_profile=h0, upper_profile=h1, contact_law=ContactLaw(mu, mu),
-                                press_transits=press_transits)
+                                press_transits=press_transits, mca_parallel=mca_parallel)
     geom.update(periods=cfg["periods"], profile_rms_slope=[p0.rms_slope, p1.rms_slope],
                 profile_rms_height=[p0.rms_height, p1.rms_height])
     return model, geom, (p0, p1), cfg
@@ -94,7 +97,8 @@ def rough_model(size: str = "quick", *, pressure: float = 20e6, mu: float = 0.3,
 
 def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, callback=None,
               interface_writer=None, wear_writer=None, receivers=None, interruptible: bool = False,
-              all_ranks: bool = False, stream_to=None, stream_every: int = 100, **overrides) -> dict:
+              all_ranks: bool = False, stream_to=None, stream_every: int = 100, mca_parallel: str = "rank0",
+              **overrides) -> dict:
     """Press, then slide ``periods`` periods; interface series every ``every`` steps, wear every
     ``wear_every``.
 
@@ -111,8 +115,12 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
     ``stream_to``: a directory the model's histories (ledger, drive, receivers, bond-break log) are
     written to every ``stream_every`` steps and dropped from memory (hybrid/streams.py
     ``RunStreams``), the result's ``ledger``, ``drive``, ``seismogram`` and ``breaks`` then read back
-    from the files on rank 0 (None elsewhere)."""
-    model, geom, profiles, cfg = rough_model(size, **overrides)
+    from the files on rank 0 (None elsewhere); ``mca_parallel``: :func:`rough_model`'s. With
+    ``"distributed"`` the MCA steps on every rank, the monitors are collective (they read the
+    gathered ``sim.output_view()``), so ``interface``, ``wear``, the callback's rows and the
+    in-memory break log are on every rank (the streamed histories on rank 0)."""
+    check_mca_parallel(mca_parallel, "rough_run")
+    model, geom, profiles, cfg = rough_model(size, mca_parallel=mca_parallel, **overrides)
     sim, solid = model.mca, model.solid
     if sim is None and not all_ranks:
         raise RuntimeError("rough-sliding runs the MCA on rank 0; run the case on one rank")
@@ -130,7 +138,8 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
         interface = InterfaceMonitor(sim, 0, 1, normal=(0.0, 1.0), writer=interface_writer)
         wear = WearMonitor(sim, {"layer": anchors(sim, body=0, flag="coupled"),
                                  "slider": anchors(sim, body=1, flag="coupled")}, writer=wear_writer)
-        mass0, count0 = float(sim.aut.mass.sum()), len(sim.aut)
+        view = sim.output_view()
+        mass0, count0 = float(view.aut.mass.sum()), len(view.aut)
         relief = {name: float(np.ptp(wear.profile(name, side)["height"])) for name, side in
                   (("layer", "top"), ("slider", "bottom"))}
     slide_time = cfg["periods"] * geom["width"] / geom["speed"] + 0.5 * geom["drive_ramp"]
@@ -197,12 +206,15 @@ def rough_run(size: str = "quick", every: int = 10, wear_every: int = 200, *, ca
         histories = {"ledger": model.energy_array(), "drive": solid.drive_history("top"),
                      "seismogram": model.seismogram() if receivers is not None else None,
                      "breaks": sim.break_log() if sim is not None else None}
-    return {"model": model, "geometry": geom, "config": cfg, "profiles": profiles,
+    end = sim.output_view() if sim is not None else None
+    return {"model": model, "geometry": geom, "config": cfg, "profiles": profiles, "mca_parallel": mca_parallel,
             "interface": interface.series() if interface is not None else None,
             "wear": wear.series() if wear is not None else None, "wear_monitor": wear, "interface_monitor": interface,
             "drive": histories["drive"], "ledger": histories["ledger"], "ledger_start": e_start,
             "mca_start": mca_start, "mca_end": sim.energy() if sim is not None else None,
             "slide_start": geom["drive_start"], "slide_end": model.t, "mass_start": mass0, "count_start": count0,
+            "mass_end": float(end.aut.mass.sum()) if end is not None else None,
+            "count_end": len(end.aut) if end is not None else None,
             "relief": relief, "breaks": histories["breaks"], "seismogram": histories["seismogram"],
             "interrupted": interrupted}
 
@@ -218,18 +230,17 @@ def rough_metrics(res: dict) -> dict:
     mu_t = hist["force"][hs] / normal
     e, e0 = res["ledger"][-1], res["ledger_start"]
     d_kin, d_el, d_dis, d_work = (e[c] - e0[c] for c in (1, 2, 3, 4))
-    sim = res["model"].mca
     end, start = res["mca_end"]["dissipated"], res["mca_start"]["dissipated"]
     channels = {k: end[k] - start.get(k, 0.0) for k in end}
     w = res["wear"]
-    total_mass = float(sim.aut.mass.sum())
+    total_mass = res["mass_end"]
     bulk_plus_debris = float(w["bulk_mass:layer"][-1] + w["bulk_mass:slider"][-1] + w["worn_mass"][-1])
     return {"mu_mean": float(np.mean(mu_t)), "mu_std": float(np.std(mu_t)),
             "mu_interface_mean": float(np.mean(np.abs(ser["F_t"][steady])) / normal),
             "energy_balance_rel_error": (d_work - d_kin - d_el - d_dis) / d_work,
             "external_work_during_slide": d_work,
             **{f"dissipated_{k}": v for k, v in channels.items()},
-            "automata_count_change": len(sim.aut) - res["count_start"],
+            "automata_count_change": res["count_end"] - res["count_start"],
             "automata_mass_rel_change": abs(total_mass - res["mass_start"]) / res["mass_start"],
             "bulk_plus_debris_mass_rel_error": abs(bulk_plus_debris - total_mass) / total_mass,
             "slide_over_period": (t1 - t0 - 0.5 * geom["drive_ramp"]) * geom["speed"] / geom["width"],

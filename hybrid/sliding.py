@@ -38,8 +38,14 @@ from discrete.materials import Material
 from discrete.output import save_plot
 from discrete.packing import Packing, lattice_points
 from hybrid.coupling import CoupledModel
+from hybrid.distributed_coupling import DistributedCoupledModel
 from hybrid.report import report, within
 from meshes.builders import blocks
+
+MCA_PARALLEL = ("rank0", "distributed")
+"""Where the MCA of the sliding models runs under MPI: ``"rank0"`` (serial on rank 0,
+:class:`hybrid.coupling.CoupledModel`) or ``"distributed"`` (over all ranks, node automata on their FE
+node's rank, :class:`hybrid.distributed_coupling.DistributedCoupledModel`, discrete/THEORY.md T-mpi)."""
 
 ROW = 0.5 * math.sqrt(3.0)
 D = 1e-3
@@ -56,6 +62,14 @@ def slider_material(pair_damping: float = 0.3) -> Material:
     return Material(name="steel", density=7800.0, young=200e9, poisson=0.25,
                     damping_normal=(pair_damping * 7800.0 * base.c_p, 0.0),
                     damping_shear=(pair_damping * 7800.0 * base.c_s, 0.0))
+
+
+def check_mca_parallel(value, where: str) -> str:
+    """``value`` if it is one of :data:`MCA_PARALLEL`, else a ValueError naming ``where``."""
+    if value not in MCA_PARALLEL:
+        raise ValueError(f"{where}: mca_parallel = {value!r} is not one of {list(MCA_PARALLEL)} ('rank0': the MCA "
+                         f"serial on rank 0, 'distributed': over all ranks)")
+    return value
 
 
 def closing_gap(lower: np.ndarray, upper: np.ndarray, contact: float, period: float) -> float:
@@ -91,14 +105,17 @@ def sliding_model(columns: int, layer_rows: int, slider_rows: int, fe_d: int, *,
                   pressure: float = 20e6, speed: float = 5.0, spring_k: float = 2e9, d: float = D,
                   press_transits: float = 20.0, pair_damping: float = 0.3, material: Material | None = None,
                   lower_profile=None, upper_profile=None, contact_law: ContactLaw | None = None,
-                  ) -> tuple[CoupledModel, dict]:
+                  mca_parallel: str = "rank0") -> tuple[CoupledModel, dict]:
     """The model of the module docstring; returns it and its geometry and loading.
 
     Rough surfaces: ``lower_profile(x)`` is the height of the layer's top above its flat top row
     (the lattice is carved below it, THEORY.md T12: stress free, surface cells clipped);
     ``upper_profile(x) >= 0`` the height of the slider's bottom surface above its lowest row; the
     rough slider is lowered until its first automaton is 0.01 d from contact (:func:`closing_gap`). ``material`` (default
-    :func:`slider_material`) is that of both layers, the FE blocks elastic with its E, nu, rho."""
+    :func:`slider_material`) is that of both layers, the FE blocks elastic with its E, nu, rho.
+    ``mca_parallel`` (:data:`MCA_PARALLEL`): ``"distributed"`` builds a
+    :class:`DistributedCoupledModel` (``model.mca`` on every rank)."""
+    check_mca_parallel(mca_parallel, "sliding_model")
     if layer_rows % 2 == 0 or slider_rows % 2 == 1:
         raise ValueError(f"layer_rows must be odd and slider_rows even (top rows on the FE nodes), got "
                          f"{layer_rows} and {slider_rows}")
@@ -143,9 +160,13 @@ def sliding_model(columns: int, layer_rows: int, slider_rows: int, fe_d: int, *,
                                          drive],
                           periodic=Periodic("left", "right", (width, 0.0)))
     packing = combine(Packing(lower, d, 0, "hex", period_x=width), Packing(upper, d1, 0, "hex", period_x=width))
-    model = CoupledModel(solid, packing, [mat], ["interface_lower", "interface_upper"])
-    if model.mca is not None:
-        set_contact_law(model.mca, contact_law or ContactLaw(mu, mu), (0, 1))
+    cls = DistributedCoupledModel if mca_parallel == "distributed" else CoupledModel
+    model = cls(solid, packing, [mat], ["interface_lower", "interface_upper"])
+    law = contact_law or ContactLaw(mu, mu)
+    if mca_parallel == "distributed":
+        model.mca.set_contact_law(law, (0, 1))
+    elif model.mca is not None:
+        set_contact_law(model.mca, law, (0, 1))
     geom = {"width": width, "d_layer": d, "d_slider": d1, "layer_rows": layer_rows, "slider_rows": slider_rows,
             "fe_lower": fe_low, "fe_upper": fe_up, "slider_mass": slider_mass, "transit": transit,
             "press_time": press_time, "drive_start": drive.delay, "drive_ramp": drive.ramp, "pressure": pressure,
