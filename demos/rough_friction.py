@@ -10,7 +10,8 @@ timings). A progress line on stderr (rank 0, when it is a terminal, or ``--progr
 stops the run, writes what was computed (summary.json says ``interrupted``) and exits with 130.
 
 Run: ``python demos/rough_friction.py [--size tiny|quick|full] [--out results/rough_friction]
-[--pressure 20e6] [--velocity 50]`` (also under ``mpirun -n 2``; the MCA runs on rank 0).
+[--pressure 20e6] [--velocity 50] [--mca-parallel rank0|distributed]`` (also under ``mpirun -n 2``;
+the MCA runs on rank 0, with ``--mca-parallel distributed`` over all ranks).
 """
 from __future__ import annotations
 
@@ -30,12 +31,15 @@ def main(argv=None) -> int:
     parser.add_argument("--velocity", type=float, default=None, help="drive speed (m/s; default the size's)")
     parser.add_argument("--frames", type=int, default=4, help="XDMF + VTU frames")
     parser.add_argument("--progress", action="store_true", help="progress line even when stderr is not a TTY")
+    parser.add_argument("--mca-parallel", choices=friction_study.MCA_PARALLEL, default="rank0",
+                        help="under mpirun: the MCA serial on rank 0 (rank0) or over all ranks (distributed)")
     args = parser.parse_args(argv)
     from mpi4py import MPI
     t0 = time.perf_counter()
     try:
         summary = friction_study.study(args.size, args.out, pressure=args.pressure, velocity=args.velocity,
-                                       frames=args.frames, force_progress=args.progress)
+                                       frames=args.frames, force_progress=args.progress,
+                                       mca_parallel=args.mca_parallel)
     except KeyboardInterrupt:
         if MPI.COMM_WORLD.rank == 0:
             print("interrupted while building the model or writing the outputs: the files hold what was "

@@ -44,7 +44,11 @@ band's sub-step velocity included. NotImplementedError: the legacy sub-cycling s
 automaton between two nodes of which no owner holds the other, an interface slot carried by FE
 nodes of two ranks (a periodic seam cut by the FE partition; a seam within one rank is supported),
 ``half_interface_pairs`` without clipped surface cells, and whatever ``DistributedSimulation``
-refuses (rigid surfaces, drives, wear monitors, ``set_period_x``).
+refuses (``set_period_x``, interactions added after a contact rebuild). Interface laws
+(``mca.set_contact_law``), the break log and the interface and wear monitors
+(``discrete.contact_output``, ``discrete.wear``, collective through ``mca.output_view()``) work as
+on the rank-0 model (the rough friction study, ``hybrid.friction_study.run(...,
+mca_parallel="distributed")``, tests/test_rough_friction_distributed.py).
 """
 from __future__ import annotations
 
