@@ -45,7 +45,7 @@ from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_
                         verlet_displacement, wall_forces)
 from .packing import Packing
 from .periodic import minimum_image
-from .simulation import FABRIC_TOL, NonFiniteStateError
+from .simulation import FABRIC_TOL, NonFiniteStateError, add_interaction_energies
 from .plasticity import return_centres
 from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
 from .rigid import RigidSurface
@@ -1151,15 +1151,8 @@ class DistributedSimulation:
                 "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
                 "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
         work = float(L[K.L_WORK] - L[K.L_WORK_PENDING])
-        drive_work = 0.0
-        for item in self.interactions:   # their energies are global (equal on every rank)
-            e = item.energy()
-            kin += e.get("kinetic", 0.0)
-            el += e.get("elastic", 0.0)
-            for name, value in e.get("dissipated", {}).items():
-                diss[name] = diss.get(name, 0.0) + value
-            work += e.get("work", 0.0)
-            drive_work += e.get("drive_work", 0.0)
+        # the interactions' energies are global (equal on every rank)
+        kin, el, work, drive_work = add_interaction_energies(self.interactions, kin, el, work, diss)
         total_d = sum(diss.values())
         return {"kinetic": kin, "kinetic_translational": float(ke[0]), "kinetic_rotational": float(ke[1]),
                 "elastic": el, "dissipated": diss, "external_work": work, "drive_work": drive_work,

@@ -31,6 +31,23 @@ from .state import (adjacency, attribute_state, build, clipped_cell_fractions, d
 FABRIC_TOL = 1e-6
 
 
+def add_interaction_energies(interactions, kinetic: float, elastic: float, work: float,
+                             dissipated: dict) -> tuple[float, float, float, float]:
+    """The energies of the interactions (rigid surfaces, drives: ``item.energy()``) added to an
+    engine's: returns (kinetic, elastic, external work, drive work); their dissipation channels are
+    added to ``dissipated`` in place."""
+    drive_work = 0.0
+    for item in interactions:
+        e = item.energy()
+        kinetic += e.get("kinetic", 0.0)
+        elastic += e.get("elastic", 0.0)
+        for name, value in e.get("dissipated", {}).items():
+            dissipated[name] = dissipated.get(name, 0.0) + value
+        work += e.get("work", 0.0)
+        drive_work += e.get("drive_work", 0.0)
+    return kinetic, elastic, work, drive_work
+
+
 class NonFiniteStateError(FloatingPointError):
     """The state became non-finite; the simulation keeps the last good state."""
 
@@ -639,15 +656,7 @@ class Simulation:
                 "plasticity": float(L[K.L_PLASTIC]), "broken_bonds": float(L[K.L_BROKEN]),
                 "degradation": float(L[K.L_DEGRADATION]), "mass_damping": float(L[K.L_MASSDAMP])}
         work = float(L[K.L_WORK] - L[K.L_WORK_PENDING])
-        drive_work = 0.0
-        for item in self.interactions:
-            e = item.energy()
-            kin += e.get("kinetic", 0.0)
-            el += e.get("elastic", 0.0)
-            for name, value in e.get("dissipated", {}).items():
-                diss[name] = diss.get(name, 0.0) + value
-            work += e.get("work", 0.0)
-            drive_work += e.get("drive_work", 0.0)
+        kin, el, work, drive_work = add_interaction_energies(self.interactions, kin, el, work, diss)
         total_d = sum(diss.values())
         return {"kinetic": kin, "kinetic_translational": float(self.ke[0]),
                 "kinetic_rotational": float(self.ke[1]), "elastic": el, "dissipated": diss,

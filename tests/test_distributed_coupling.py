@@ -160,6 +160,20 @@ def strip_to_file(path: str, **kw) -> None:
         np.savez(path, slots=np.array(slots), band=np.array(band), dt=model.dt, substeps=model.substeps, **out)
 
 
+def _check_two_rank_strip(ones: dict, path) -> None:
+    """The 2-rank strip records in ``path`` (``strip_to_file``) against the 1-rank ones per rotation
+    flag: every rank owns interface slots; receivers and energy rows within 1e-10 relative."""
+    with np.load(path) as two:
+        assert np.all(two["slots"] > 0), two["slots"]
+        for rotation, one in ones.items():
+            for key in ("u", "v"):
+                got = two[f"{key}_{rotation}"]
+                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
+                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
+            e1, e2 = one["energy"], two[f"energy_{rotation}"]
+            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+
+
 def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
     """Both ranks own interface nodes (spin cells, ghost interface nodes and pair ghosts across the
     cut), with and without rotation: the 2-rank distributed run equals the 1-rank rank-0 path within 1e-10 relative (FE and MCA
@@ -172,16 +186,8 @@ def test_two_ranks_with_the_interface_cut_by_the_partition(tmp_path):
             f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r})")
     proc = _mpirun(2, code)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    with np.load(path) as two:
-        assert np.all(two["slots"] > 0), two["slots"]
-        for rotation, one in ones.items():
-            for key in ("u", "v"):
-                got = two[f"{key}_{rotation}"]
-                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
-                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
-            e1, e2 = one["energy"], two[f"energy_{rotation}"]
-            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
-        assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
+    _check_two_rank_strip(ones, path)
+    assert _rel(ones[True]["v"], ones[False]["v"]) > 1e-6   # the spin exchange matters here
 
 
 def _balance(energy: np.ndarray) -> float:
@@ -288,15 +294,7 @@ def test_automata_between_nodes_two_ranks_equal_one_rank(kw, tmp_path):
             f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
     proc = _mpirun(2, code)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    with np.load(path) as two:
-        assert np.all(two["slots"] > 0), two["slots"]
-        for rotation, one in ones.items():
-            for key in ("u", "v"):
-                got = two[f"{key}_{rotation}"]
-                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
-                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
-            e1, e2 = one["energy"], two[f"energy_{rotation}"]
-            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
+    _check_two_rank_strip(ones, path)
 
 
 def strip_state_to_file(path: str, steps: int, **kw) -> None:
