@@ -21,6 +21,9 @@ leaves files byte-identical to those of the same run done in one go.
 """
 from __future__ import annotations
 
+import signal
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Sequence
 
@@ -86,6 +89,24 @@ def read_break_log(out) -> dict[str, np.ndarray]:
             "x": np.column_stack([ev["x"], ev["y"]]).reshape(-1, 2), "energy": ev["energy"], "dh": ev["dh"],
             "ut": ev["ut"], "step_time": st["time"], "step_index": whole(st["step"]),
             "step_many_body": st["many_body"], "step_breaks": whole(st["breaks"]), "step_links": whole(st["links"])}
+
+
+@contextmanager
+def deferred_interrupt():
+    """Hold a SIGINT (KeyboardInterrupt) that arrives inside the block until its end, so that a drain
+    is never cut between writing rows and dropping them from the model (which would write them twice
+    at the next drain). Outside the main thread: no effect."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.default_int_handler)
+        if held:
+            raise KeyboardInterrupt
 
 
 def file_stem(name: str) -> str:
@@ -167,7 +188,12 @@ class RunStreams:
             self.drain()
 
     def drain(self) -> None:
-        """Collective: write what the model recorded since the last drain, clear it, flush."""
+        """Collective: write what the model recorded since the last drain, clear it, flush (an
+        interrupt waits for the end, ``deferred_interrupt``)."""
+        with deferred_interrupt():
+            self._drain()
+
+    def _drain(self) -> None:
         seis = self.model.seismogram() if self._seismograms else None
         sim = getattr(self.model, "mca", None) if self._breaks else None
         log = sim.break_log() if sim is not None else None
