@@ -117,6 +117,7 @@ do_mount() {       # do_mount TARGET mount-args...
     MOUNTS+=("$target")
 }
 mount_chroot() {
+    stop_chroot_procs; clear_stale_mounts
     do_mount "$ROOT/proc"    -t proc proc
     do_mount "$ROOT/sys"     -t sysfs sysfs
     do_mount "$ROOT/dev"     --bind /dev
@@ -157,6 +158,17 @@ trap 'log "terminated"; exit 143' TERM HUP
 mkdir -p "$(dirname "$ROOT")"
 exec 9>"$ROOT.lock"
 flock -n 9 || { log "waiting for another run holding $ROOT.lock"; flock 9; }
+# Holding the lock, no other run is active: mounts still below $ROOT were left by a
+# run that was killed before its trap ran (SIGKILL, a session ending); drop them.
+clear_stale_mounts() {
+    local m stale
+    mapfile -t stale < <(awk -v r="$ROOT/" 'index($2, r) == 1 { print $2 }' /proc/self/mounts | sort -r)
+    (( ${#stale[@]} )) || return 0
+    log "removing ${#stale[@]} stale mount(s) left by a killed run: ${stale[*]}"
+    for m in "${stale[@]}"; do
+        umount "$m" 2>/dev/null || umount -l "$m" || die "cannot unmount the stale mount $m"
+    done
+}
 
 BOOTSTRAP_MARK=$ROOT/.hybrid-ci-debootstrap-done
 STAMP=$ROOT/.hybrid-ci-stamp
