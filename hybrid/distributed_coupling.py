@@ -65,7 +65,7 @@ from discrete.packing import Packing
 from discrete.periodic import minimum_image
 from hybrid import kernels
 from hybrid.coupling import CoupledModel
-from hybrid.multistep import BandSubcycler, SubcyclingError, band_stable_step, p1_element_stiffness
+from hybrid.multistep import BandSubcycler, band_step, SubcyclingError, band_stable_step, p1_element_stiffness
 
 
 def _reverse_add(x) -> None:
@@ -282,12 +282,7 @@ class DistributedBandSubcycler(BandSubcycler):
             v_arr.reshape(-1, 2)[self._nodes] = ((u - u0) / m.dt)[self._entry]
             out["times"] = [ta, tb, tc, time.perf_counter()]
 
-        s.step(record_energy=record_energy, after_drift=advance_band)
-        t4 = time.perf_counter()
-        ta, tb, tc, td = out["times"]
-        kinetic_fix = -m.comm.allreduce(out["fe_band_ke"], MPI.SUM) if record_energy else 0.0
-        times = (t0, t0 + (tb - ta), t0 + (tc - ta), t0 + (td - ta), t4)
-        return out["mca_energy"], kinetic_fix, times
+        return band_step(m.comm, s, advance_band, out, t0, record_energy)
 
     def state(self) -> dict[str, np.ndarray] | None:
         """Collective: on the root the band nodes' sub-step velocity in band order (the layout of

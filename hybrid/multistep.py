@@ -210,6 +210,17 @@ def band_stable_step(band: TransitionBand, slot_mca_stiffness: np.ndarray, cfl: 
     return float(cfl * 2.0 / np.sqrt(np.max(row / band.mass)))
 
 
+def band_step(comm: MPI.Comm, solid, advance_band, out: dict, t0: float, record_energy: bool):
+    """The FE step with the band advanced after its drift (``advance_band`` fills ``out``: the
+    phase times, ``mca_energy`` and ``fe_band_ke``); returns (MCA energy, the band's kinetic
+    energy taken out of the FE sum, the step's phase times from ``t0``)."""
+    solid.step(record_energy=record_energy, after_drift=advance_band)
+    t4 = time.perf_counter()
+    ta, tb, tc, td = out["times"]
+    kinetic_fix = -comm.allreduce(out["fe_band_ke"], MPI.SUM) if record_energy else 0.0
+    return out["mca_energy"], kinetic_fix, (t0, t0 + (tb - ta), t0 + (tc - ta), t0 + (td - ta), t4)
+
+
 class _Gather:
     """Sum over owned nodes by an index (copies of one slot across a periodic seam share it)."""
 
@@ -349,9 +360,4 @@ class BandSubcycler:
             v_arr.reshape(-1, 2)[io.all_nodes] = packed[1][io.all_index]
             out["times"] = [ta, tb, tc, time.perf_counter()]
 
-        s.step(record_energy=record_energy, after_drift=advance_band)
-        t4 = time.perf_counter()
-        ta, tb, tc, td = out["times"]
-        kinetic_fix = -m.comm.allreduce(out["fe_band_ke"], MPI.SUM) if record_energy else 0.0
-        times = (t0, t0 + (tb - ta), t0 + (tc - ta), t0 + (td - ta), t4)
-        return out["mca_energy"], kinetic_fix, times
+        return band_step(m.comm, s, advance_band, out, t0, record_energy)
