@@ -40,12 +40,14 @@ from discrete.packing import Packing, lattice_points
 from hybrid.coupling import CoupledModel
 from hybrid.distributed_coupling import DistributedCoupledModel
 from hybrid.report import report, within
-from meshes.builders import blocks
+from meshes.builders import blocks, x_strip_owner
 
 MCA_PARALLEL = ("rank0", "distributed")
 """Where the MCA of the sliding models runs under MPI: ``"rank0"`` (serial on rank 0,
 :class:`hybrid.coupling.CoupledModel`) or ``"distributed"`` (over all ranks, node automata on their FE
 node's rank, :class:`hybrid.distributed_coupling.DistributedCoupledModel`, discrete/THEORY.md T-mpi)."""
+FE_PARTITIONS = ("x_strips", "graph")
+"""FE partitions of the sliding models (:func:`sliding_model`'s ``fe_partition``)."""
 
 ROW = 0.5 * math.sqrt(3.0)
 D = 1e-3
@@ -105,7 +107,7 @@ def sliding_model(columns: int, layer_rows: int, slider_rows: int, fe_d: int, *,
                   pressure: float = 20e6, speed: float = 5.0, spring_k: float = 2e9, d: float = D,
                   press_transits: float = 20.0, pair_damping: float = 0.3, material: Material | None = None,
                   lower_profile=None, upper_profile=None, contact_law: ContactLaw | None = None,
-                  mca_parallel: str = "rank0") -> tuple[CoupledModel, dict]:
+                  mca_parallel: str = "rank0", fe_partition: str = "x_strips") -> tuple[CoupledModel, dict]:
     """The model of the module docstring; returns it and its geometry and loading.
 
     Rough surfaces: ``lower_profile(x)`` is the height of the layer's top above its flat top row
@@ -114,8 +116,13 @@ def sliding_model(columns: int, layer_rows: int, slider_rows: int, fe_d: int, *,
     rough slider is lowered until its first automaton is 0.01 d from contact (:func:`closing_gap`). ``material`` (default
     :func:`slider_material`) is that of both layers, the FE blocks elastic with its E, nu, rho.
     ``mca_parallel`` (:data:`MCA_PARALLEL`): ``"distributed"`` builds a
-    :class:`DistributedCoupledModel` (``model.mca`` on every rank)."""
+    :class:`DistributedCoupledModel` (``model.mca`` on every rank). ``fe_partition``: ``"x_strips"``
+    (default: vertical strips, :func:`meshes.builders.x_strip_owner`, the periodic seam on one rank,
+    the same partition on every run) or ``"graph"`` (DOLFINx's graph partitioner; on DOLFINx 0.5 its
+    PT-SCOTCH partition varies from run to run, and with it the round-off of a multi-rank run)."""
     check_mca_parallel(mca_parallel, "sliding_model")
+    if fe_partition not in FE_PARTITIONS:
+        raise ValueError(f"sliding_model: fe_partition = {fe_partition!r} is not one of {list(FE_PARTITIONS)}")
     if layer_rows % 2 == 0 or slider_rows % 2 == 1:
         raise ValueError(f"layer_rows must be odd and slider_rows even (top rows on the FE nodes), got "
                          f"{layer_rows} and {slider_rows}")
@@ -153,7 +160,8 @@ def sliding_model(columns: int, layer_rows: int, slider_rows: int, fe_d: int, *,
     transit = 2.0 * (y_top + fe_up + fe_low) / fe.c_p
     press_time = press_transits * transit
     mesh = blocks([(0.0, -fe_low, width, 0.0, {"top": "interface_lower"}, d),
-                   (0.0, y_top, width, y_top + fe_up, {"bottom": "interface_upper"}, d1)], d, structured=True)
+                   (0.0, y_top, width, y_top + fe_up, {"bottom": "interface_upper"}, d1)], d, structured=True,
+                  cell_owner=x_strip_owner(0.0, width) if fe_partition == "x_strips" else None)
     drive = SpringDrive("top", 0, spring_k, speed, damping=damping, delay=1.5 * press_time, ramp=0.2 * press_time)
     solid = ExplicitSolid(mesh, fe, bcs=[Fixed("bottom"),
                                          Traction("top", lambda t: (0.0, -pressure * min(1.0, t / press_time))),

@@ -128,11 +128,12 @@ def x_strip_owner(x0: float, lx: float):
 
 
 def blocks(boxes, h: float, comm: MPI.Comm = MPI.COMM_WORLD, structured: bool = False,
-           cell: str = "triangle") -> TaggedMesh:
+           cell: str = "triangle", cell_owner=None) -> TaggedMesh:
     """Disjoint rectangles in one mesh (the FE parts of several bodies): ``boxes`` is a list of
     ``(x0, y0, x1, y1, names)`` or ``(x0, y0, x1, y1, names, h_box)``, ``names`` renaming that box's
     sides, ``h_box`` its cell size (default ``h``); sides of the same name in several boxes form one
-    group (e.g. ``left`` of every box), the surfaces are ``domain``."""
+    group (e.g. ``left`` of every box), the surfaces are ``domain``; ``cell_owner`` (e.g.
+    :func:`x_strip_owner`) replaces the graph partitioner."""
     if not boxes:
         raise ValueError("blocks: give at least one box (x0, y0, x1, y1, names)")
     boxes = [tuple(b) + (h,) if len(b) == 5 else tuple(b) for b in boxes]
@@ -151,7 +152,7 @@ def blocks(boxes, h: float, comm: MPI.Comm = MPI.COMM_WORLD, structured: bool = 
                 groups.setdefault(name, []).extend(ents)
         for name, ents in groups.items():
             _physical(2 if name == "domain" else 1, ents, name)
-    return _finish(comm, cell=cell)
+    return _finish(comm, cell=cell, cell_owner=cell_owner)
 
 
 def strip(length: float, width: float, h: float, comm: MPI.Comm = MPI.COMM_WORLD,

@@ -5,9 +5,9 @@ their FE node's rank) against ``mca_parallel="rank0"`` (CoupledModel, the MCA se
 
 The two engines add the coupling and pair sums in another order, so the runs agree to round-off
 only until a bond breaks one step earlier in one of them; after that the slide is chaotic (the
-rough contact and the breaks amplify a 1e-15 change). Measured (2 ranks): drive force, ledger and
-interface series within 1.1e-13 of their amplitudes up to the 6th break (the first 5 breaks equal
-in step, pair and energy), the drive force then 8% apart at the end. After the divergence the slide statistics are printed,
+rough contact and the breaks amplify a 1e-15 change). Measured (2 ranks, x-strip FE partition):
+the first 11 of 98 breaks equal in step, pair and energy, drive force, ledger and interface series
+within 1e-10 of their amplitudes up to the 12th. After the divergence the slide statistics are printed,
 not compared (``STATISTICS``)."""
 from __future__ import annotations
 
@@ -72,6 +72,18 @@ def run_both(path: str) -> None:
                      **{f"stat_{k}": m[k] for k in STATS})
     if MPI.COMM_WORLD.rank == 0:
         (Path(path) / "times.json").write_text(json.dumps(times))
+
+
+def run_rank0(path: str) -> None:
+    """Driver (inside mpirun): the tiny study with the MCA on rank 0; rank 0 saves its ledger,
+    drive series and break log to ``path``."""
+    from mpi4py import MPI
+
+    from hybrid import friction_study as F
+    res = F.run("tiny", None, mca_parallel="rank0")
+    if MPI.COMM_WORLD.rank == 0:
+        np.savez(path, ledger=res["ledger"], **{f"drive_{k}": v for k, v in res["drive"].items()},
+                 **{f"breaks_{k}": v for k, v in res["breaks"].items()})
 
 
 def _load(path) -> dict:
@@ -142,3 +154,20 @@ def test_tiny_study_distributed_equals_rank0_until_the_breaks_diverge(tmp_path):
         state = h5[frames[-1]]["state"][()]
         assert set(np.unique(state)) <= {0, 1, 2} and np.any(state > 0)
     print("wall times (s):", (tmp_path / "times.json").read_text())
+
+
+@pytest.mark.mpi
+def test_tiny_study_on_two_ranks_repeats_bit_for_bit(tmp_path):
+    """Two separate ``mpirun -n 2`` runs of the tiny study give the same ledger, drive series and
+    break log bit for bit: the sliding models' FE partition (x strips) is the same on every run. With
+    DOLFINx 0.5's graph partitioner (PT-SCOTCH) the partition varies from run to run, and two runs
+    differed from step 3 on (1e-21) and split at the 6th bond break."""
+    runs = []
+    for k in range(2):
+        proc = mpirun(2, f"run_rank0({str(tmp_path / f'run{k}.npz')!r})")
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        runs.append(_load(tmp_path / f"run{k}.npz"))
+    a, b = runs
+    assert a.keys() == b.keys() and len(a["breaks_step"]) > 5
+    for name in a:
+        assert a[name].shape == b[name].shape and np.array_equal(a[name], b[name]), name
