@@ -56,7 +56,9 @@ def _bbox_candidates(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> list
 
 def locate(points: np.ndarray, cell_nodes: np.ndarray, node_xy: np.ndarray, comm: MPI.Comm,
            tol: float = 1e-10) -> Receivers:
-    """Find each point in an owned cell (barycentric or bilinear weights >= -tol); one rank owns each point.
+    """Find each point in an owned cell (barycentric or bilinear weights >= -tol); one rank owns each point:
+    the one whose cell has the largest least weight (the cell that holds the point, not a neighbour
+    within tol of it), the lowest such rank on a tie.
     Candidate cells are those whose bounding box (padded by tol x the largest box side) holds the
     point, found through a KD-tree of the box centres, so the cost is O((cells + points) log cells)."""
     points = np.atleast_2d(np.asarray(points, dtype=float))[:, :2]
@@ -91,7 +93,10 @@ def locate(points: np.ndarray, cell_nodes: np.ndarray, node_xy: np.ndarray, comm
             k = inside[np.argmax(lam[inside].min(axis=1))]
             found_cell[r] = cand[k]
             found_w[r] = lam[k]
-    mine = np.where(found_cell >= 0, comm.rank, comm.size)
+    score = np.where(found_cell >= 0, found_w.min(axis=1), -np.inf)
+    best = np.empty_like(score)
+    comm.Allreduce(score, best, op=MPI.MAX)
+    mine = np.where((found_cell >= 0) & (score == best), comm.rank, comm.size)
     owner = np.empty_like(mine)
     comm.Allreduce(mine, owner, op=MPI.MIN)
     missing = np.flatnonzero(owner == comm.size)

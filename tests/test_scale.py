@@ -1,5 +1,7 @@
 """Near-linear set-up pieces (interface map, receiver location, sparse spin map), incremental
 receiver histories and the scale bench entry."""
+import json
+
 import numpy as np
 import pytest
 
@@ -65,6 +67,36 @@ def test_locate_matches_the_scan_of_all_cells():
         assert np.array_equal(rec.nodes[r], solid.cell_nodes[best])
         assert np.allclose(rec.weights[r], lam[best], rtol=0, atol=1e-14)
     assert np.allclose(np.einsum("rk,rkc->rc", rec.weights, solid.node_xy[rec.nodes]), pts, atol=1e-12)
+
+
+LOCATE_TWO_RANKS = """
+import json
+import numpy as np
+from mpi4py import MPI
+from continuum.receivers import locate
+comm = MPI.COMM_WORLD
+xy = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+cells = np.array([[0, 1, 2]] if comm.rank == 0 else [[0, 2, 3]], dtype=np.int32)
+rec = locate(np.array([[0.5, 0.5 + 1e-12], [0.5, 0.5 - 1e-12]]), cells, xy, comm)
+rows = comm.gather([comm.rank, rec.index.tolist(), rec.weights.min(axis=1).tolist()], root=0)
+if comm.rank == 0:
+    print(json.dumps(rows))
+"""
+
+
+@pytest.mark.mpi
+def test_locate_gives_a_point_to_the_rank_whose_cell_holds_it():
+    """2 ranks, one triangle each, sharing the diagonal of the unit square: a point 1e-12 above the
+    diagonal is within ``tol`` of rank 0's triangle but inside rank 1's, and rank 1 owns it (with
+    the lowest rank winning, rank 0 interpolated it with a weight of -1e-12: on a 2-rank Lamb study
+    the far FE receiver sat 1e-11 off the 1-rank seismogram); the point 1e-12 below goes to rank 0."""
+    from continuum.verification import mpirun
+    proc = mpirun(2, LOCATE_TWO_RANKS, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert [(rank, owned) for rank, owned, _ in rows] == [(0, [1]), (1, [0])], rows
+    assert [len(w) for _, _, w in rows] == [1, 1], rows
+    assert min(min(w) for _, _, w in rows) >= 0.0, rows
 
 
 def test_sparse_spin_matrix_is_the_slot_part_of_the_spin():
