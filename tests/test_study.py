@@ -318,12 +318,12 @@ def test_mca_parallel_is_validated():
 @pytest.mark.mpi
 def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
     """The Lamb study with coupling.mca_parallel = "distributed" on 2 ranks (DistributedCoupledModel):
-    its ledger equals the 1-rank rank-0-MCA run within 1e-12 relative (max |a - b| / max |a| per energy
-    column; the total, a balance residual 1e-6 of the energies, over the largest energy column), its
-    seismograms within 1e-10 relative (max over receivers and samples, issue 11's bound for results
-    across rank counts); summary.json's MCA mass is the whole MCA's. Measured: ledger 4e-17 to
-    3.4e-15; seismograms 2.5e-15 to 6.3e-15 in 80 runs, once 1.0e-11 in u (a CI run, not reproduced:
-    rerun with -s, the print names the receiver and sample of the largest difference)."""
+    its ledger and seismograms equal the 1-rank rank-0-MCA run within 1e-12 relative (max |a - b| /
+    max |a| per energy column and per field; the total, a balance residual 1e-6 of the energies, over
+    the largest energy column); summary.json's MCA mass is the whole MCA's. Measured: ledger 4e-17 to
+    3.4e-15, seismograms 2.5e-15 to 6.3e-15 over 95 runs (DOLFINx 0.5's partition varies from run to
+    run); before receivers went to the rank whose cell holds them (continuum.receivers.locate), 2 of
+    73 partitions put the far FE receiver 1.0e-11 off."""
     from continuum.verification import mpirun
     s, res, out = lamb_one_rank
     code = textwrap.dedent(f"""
@@ -359,7 +359,7 @@ def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
     print("lamb study, distributed on 2 ranks vs rank-0 MCA on 1:", measured, "largest at (receiver, sample, "
           "component):", where)
     for key in ("u", "v"):
-        assert measured[key] <= 1e-10, (key, measured, where)
+        assert measured[key] <= 1e-12, (key, measured, where)
     import json
     mass = [json.loads((d / "summary.json").read_text())["mca_mass"] for d in (out, tmp_path / "two")]
     assert mass[0] == mass[1] > 0
