@@ -321,7 +321,7 @@ def test_lamb_study_distributed_mca_two_ranks(lamb_one_rank, tmp_path):
     its ledger and seismograms equal the 1-rank rank-0-MCA run within 1e-12 relative (max |a - b| /
     max |a| per energy column and per field; the total, a balance residual 1e-6 of the energies, over
     the largest energy column); summary.json's MCA mass is the whole MCA's. Measured: ledger 4e-17 to
-    3.4e-15, seismograms 2.5e-15 to 6.3e-15 over 95 runs (DOLFINx 0.5's partition varies from run to
+    3.4e-15, seismograms 2.5e-15 to 6.3e-15 over 146 runs (DOLFINx 0.5's partition varies from run to
     run); before receivers went to the rank whose cell holds them (continuum.receivers.locate), 2 of
     73 partitions put the far FE receiver 1.0e-11 off."""
     from continuum.verification import mpirun
