@@ -49,6 +49,6 @@ PY="$VENV/bin/python"
 
 case "${1:-}" in
     demo) shift; exec "$PY" demos/lamb_hybrid.py "$@" ;;
-    test) shift; exec "$PY" -m pytest -q tests "$@" ;;
+    test) shift; exec "$PY" -m pytest -q --durations=25 tests "$@" ;;
     *) echo "usage: $0 demo|test [args]" >&2; exit 2 ;;
 esac

@@ -16,7 +16,7 @@
 # Environment:
 #   HYBRID_TRIXIE_ROOT      chroot directory     (default /var/cache/hybrid-ci/trixie)
 #   HYBRID_TRIXIE_TEST_CMD  command run by bash inside the chroot, in /opt/project
-#                           (default: python3 -m pytest -q tests, the host leg's suite)
+#                           (default: /opt/venv/bin/python -m pytest -q --durations=25 tests, the host leg's suite)
 #   HYBRID_TRIXIE_MIRROR    Debian archive URI   (default: the URI of the host's apt source
 #                           for its own release, /etc/apt/sources.list and
 #                           /etc/apt/sources.list.d/*.list / *.sources; none found: error)
@@ -43,7 +43,7 @@ ROOT=${HYBRID_TRIXIE_ROOT:-/var/cache/hybrid-ci/trixie}
 ROOT=${ROOT%/}
 [[ -n $ROOT && $ROOT != / ]] || die "HYBRID_TRIXIE_ROOT must not be /"
 case "$ROOT/" in "$SRC"/*) die "HYBRID_TRIXIE_ROOT ($ROOT) must be outside the source tree ($SRC)";; esac
-TEST_CMD=${HYBRID_TRIXIE_TEST_CMD:-'/opt/venv/bin/python -m pytest -q tests'}
+TEST_CMD=${HYBRID_TRIXIE_TEST_CMD:-'/opt/venv/bin/python -m pytest -q --durations=25 tests'}
 # into /opt/venv of the root (.ci/pypi.sh), numpy/h5py/vtk Debian's; pyvista 0.44: VTK 9.0 to 9.3 (trixie 9.3)
 PYPI_PACKAGES=(SurfaceTopography pyvista==0.44.2)
 PROJECT_DIR=/opt/project
