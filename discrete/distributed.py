@@ -45,7 +45,7 @@ from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_
                         verlet_displacement, wall_forces)
 from .packing import Packing
 from .periodic import minimum_image
-from .simulation import FABRIC_TOL, NonFiniteStateError, add_interaction_energies
+from .simulation import FABRIC_TOL, NonFiniteStateError, add_interaction_energies, scratch_array
 from .plasticity import return_centres
 from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
 from .rigid import RigidSurface
@@ -198,6 +198,7 @@ class DistributedSimulation:
             raise ValueError(f"rebalance = {rebalance!r} must be a positive imbalance threshold (max/mean - 1) or None")
         self.rebalance = rebalance
         self.repartitions = 0
+        self._buffers: dict[str, np.ndarray] = {}
         if surface_cells not in ("full", "clipped"):
             raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
         if mean_stress not in ("corrected", "published"):
@@ -1051,11 +1052,9 @@ class DistributedSimulation:
             tx, cx = _time.perf_counter(), _time.process_time()
             D.refresh(self.comm, self.plan, [a.theta], tag=14)
         te, ce = te + _time.perf_counter() - tx, ce + _time.process_time() - cx
-        a.force[:] = 0.0
-        a.torque[:] = 0.0
-        if self._has_dashpots:
-            self._dashpot[:] = 0.0
-        tsum = np.zeros((len(a), 4))
+        tsum = scratch_array(self._buffers, "tsum", (len(a), 4))
+        K.clear_force_sums(force_sums(a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum),
+                           self._has_dashpots)
         mode, centre = 2, None
         if self.needs_return:
             self._forces(p, a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum, self.ledger, mode=0)

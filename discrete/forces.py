@@ -521,13 +521,55 @@ def areal_strain(automata: np.ndarray, adj: Adjacency, pairs: PairArrays, theta:
     threads.run([(areal_strain_range, (a0, a1, automata, adj, pairs, theta)) for a0, a1 in shares])
 
 
-@njit(cache=True)
-def mean_stress_energy(lam_eff, vol, dmg, theta):
-    """Energy of the many-body term, sum_i lam_i V_i theta_i^2 / 2 (THEORY.md T3)."""
-    e = 0.0
-    for i in range(theta.shape[0]):
-        e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
-    return e
+@njit(nogil=True, cache=True)
+def mean_stress_energy_blocks(b0, b1, lam_eff, vol, dmg, theta, part):
+    """``sum_i lam_i (1 - D_i) V_i theta_i^2 / 2`` over the automata of the blocks b0 <= b < b1 of
+    ``BLOCK`` automata to ``part[b]``."""
+    n = theta.shape[0]
+    for b in range(b0, b1):
+        e = 0.0
+        for i in range(b * BLOCK, min(b * BLOCK + BLOCK, n)):
+            e += 0.5 * lam_eff[i] * (1.0 - dmg[i]) * vol[i] * theta[i] * theta[i]
+        part[b] = e
+
+
+def mean_stress_energy(lam_eff, vol, dmg, theta) -> float:
+    """Energy of the many-body term, sum_i lam_i (1 - D_i) V_i theta_i^2 / 2 (THEORY.md T3).
+    Threads: contiguous shares of fixed blocks of ``BLOCK`` automata, partial sums added in block
+    order (THEORY.md T-threads)."""
+    nblock = -(-len(theta) // BLOCK)
+    part = np.zeros(nblock)
+    threads.run([(mean_stress_energy_blocks, (b0, b1, lam_eff, vol, dmg, theta, part))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
+    return float(part.sum())
+
+
+@njit(nogil=True, cache=True)
+def clear_force_sums_blocks(b0, b1, sums, dashpots):
+    """Zero the force, torque and ``tsum`` rows (and with ``dashpots`` the dashpot sums) of the
+    automata of the blocks b0 <= b < b1 of ``BLOCK`` automata."""
+    f, trq, fd, td, ts = sums.force, sums.torque, sums.dash_force, sums.dash_torque, sums.tsum
+    n = f.shape[0]
+    for b in range(b0, b1):
+        for i in range(b * BLOCK, min(b * BLOCK + BLOCK, n)):
+            f[i, 0] = 0.0
+            f[i, 1] = 0.0
+            trq[i] = 0.0
+            if dashpots:
+                fd[i, 0] = 0.0
+                fd[i, 1] = 0.0
+                td[i] = 0.0
+            if ts.shape[0]:
+                for c in range(4):
+                    ts[i, c] = 0.0
+
+
+def clear_force_sums(sums: ForceSums, dashpots: bool) -> None:
+    """Zero the sums ``pair_forces`` adds to (``tsum`` has every automaton's row or none), on the
+    threads over fixed blocks of automata: a serial fill of 16 MB per step at 200k automata does not scale."""
+    nblock = -(-len(sums.force) // BLOCK)
+    threads.run([(clear_force_sums_blocks, (b0, b1, sums, bool(dashpots)))
+                 for b0, b1 in threads.split(nblock, threads.get_threads())])
 
 
 @njit(nogil=True, cache=True)

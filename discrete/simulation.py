@@ -31,6 +31,15 @@ from .state import (adjacency, attribute_state, build, clipped_cell_fractions, d
 FABRIC_TOL = 1e-6
 
 
+def scratch_array(buffers: dict, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A float array of ``shape`` kept in ``buffers`` under ``name`` and reused while the shape
+    stays (contents undefined): no fresh allocation, and no page faults on its first touch, per step."""
+    out = buffers.get(name)
+    if out is None or out.shape != tuple(shape):
+        out = buffers[name] = np.empty(shape)
+    return out
+
+
 def add_interaction_energies(interactions, kinetic: float, elastic: float, work: float,
                              dissipated: dict) -> tuple[float, float, float, float]:
     """The energies of the interactions (rigid surfaces, drives: ``item.energy()``) added to an
@@ -128,6 +137,7 @@ class Simulation:
         self._dashpot_pending = 0
         self._dashpot_pairs, self._pairs_have_dashpots, self._damping = None, False, 0
         self._dashpot = np.zeros((len(self.aut), 3))
+        self._buffers: dict[str, np.ndarray] = {}
         self._dashpot_wrap = 0.0
         self._dashpot_dt = 0.0
         self._break_log = None
@@ -455,15 +465,12 @@ class Simulation:
             self.ledger[K.L_BROKEN] += e_old - e_new
             if log is not None:
                 self._log_breaks(ev, hp0, ut0, e_old - e_new)
-        a.force[:] = 0.0
-        a.torque[:] = 0.0
         if self._dashpot_pairs is not p:
             self._damping = K.damping_kind(p.eta1, p.eta2, p.zeta1, p.zeta2)
             self._dashpot_pairs, self._pairs_have_dashpots = p, self._damping > 0
-        if self._pairs_have_dashpots:
-            self._dashpot[:] = 0.0
-        tsum = np.zeros((len(a) if self.needs_return or self.needs_stress else 0, 4))
+        tsum = scratch_array(self._buffers, "tsum", (len(a) if self.needs_return or self.needs_stress else 0, 4))
         sums = force_sums(a.force, a.torque, self._dashpot[:, :2], self._dashpot[:, 2], tsum)
+        K.clear_force_sums(sums, self._pairs_have_dashpots)
         args = (pairs, sums, self.dt, self.period_rate, self.ledger)
         kw = dict(schedule=self._schedule, damping=self._damping, moving_images=self._period_fn is not None)
         if self.needs_return:
