@@ -29,7 +29,7 @@ import math
 import time as _time
 from dataclasses import dataclass, fields
 from types import SimpleNamespace
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -41,15 +41,14 @@ from .dashpots import dashpot_power
 from .drives import ForceDrive, SpringDrive, VelocityDrive
 from .exact import partials, total
 from .friction import ContactLaw, assign_interface_laws
-from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_nonfinite, leapfrog, stiffness_rows,
-                        verlet_displacement, wall_forces)
+from .integrate import COUPLED, FIXED, FORCE, VELOCITY, stiffness_rows, wall_forces
 from .packing import Packing
-from .periodic import minimum_image
-from .simulation import FABRIC_TOL, NonFiniteStateError, add_interaction_energies, scratch_array
+from .engine import Engine, check_engine_options, clip_surface_cells, time_function
+from .simulation import FABRIC_TOL, add_interaction_energies, scratch_array
 from .plasticity import return_centres
 from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
 from .rigid import RigidSurface
-from .state import (Automata, Pairs, adjacency, build, check_packing, clipped_cell_fractions, merge_pairs)
+from .state import Automata, Pairs, adjacency, build, check_packing, merge_pairs
 
 AUT_FIELDS = tuple(f.name for f in fields(Automata))
 PAIR_FIELDS = tuple(f.name for f in fields(Pairs))
@@ -148,14 +147,7 @@ class _PairPlan:
             p.ci[rows[~mi]] = buf[~mi]
 
 
-def _time_function(value) -> Callable[[float], float]:
-    if callable(value):
-        return value
-    v = float(value)
-    return lambda t: v
-
-
-class DistributedSimulation:
+class DistributedSimulation(Engine):
     """The MCA of ``discrete.Simulation`` on the ranks of ``comm`` (THEORY.md T-mpi).
 
     Same physics and keyword arguments as :class:`discrete.simulation.Simulation`; automaton sets
@@ -199,14 +191,7 @@ class DistributedSimulation:
         self.rebalance = rebalance
         self.repartitions = 0
         self._buffers: dict[str, np.ndarray] = {}
-        if surface_cells not in ("full", "clipped"):
-            raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
-        if mean_stress not in ("corrected", "published"):
-            raise ValueError(f"mean_stress = {mean_stress!r} must be 'corrected' or 'published'")
-        if not (0.0 < skin < 0.7):
-            raise ValueError(f"skin = {skin!r} must be in (0, 0.7) (fraction of the automaton size)")
-        if not (math.isfinite(mass_damping) and mass_damping >= 0.0):
-            raise ValueError(f"mass_damping = {mass_damping!r} must be >= 0 (1/s)")
+        check_engine_options(surface_cells, mean_stress, skin, mass_damping)
         self.comm = D.world() if comm is None else comm
         self.rank, self.size = self.comm.rank, self.comm.size
         self.materials = list(materials)
@@ -295,15 +280,7 @@ class DistributedSimulation:
                                  True, skin)
         self.aut, self.pairs, self.gid = aut, pairs, gid
         if self.surface_cells == "clipped":
-            a, p = aut, pairs
-            frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, self.period_x)
-            a.area *= frac
-            a.mass *= frac
-            a.inertia *= frac
-            a.vol[:] = a.area
-            lk = p.linked == 1
-            for name in ("S", "kn", "kt", "kc"):
-                getattr(p, name)[lk] *= wfrac[lk]
+            clip_surface_cells(aut, pairs, self.period_x)
         assign_interface_laws(self)
         self.adj_start, self.adj_pairs = adjacency(pairs.pi, pairs.pj, len(aut))
         self._geometry()
@@ -348,14 +325,6 @@ class DistributedSimulation:
         omega = math.sqrt(w2)
         xi = 0.5 * (cmax + self.mass_damping) / omega
         return 2.0 / omega * (math.sqrt(1.0 + xi * xi) - xi)
-
-    def _check_dt(self, dt: float) -> float:
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"time step dt = {dt!r} must be positive and finite")
-        if dt > self.dt_stable * (1.0 + 1e-12):
-            raise ValueError(f"time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
-                             f"(stiffest pair / smallest mass); use dt <= {self.dt_stable:.6g} s")
-        return float(dt)
 
     def _install(self, aut: Automata, pairs: Pairs, gid, owned, ghost_owner, remap):
         """Make ``aut`` (rows in increasing global id ``gid``) and ``pairs`` (indices before
@@ -425,15 +394,6 @@ class DistributedSimulation:
         out[:, 0] = self._x_origin + np.mod(out[:, 0] - self._x_origin, self.period_x)
         return out
 
-    def _geometry(self):
-        p, a = self.pairs, self.aut
-        dx = a.x[p.pj] - a.x[p.pi]
-        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
-        r = np.hypot(dx[:, 0], dx[:, 1])
-        p.nx[:] = dx[:, 0] / r
-        p.ny[:] = dx[:, 1] / r
-        p.h[:] = r - p.r0
-
     def _refresh_pass(self, automata: np.ndarray):
         p, a = self.pairs, self.aut
         K.refresh_weights(automata, self.adj_start, self.adj_pairs, p.pi, p.pj, p.linked, p.r0, p.S, p.wi,
@@ -489,7 +449,7 @@ class DistributedSimulation:
     def prescribe_velocity(self, indices, vx=None, vy=None, omega=None):
         """Prescribed velocity components (floats or functions of time) of a global automaton set."""
         g = self._global_indices(indices, "prescribe_velocity")
-        comps = [(c, _time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
+        comps = [(c, time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
         if not comps:
             raise ValueError("prescribe_velocity: give at least one of vx, vy, omega")
         rows = self._local(g)
@@ -504,7 +464,7 @@ class DistributedSimulation:
     def apply_force(self, indices, fx=None, fy=None, total: bool = True):
         """Prescribed external force (N/m) on a global automaton set, shared equally with ``total``."""
         g = self._global_indices(indices, "apply_force")
-        comps = [(c, _time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
+        comps = [(c, time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
         if not comps:
             raise ValueError("apply_force: give fx and/or fy")
         rows = self._local(g)
@@ -582,6 +542,18 @@ class DistributedSimulation:
     def global_ids(self, rows) -> np.ndarray:
         """Global automaton indices of local rows."""
         return self.gid[np.asarray(rows, dtype=np.int64)]
+
+    def _global_max(self, value):
+        return D.allmax(self.comm, value)
+
+    def _step_sets(self) -> tuple[list, list]:
+        return self._vsets_local, self._fsets_local
+
+    def _step_flags(self) -> np.ndarray:
+        return self._flag_step
+
+    def _canonical(self, ev: np.ndarray) -> np.ndarray:
+        return self.canonical[ev]
 
     def owned_rows(self, indices) -> tuple[np.ndarray, np.ndarray]:
         """``(mask, rows)``: which of the global automaton indices this rank owns and their local rows
@@ -688,37 +660,6 @@ class DistributedSimulation:
         g = self.coupled_indices() if indices is None else indices
         rows = self._owned_rows_of(g, "coupled_force")
         return self.aut.force[rows].copy(), self.aut.torque[rows].copy()
-
-    def enable_break_log(self, enabled: bool = True):
-        """Log every bond break from now on (THEORY.md C14); each rank logs its canonical pairs,
-        ``break_log`` gathers."""
-        self._break_log = {"events": [], "steps": []} if enabled else None
-
-    @property
-    def break_log_enabled(self) -> bool:
-        """True while bond breaks are logged (``enable_break_log``)."""
-        return self._break_log is not None
-
-    def clear_break_log(self) -> None:
-        """Drop the breaks logged so far on this rank and go on logging (``Simulation.clear_break_log``;
-        call it on every rank after the collective ``break_log``)."""
-        if self._break_log is None:
-            raise ValueError("clear_break_log: the break log is off; call enable_break_log() before running")
-        self._break_log = {"events": [], "steps": []}
-
-    def _log_breaks(self, ev, hp0, ut0, e_many_body: float):
-        p, a = self.pairs, self.aut
-        canon = self.canonical[ev]
-        k = ev[(p.linked[ev] == 0) & canon]
-        dh = p.h[k] - hp0[k]
-        u = ut0[k]
-        point = a.x[p.pi[k]] + p.qi[k][:, None] * np.column_stack([p.nx[k], p.ny[k]])
-        n = len(k)
-        self._break_log["events"].append((np.full(n, self.time), np.full(n, self.step_count, np.int64),
-                                          self.gid[p.pi[k]], self.gid[p.pj[k]], point,
-                                          0.5 * p.kn[k] * dh * dh + 0.5 * p.kt[k] * u * u
-                                          - 0.5 * p.kc[k] * np.minimum(p.h[k] - p.hp[k], 0.0) ** 2, dh, u))
-        self._break_log["steps"].append((self.time, self.step_count, e_many_body, n, int(canon.sum()) - n))
 
     def break_log(self) -> dict:
         """Collective: the breaks of all ranks as ``Simulation.break_log`` (events in step and pair
@@ -876,12 +817,6 @@ class DistributedSimulation:
             if msg is not None:
                 raise RuntimeError(f"{what} failed on rank {q}: {msg}")
         return out
-
-    def _maybe_rebuild(self):
-        a = self.aut
-        moved, _ = verlet_displacement(a.x, a.x_ref, a.u, self._x_build, self.period_x)
-        if 2.0 * D.allmax(self.comm, moved) >= self.skin_abs:
-            self.rebuild_contacts()
 
     def rebuild_contacts(self):
         """Collective contact rebuild: migration of the automata that left their box (with all their
@@ -1106,32 +1041,6 @@ class DistributedSimulation:
                              out["mean_stress"], out["return_factor"], True, self.ledger)
         for k, v in out.items():
             getattr(a, k)[o] = v
-
-    def step(self):
-        """Advance one time step (collective)."""
-        self.compute_forces()
-        t0 = _time.perf_counter()
-        a = self.aut
-        boundary_values(a, self._vsets_local, self._fsets_local, self.time, self.dt, bool(self._force_sets))
-        bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
-        bad_g = int(self.gid[bad]) if bad >= 0 else -1
-        worst = D.allmax(self.comm, bad_g)
-        if worst >= 0:
-            raise NonFiniteStateError(self.step_count + 1, int(worst), self.time + self.dt)
-        leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque, a.force_ext,
-                 a.cons, a.vpres, self._flag_step, self.mass_damping, self.ke, self.ledger)
-        for item in self.interactions:
-            item.advance(self)
-        self.time += self.dt
-        self.step_count += 1
-        self.timing["integration"] += _time.perf_counter() - t0
-
-    def run(self, n_steps: int, every: int = 0, callback: Callable | None = None):
-        """Run ``n_steps`` steps; ``callback(sim)`` every ``every`` steps (on every rank)."""
-        for s in range(int(n_steps)):
-            self.step()
-            if every and callback is not None and (s + 1) % every == 0:
-                callback(self)
 
     # ---------------------------------------------------------------- diagnostics (collective)
     def imbalance(self) -> float:

@@ -17,15 +17,15 @@ from . import forces as K
 from . import materials as M
 from .contacts import candidate_pairs
 from .dashpots import dashpot_power
+from .engine import Engine, NonFiniteStateError, check_engine_options, clip_surface_cells, time_function
 from .exact import partials, total
 from .friction import assign_interface_laws
-from .integrate import (COUPLED, FIXED, FORCE, VELOCITY, boundary_values, first_nonfinite, leapfrog, stiffness_bound,
-                        verlet_displacement, wall_forces)
+from .integrate import COUPLED, FIXED, FORCE, VELOCITY, stiffness_bound, wall_forces
 from .packing import Packing
 from .periodic import minimum_image
 from .plasticity import return_centres
 from .records import Adjacency, automaton_arrays, force_sums, pair_arrays
-from .state import (adjacency, attribute_state, build, clipped_cell_fractions, dataclass_state, load_attribute_state,
+from .state import (adjacency, attribute_state, build, dataclass_state, load_attribute_state,
                     merge_pairs, pairs_from_state)
 
 FABRIC_TOL = 1e-6
@@ -57,24 +57,7 @@ def add_interaction_energies(interactions, kinetic: float, elastic: float, work:
     return kinetic, elastic, work, drive_work
 
 
-class NonFiniteStateError(FloatingPointError):
-    """The state became non-finite; the simulation keeps the last good state."""
-
-    def __init__(self, step: int, automaton: int, time: float):
-        super().__init__(f"non-finite force or velocity at step {step} (t = {time:.6g} s, automaton "
-                         f"{automaton}); stopped, the state of step {step - 1} is kept")
-        self.step = step
-        self.automaton = automaton
-
-
-def _time_function(value) -> Callable[[float], float]:
-    if callable(value):
-        return value
-    v = float(value)
-    return lambda t: v
-
-
-class Simulation:
+class Simulation(Engine):
     """A 2D MCA model (plane strain, unit thickness) built from a packing and its materials.
 
     dt: time step (s); ``None`` takes ``cfl * dt_stable``; a dt above ``dt_stable`` is refused.
@@ -95,14 +78,7 @@ class Simulation:
                  cfl: float = 0.9, mean_stress: str = "corrected", mass_damping: float = 0.0,
                  skin: float = 0.3, bond_tolerance: float = 0.02, overlap_tolerance: float = 0.02,
                  allow_disconnected: bool = False, surface_cells: str = "clipped"):
-        if surface_cells not in ("full", "clipped"):
-            raise ValueError(f"surface_cells = {surface_cells!r} must be 'full' or 'clipped'")
-        if mean_stress not in ("corrected", "published"):
-            raise ValueError(f"mean_stress = {mean_stress!r} must be 'corrected' or 'published'")
-        if not (0.0 < skin < 0.7):
-            raise ValueError(f"skin = {skin!r} must be in (0, 0.7) (fraction of the automaton size)")
-        if not (math.isfinite(mass_damping) and mass_damping >= 0.0):
-            raise ValueError(f"mass_damping = {mass_damping!r} must be >= 0 (1/s)")
+        check_engine_options(surface_cells, mean_stress, skin, mass_damping)
         self.materials = list(materials)
         self.packing = packing
         self.interactions: list = []
@@ -158,16 +134,7 @@ class Simulation:
         """Free-surface automata represent only the part of their Voronoi cell inside the body
         (THEORY.md T12): cell area, mass, inertia and the contact width (with the pair
         stiffnesses) of the bonds along the surface scaled by the clipped fractions."""
-        a, p = self.aut, self.pairs
-        frac, wfrac = clipped_cell_fractions(a.x, p.pi, p.pj, p.linked, self.period_x)
-        a.area *= frac
-        a.mass *= frac
-        a.inertia *= frac
-        a.vol[:] = a.area
-        lk = p.linked == 1
-        for name in ("S", "kn", "kt", "kc"):
-            getattr(p, name)[lk] *= wfrac[lk]
-        self.cell_fraction = frac
+        self.cell_fraction = clip_surface_cells(self.aut, self.pairs, self.period_x)
 
     def _setup_pairs(self, full: bool):
         p, a = self.pairs, self.aut
@@ -190,15 +157,6 @@ class Simulation:
         (``forces.pair_schedule``, THEORY.md T-threads)."""
         self._schedule = K.pair_schedule(self.pairs.pi, self.pairs.pj, len(self.aut))
         self._blocks_for = self.pairs
-
-    def _geometry(self):
-        p, a = self.pairs, self.aut
-        dx = a.x[p.pj] - a.x[p.pi]
-        dx[:, 0] = minimum_image(dx[:, 0], self.period_x)
-        r = np.hypot(dx[:, 0], dx[:, 1])
-        p.nx[:] = dx[:, 0] / r
-        p.ny[:] = dx[:, 1] / r
-        p.h[:] = r - p.r0
 
     def _refresh(self, automata: np.ndarray):
         p, a = self.pairs, self.aut
@@ -224,14 +182,6 @@ class Simulation:
         np.add.at(c_row, p.pj, 2.0 * eta * (1.0 / a.mass[p.pi] + 1.0 / a.mass[p.pj]))
         xi = 0.5 * (float(c_row.max()) + self.mass_damping) / omega
         return 2.0 / omega * (math.sqrt(1.0 + xi * xi) - xi)
-
-    def _check_dt(self, dt: float) -> float:
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"time step dt = {dt!r} must be positive and finite")
-        if dt > self.dt_stable * (1.0 + 1e-12):
-            raise ValueError(f"time step dt = {dt:.6g} s exceeds the stable step {self.dt_stable:.6g} s "
-                             f"(stiffest pair / smallest mass); use dt <= {self.dt_stable:.6g} s")
-        return float(dt)
 
     def set_time_step(self, dt: float):
         self.dt = self._check_dt(dt)
@@ -269,6 +219,18 @@ class Simulation:
     def global_ids(self, rows) -> np.ndarray:
         """Global automaton indices of local rows (here the rows themselves)."""
         return np.asarray(rows, dtype=np.int64)
+
+    def _global_max(self, value):
+        return value
+
+    def _step_sets(self) -> tuple[list, list]:
+        return self._velocity_sets, self._force_sets
+
+    def _step_flags(self) -> np.ndarray:
+        return self.aut.flag
+
+    def _canonical(self, ev: np.ndarray) -> np.ndarray:
+        return np.ones(len(ev), dtype=bool)
 
     def owned_rows(self, indices) -> tuple[np.ndarray, np.ndarray]:
         """``(mask, rows)``: which global automaton indices are owned here (all) and their rows."""
@@ -327,7 +289,7 @@ class Simulation:
         """Prescribed velocity components (floats or functions of time, m/s and rad/s); a
         component left ``None`` stays free."""
         idx = self._indices(indices, "prescribe_velocity")
-        comps = [(c, _time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
+        comps = [(c, time_function(val)) for c, val in enumerate((vx, vy, omega)) if val is not None]
         if not comps:
             raise ValueError("prescribe_velocity: give at least one of vx, vy, omega")
         for c, _ in comps:
@@ -341,7 +303,7 @@ class Simulation:
         """Prescribed external force (N per m of thickness, floats or functions of time); with
         ``total`` the force is shared equally by the automata of the set."""
         idx = self._indices(indices, "apply_force")
-        comps = [(c, _time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
+        comps = [(c, time_function(val)) for c, val in enumerate((fx, fy)) if val is not None]
         if not comps:
             raise ValueError("apply_force: give fx and/or fy")
         self.aut.flag[idx] = np.where(self.aut.flag[idx] == 0, FORCE, self.aut.flag[idx])
@@ -406,12 +368,6 @@ class Simulation:
         self.period_rate = 0.0
 
     # ---------------------------------------------------------------- stepping
-    def _maybe_rebuild(self):
-        a = self.aut
-        moved, _ = verlet_displacement(a.x, a.x_ref, a.u, self._x_build, self.period_x)
-        if 2.0 * moved >= self.skin_abs:
-            self.rebuild_contacts()
-
     def rebuild_contacts(self):
         """Rebuild the contact candidate list (cell list) keeping the state of listed pairs."""
         self._book_dashpot_half()
@@ -509,36 +465,6 @@ class Simulation:
                               self._dashpot_wrap)
         self.ledger[K.L_DAMP] += 0.5 * self._dashpot_dt * power
 
-    def enable_break_log(self, enabled: bool = True):
-        """Log every bond break (linked -> unlinked) from now on (THEORY.md C14); ``False`` stops
-        and drops the log. Costs two pair-array copies per step while enabled, nothing otherwise."""
-        self._break_log = {"events": [], "steps": []} if enabled else None
-
-    @property
-    def break_log_enabled(self) -> bool:
-        """True while bond breaks are logged (``enable_break_log``)."""
-        return self._break_log is not None
-
-    def clear_break_log(self) -> None:
-        """Drop the breaks logged so far and go on logging (a caller that streams the log to a file
-        calls it after each ``break_log``, so memory holds only the breaks since)."""
-        if self._break_log is None:
-            raise ValueError("clear_break_log: the break log is off; call enable_break_log() before running")
-        self._break_log = {"events": [], "steps": []}
-
-    def _log_breaks(self, ev, hp0, ut0, e_many_body: float):
-        p, a = self.pairs, self.aut
-        k = ev[p.linked[ev] == 0]
-        dh = p.h[k] - hp0[k]
-        u = ut0[k]
-        point = a.x[p.pi[k]] + p.qi[k][:, None] * np.column_stack([p.nx[k], p.ny[k]])
-        n = len(k)
-        self._break_log["events"].append((np.full(n, self.time), np.full(n, self.step_count, np.int64),
-                                          p.pi[k].astype(np.int64), p.pj[k].astype(np.int64), point,
-                                          0.5 * p.kn[k] * dh * dh + 0.5 * p.kt[k] * u * u
-                                          - 0.5 * p.kc[k] * np.minimum(p.h[k] - p.hp[k], 0.0) ** 2, dh, u))
-        self._break_log["steps"].append((self.time, self.step_count, e_many_body, n, len(ev) - n))
-
     def break_log(self) -> dict:
         """The bond breaks logged since ``enable_break_log`` (THEORY.md C14), one entry per break:
         ``time`` (s, time of the positions at which the pair broke), ``step`` (steps done then),
@@ -558,32 +484,6 @@ class Simulation:
                 "dh": cat(6, np.float64), "ut": cat(7, np.float64), "step_time": col(0, np.float64),
                 "step_index": col(1, np.int64), "step_many_body": col(2, np.float64),
                 "step_breaks": col(3, np.int64), "step_links": col(4, np.int64)}
-
-    def step(self):
-        """Advance one time step."""
-        import time as _time
-
-        self.compute_forces()
-        t0 = _time.perf_counter()
-        a = self.aut
-        boundary_values(a, self._velocity_sets, self._force_sets, self.time, self.dt, bool(self._force_sets))
-        bad = first_nonfinite(a.force, a.force_ext, a.torque, a.v, a.omg, a.mass, a.inertia, self.dt)
-        if bad >= 0:
-            raise NonFiniteStateError(self.step_count + 1, int(bad), self.time + self.dt)
-        leapfrog(self.dt, a.x, a.x_ref, a.u, a.v, a.rot, a.omg, a.mass, a.inertia, a.force, a.torque,
-                 a.force_ext, a.cons, a.vpres, a.flag, self.mass_damping, self.ke, self.ledger)
-        for item in self.interactions:
-            item.advance(self)
-        self.time += self.dt
-        self.step_count += 1
-        self.timing["integration"] += _time.perf_counter() - t0
-
-    def run(self, n_steps: int, every: int = 0, callback: Callable | None = None):
-        """Run ``n_steps`` steps; ``callback(sim)`` every ``every`` steps."""
-        for s in range(int(n_steps)):
-            self.step()
-            if every and callback is not None and (s + 1) % every == 0:
-                callback(self)
 
     # ---------------------------------------------------------------- checkpoint state
     STATE_SKIP = ("table", "adj_start", "adj_pairs", "_events", "cell_fraction", "coupled")
