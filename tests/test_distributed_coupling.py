@@ -230,16 +230,12 @@ def test_subcycled_two_ranks_equal_one_rank(kw, tmp_path):
             f"import test_distributed_coupling as t; t.strip_to_file({str(path)!r}, **{kw!r})")
     proc = _mpirun(2, code)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    _check_two_rank_strip(ones, path)
     with np.load(path) as two:
-        assert np.all(two["slots"] > 0) and np.all(two["band"] > 0), (two["slots"], two["band"])
+        assert np.all(two["band"] > 0), two["band"]
         assert int(two["substeps"]) == substeps == 2 and float(two["dt"]) == dt
         for rotation, one in ones.items():
-            for key in ("u", "v"):
-                got = two[f"{key}_{rotation}"]
-                assert _rel(one[key][:2], got[:2]) < 1e-10, (key, rotation)
-                assert _rel(one[key][2:], got[2:]) < 1e-10, (key, rotation)
             e1, e2 = one["energy"], two[f"energy_{rotation}"]
-            assert float(np.max(np.abs(e1[:, 1:] - e2[:, 1:])) / np.max(np.abs(e1[:, 1:5]))) < 1e-10, rotation
             assert abs(_balance(e2) - _balance(e1)) < 1e-6 * _balance(e1), rotation
 
 
